@@ -1,0 +1,210 @@
+"""One typed configuration schema for library, nodes, CLI and trainer.
+
+Every number of ../shared/SPEC.md is a default here, never a constant in code.
+Presets are YAML files holding only what differs from these defaults.
+Angles are radians unless the field name says ``_deg``.
+"""
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Any, Literal, Optional
+
+import yaml
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+
+PRESET_DIR = Path(__file__).parent / "presets"
+
+
+class ConfigError(ValueError):
+    """A configuration that does not fit the schema; the message names the field."""
+
+
+class _Strict(BaseModel):
+    # extra="forbid": an unknown field is an error; strict numbers: "1" is not an int.
+    model_config = ConfigDict(extra="forbid", frozen=True, validate_default=True)
+
+
+class JammerConfig(_Strict):
+    position: tuple[float, float]
+    facing: float = Field(description="facing of the body +x axis in the world frame, rad (REP 103, CCW from +x)")
+
+
+def _default_jammers() -> list[JammerConfig]:
+    return [JammerConfig(position=(0.0, 50.0), facing=0.0), JammerConfig(position=(100.0, 50.0), facing=math.pi)]
+
+
+class WorldConfig(_Strict):
+    region_size: float = Field(100.0, gt=0, description="square region [0, size]^2")
+    jammers: list[JammerConfig] = Field(default_factory=_default_jammers, min_length=1)
+    num_adversaries: int = Field(2, ge=1, le=64, description="M; index 0 is the leader")
+    leader_start: tuple[float, float] = (50.0, 60.0)
+    follower_start: tuple[float, float] = (50.0, 40.0)
+    follower_spacing: float = Field(10.0, ge=0, description="further followers start this far below follower 1")
+    step_length: float = Field(1.0, gt=0)
+    turn_angle_deg: float = Field(10.0, ge=0, le=180)
+    repeat_prob: float = Field(0.5, ge=0, le=1, description="v: probability of repeating the previous action")
+    follower_aim_prob: float = Field(0.05, ge=0, le=1, description="xi: follower aims behind the leader")
+    follow_distance: float = Field(10.0, ge=0, description="u_dist: aim point behind the leader")
+    episode_steps: int = Field(400, ge=1)
+
+    @model_validator(mode="after")
+    def _starts_inside(self) -> "WorldConfig":
+        for name in ("leader_start", "follower_start"):
+            x, y = getattr(self, name)
+            if not (0 <= x <= self.region_size and 0 <= y <= self.region_size):
+                raise ValueError(f"{name} {getattr(self, name)} lies outside the region [0, {self.region_size}]^2")
+        return self
+
+    @property
+    def num_jammers(self) -> int:
+        return len(self.jammers)
+
+
+class BeamConfig(_Strict):
+    beamwidth_deg: float = Field(30.0, gt=0, le=180, description="full main-lobe width")
+    max_slew_deg: Optional[float] = Field(None, gt=0, description="per-step limit on |delta|; None = no limit")
+
+    @property
+    def half_width(self) -> float:
+        return math.radians(self.beamwidth_deg) / 2.0
+
+
+class SensingConfig(_Strict):
+    bearing_noise_std: float = Field(0.1, ge=0, description="p_m, rad (a standard deviation)")
+    frame: Literal["body", "mirror"] = Field(
+        "body", description="body: rotate into each jammer's frame; mirror: reflect jammers facing -x instead"
+    )
+
+
+class RewardConfig(_Strict):
+    mode: Literal["individual", "team"] = "individual"
+
+
+class FilterConfig(_Strict):
+    num_particles: int = Field(500, ge=1)
+    process_noise_std: float = Field(0.03, ge=0, description="p_p, rad")
+    resampling: Literal["multinomial", "systematic", "stratified"] = "multinomial"
+    encoding: Literal["paper", "wrapped", "cossin"] = Field(
+        "paper", description="paper: mean in [0,2pi) + variance; wrapped: mean in (-pi,pi]; cossin: cos, sin, variance"
+    )
+
+
+class PolicyConfig(_Strict):
+    actor_hidden: tuple[int, ...] = (128, 128)
+    critic_hidden: tuple[int, ...] = (256, 256)
+    log_std_init: float = -1.0
+    log_std_min: float = -5.0
+    log_std_max: float = 1.0
+
+    @field_validator("actor_hidden", "critic_hidden")
+    @classmethod
+    def _positive(cls, v: tuple[int, ...]) -> tuple[int, ...]:
+        if not v or any(h < 1 for h in v):
+            raise ValueError("hidden layer sizes must be a non-empty list of positive integers")
+        return v
+
+
+class TrainingConfig(_Strict):
+    """PPO hyperparameters (paper Table II); GAE lambda is not in the paper (SPEC default 0.95)."""
+
+    discount: float = Field(0.99, ge=0, le=1)
+    gae_lambda: float = Field(0.95, ge=0, le=1)
+    clip: float = Field(0.1, gt=0)
+    entropy_coef: float = Field(1e-5, ge=0)
+    actor_lr: float = Field(5e-4, gt=0)
+    critic_lr: float = Field(1e-3, gt=0)
+    value_coef: float = Field(0.5, ge=0)
+    epochs: int = Field(2, ge=1)
+    minibatch_size: int = Field(25, ge=1)
+    episodes: int = Field(5000, ge=1)
+
+
+class ScenarioConfig(_Strict):
+    name: str = "paper_2v2"
+    world: WorldConfig = WorldConfig()
+    beam: BeamConfig = BeamConfig()
+    sensing: SensingConfig = SensingConfig()
+    reward: RewardConfig = RewardConfig()
+    filter: FilterConfig = FilterConfig()
+    policy: PolicyConfig = PolicyConfig()
+    training: TrainingConfig = TrainingConfig()
+
+    @property
+    def num_jammers(self) -> int:
+        return self.world.num_jammers
+
+    @property
+    def num_adversaries(self) -> int:
+        return self.world.num_adversaries
+
+    def with_overrides(self, overrides: dict[str, Any]) -> "ScenarioConfig":
+        """A copy with dotted-path overrides, e.g. {"sensing.bearing_noise_std": 0.2}."""
+        return from_dict(_deep_merge(self.model_dump(mode="python"), _expand_dotted(overrides)))
+
+    def to_yaml(self) -> str:
+        return yaml.safe_dump(self.model_dump(mode="json"), sort_keys=False)
+
+
+def _expand_dotted(overrides: dict[str, Any]) -> dict[str, Any]:
+    nested: dict[str, Any] = {}
+    for key, value in overrides.items():
+        node = nested
+        parts = key.split(".")
+        for part in parts[:-1]:
+            node = node.setdefault(part, {})
+        node[parts[-1]] = value
+    return nested
+
+
+def _deep_merge(base: dict[str, Any], extra: dict[str, Any]) -> dict[str, Any]:
+    out = dict(base)
+    for key, value in extra.items():
+        if isinstance(value, dict) and isinstance(out.get(key), dict):
+            out[key] = _deep_merge(out[key], value)
+        else:
+            out[key] = value
+    return out
+
+
+def _format_error(err: ValidationError, source: str) -> str:
+    lines = []
+    for e in err.errors():
+        field = ".".join(str(p) for p in e["loc"]) or "<root>"
+        lines.append(f"field '{field}': {e['msg']}" + (f" (got {e['input']!r})" if "input" in e and not isinstance(e["input"], dict) else ""))
+    return f"invalid scenario configuration ({source}): " + "; ".join(lines)
+
+
+def from_dict(data: dict[str, Any], source: str = "dict") -> ScenarioConfig:
+    if not isinstance(data, dict):
+        raise ConfigError(f"invalid scenario configuration ({source}): expected a mapping, got {type(data).__name__}")
+    try:
+        return ScenarioConfig.model_validate(data)
+    except ValidationError as err:
+        raise ConfigError(_format_error(err, source)) from None
+
+
+def preset_names() -> list[str]:
+    return sorted(p.stem for p in PRESET_DIR.glob("*.yaml"))
+
+
+def load_scenario(name_or_path: str | Path = "paper_2v2", overrides: Optional[dict[str, Any]] = None) -> ScenarioConfig:
+    """A preset by name (``paper_2v2``) or a YAML file by path, plus optional dotted overrides."""
+    path = Path(name_or_path)
+    if not path.suffix:
+        path = PRESET_DIR / f"{name_or_path}.yaml"
+        if not path.exists():
+            raise ConfigError(f"unknown scenario preset '{name_or_path}'; presets: {', '.join(preset_names())}")
+    try:
+        text = path.read_text()
+    except OSError as err:
+        raise ConfigError(f"cannot read scenario file {path}: {err.strerror}") from None
+    try:
+        data = yaml.safe_load(text) or {}
+    except yaml.YAMLError as err:
+        raise ConfigError(f"scenario file {path} is not valid YAML: {err}") from None
+    if isinstance(data, dict):
+        data.setdefault("name", path.stem)
+        if overrides:
+            data = _deep_merge(data, _expand_dotted(overrides))
+    return from_dict(data, source=str(path))

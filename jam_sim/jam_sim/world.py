@@ -1,0 +1,258 @@
+"""The batched jamming world (SPEC.md sections 1-3): E environments stepped as arrays.
+
+E = 1 runs the very same kernels. Each environment owns its random streams (see rng.py), so a
+batch reproduces single runs with the same per-environment seeds.
+
+Timing of one step t -> t+1: every jammer adds its action to its beam angle (clipped to
+[-pi/2, pi/2]); the adversaries move; the jam condition and rewards are evaluated with the new beams
+and the new positions; the new noisy bearings are the observation for the next decision.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numba as nb
+import numpy as np
+
+from .angles import wrap_scalar
+from .config import ScenarioConfig
+from .rng import STREAM_SENSING, STREAM_WORLD, normal, stream_seeds, uniform
+
+ACTION_STRAIGHT, ACTION_LEFT, ACTION_RIGHT = 0, 1, 2
+ACTION_NAMES = ("straight", "left", "right")
+# How an adversary chose its action this step (diagnostics for tests and debugging).
+KIND_REPEAT, KIND_AIM, KIND_RANDOM = 0, 1, 2
+BEAM_LIMIT = math.pi / 2.0
+
+
+@dataclass
+class Geometry:
+    """Static per-jammer geometry: positions (W, 2), facings (W,) and frame sign (W,)."""
+
+    positions: np.ndarray
+    facings: np.ndarray
+    signs: np.ndarray  # +1: rotated body frame; -1: reflected (the `mirror` convention)
+
+    @classmethod
+    def from_config(cls, cfg: ScenarioConfig) -> "Geometry":
+        pos = np.array([j.position for j in cfg.world.jammers], dtype=np.float64)
+        fac = np.array([j.facing for j in cfg.world.jammers], dtype=np.float64)
+        signs = np.ones(len(fac))
+        if cfg.sensing.frame == "mirror":
+            # Jammers that face the -x half-plane see the region reflected, so "left" in every
+            # jammer's frame is the same side of the region (north for the default pair).
+            signs[np.cos(fac) < -1e-12] = -1.0
+        return cls(pos, fac, signs)
+
+    def beam_world_angle(self, beam_body: np.ndarray) -> np.ndarray:
+        """World-frame beam direction for body-frame beam angles (..., W)."""
+        return self.facings + self.signs * beam_body
+
+
+@dataclass
+class StepResult:
+    bearings: np.ndarray  # (E, W, M) noisy body-frame bearings for the next decision
+    rewards: np.ndarray  # (E, W)
+    jammed: np.ndarray  # (E, W, M) bool: adversary inside jammer w's beam
+    jammed_any: np.ndarray  # (E, M) bool: jammed by at least one jammer
+    beams: np.ndarray  # (E, W) body-frame beam angles now in force
+    done: np.ndarray  # (E,) bool: episode length reached
+    adversary_actions: np.ndarray  # (E, M) int8
+    decision_kinds: np.ndarray  # (E, M) int8: KIND_REPEAT / KIND_AIM / KIND_RANDOM
+
+
+@nb.njit(cache=True)
+def _true_bearings(pos, jam_pos, facings, signs, out):
+    """Noise-free body-frame bearings: out[e, w, i]."""
+    E, M = pos.shape[0], pos.shape[1]
+    W = jam_pos.shape[0]
+    for e in range(E):
+        for w in range(W):
+            for i in range(M):
+                th = math.atan2(pos[e, i, 1] - jam_pos[w, 1], pos[e, i, 0] - jam_pos[w, 0])
+                out[e, w, i] = wrap_scalar(signs[w] * (th - facings[w]))
+
+
+@nb.njit(cache=True)
+def _observe(pos, jam_pos, facings, signs, noise_std, sense_rng, out):
+    _true_bearings(pos, jam_pos, facings, signs, out)
+    E, W, M = out.shape
+    if noise_std > 0.0:
+        for e in range(E):
+            for w in range(W):
+                for i in range(M):
+                    out[e, w, i] = wrap_scalar(out[e, w, i] + noise_std * normal(sense_rng[e], 0))
+
+
+@nb.njit(cache=True)
+def _aim_action(px, py, heading, tx, ty, turn):
+    """The action whose new heading points closest to (tx, ty); ties go to the lower index."""
+    want = math.atan2(ty - py, tx - px)
+    best, best_err = 0, 1e300
+    for a in range(3):
+        d = 0.0 if a == 0 else (turn if a == 1 else -turn)
+        err = abs(wrap_scalar(heading + d - want))
+        if err < best_err - 1e-12:
+            best, best_err = a, err
+    return best
+
+
+@nb.njit(cache=True)
+def _step_kernel(
+    pos, heading, prev_action, beams, deltas, world_rng, sense_rng,
+    jam_pos, facings, signs, half_width, max_slew, turn, repeat_prob, aim_prob, follow_distance,
+    region, step_length, noise_std, team_reward,
+    out_bearings, out_rewards, out_jammed, out_jammed_any, out_actions, out_kinds,
+):
+    E, M = pos.shape[0], pos.shape[1]
+    W = jam_pos.shape[0]
+    for e in range(E):
+        # 1. beams: add the (slew-limited) action, clip to the front half-plane
+        for w in range(W):
+            d = deltas[e, w]
+            if d != d:  # NaN action: hold the beam
+                d = 0.0
+            if d > max_slew:
+                d = max_slew
+            elif d < -max_slew:
+                d = -max_slew
+            b = beams[e, w] + d
+            beams[e, w] = min(max(b, -1.5707963267948966), 1.5707963267948966)
+        # 2. adversary decisions, all taken on the state at time t
+        lx, ly, lh = pos[e, 0, 0], pos[e, 0, 1], heading[e, 0]
+        tx = lx - follow_distance * math.cos(lh)
+        ty = ly - follow_distance * math.sin(lh)
+        for i in range(M):
+            if uniform(world_rng[e], 0) < repeat_prob:
+                a, kind = prev_action[e, i], 0
+            elif i > 0 and uniform(world_rng[e], 0) < aim_prob:
+                a, kind = _aim_action(pos[e, i, 0], pos[e, i, 1], heading[e, i], tx, ty, turn), 1
+            else:
+                a, kind = min(int(uniform(world_rng[e], 0) * 3.0), 2), 2
+            out_actions[e, i] = a
+            out_kinds[e, i] = kind
+        # 3. motion, clipped to the region
+        for i in range(M):
+            a = out_actions[e, i]
+            prev_action[e, i] = a
+            h = heading[e, i] + (0.0 if a == 0 else (turn if a == 1 else -turn))
+            h = wrap_scalar(h)
+            heading[e, i] = h
+            pos[e, i, 0] = min(max(pos[e, i, 0] + step_length * math.cos(h), 0.0), region)
+            pos[e, i, 1] = min(max(pos[e, i, 1] + step_length * math.sin(h), 0.0), region)
+    # 4. jam condition (paper eq. 1) in body frames, rewards (paper Table I)
+    _true_bearings(pos, jam_pos, facings, signs, out_bearings)
+    for e in range(E):
+        n_any = 0
+        for i in range(M):
+            hit = False
+            for w in range(W):
+                j = abs(wrap_scalar(out_bearings[e, w, i] - beams[e, w])) <= half_width
+                out_jammed[e, w, i] = j
+                hit = hit or j
+            out_jammed_any[e, i] = hit
+            n_any += 1 if hit else 0
+        for w in range(W):
+            if team_reward:
+                k = n_any
+            else:
+                k = 0
+                for i in range(M):
+                    k += 1 if out_jammed[e, w, i] else 0
+            out_rewards[e, w] = float(k) if k >= 1 else -float(M)
+    # 5. the next observation
+    if noise_std > 0.0:
+        for e in range(E):
+            for w in range(W):
+                for i in range(M):
+                    out_bearings[e, w, i] = wrap_scalar(out_bearings[e, w, i] + noise_std * normal(sense_rng[e], 0))
+
+
+class BatchedWorld:
+    """E independent environments of one scenario, stepped together."""
+
+    def __init__(self, cfg: ScenarioConfig, num_envs: int = 1):
+        if num_envs < 1:
+            raise ValueError("num_envs must be >= 1")
+        self.cfg = cfg
+        self.num_envs = E = int(num_envs)
+        self.W, self.M = cfg.num_jammers, cfg.num_adversaries
+        self.geometry = Geometry.from_config(cfg)
+        self.pos = np.zeros((E, self.M, 2))
+        self.heading = np.zeros((E, self.M))
+        self.prev_action = np.zeros((E, self.M), dtype=np.int64)
+        self.beams = np.zeros((E, self.W))
+        self.t = np.zeros(E, dtype=np.int64)
+        self.world_rng = np.zeros((E, 1), dtype=np.uint64)
+        self.sense_rng = np.zeros((E, 1), dtype=np.uint64)
+        self.seeds = np.zeros(E, dtype=np.int64)
+
+    # -- lifecycle -------------------------------------------------------------------------
+    def initial_positions(self) -> np.ndarray:
+        w = self.cfg.world
+        p = np.zeros((self.M, 2))
+        p[0] = w.leader_start
+        for i in range(1, self.M):
+            p[i] = (w.follower_start[0], w.follower_start[1] - (i - 1) * w.follower_spacing)
+        return np.clip(p, 0.0, w.region_size)
+
+    def reset(self, seeds) -> np.ndarray:
+        """Start every environment anew; returns the first bearings (E, W, M)."""
+        seeds = np.broadcast_to(np.asarray(seeds, dtype=np.int64), (self.num_envs,)).copy()
+        self.seeds[:] = seeds
+        self.world_rng[:] = stream_seeds(seeds, STREAM_WORLD)
+        self.sense_rng[:] = stream_seeds(seeds, STREAM_SENSING)
+        self.pos[:] = self.initial_positions()[None]
+        self.heading[:] = _initial_headings(self.world_rng, self.M)
+        self.prev_action[:] = ACTION_STRAIGHT  # before the first step the "previous action" is straight
+        self.beams[:] = 0.0
+        self.t[:] = 0
+        return self.observe()
+
+    def observe(self) -> np.ndarray:
+        out = np.empty((self.num_envs, self.W, self.M))
+        g = self.geometry
+        _observe(self.pos, g.positions, g.facings, g.signs, self.cfg.sensing.bearing_noise_std, self.sense_rng, out)
+        return out
+
+    def true_bearings(self) -> np.ndarray:
+        out = np.empty((self.num_envs, self.W, self.M))
+        g = self.geometry
+        _true_bearings(self.pos, g.positions, g.facings, g.signs, out)
+        return out
+
+    def step(self, deltas: np.ndarray) -> StepResult:
+        """Apply beam actions (E, W) in radians and advance every environment one step."""
+        deltas = np.asarray(deltas, dtype=np.float64)
+        if deltas.shape != (self.num_envs, self.W):
+            raise ValueError(f"actions must have shape {(self.num_envs, self.W)}, got {deltas.shape}")
+        E, W, M = self.num_envs, self.W, self.M
+        cfg, g = self.cfg, self.geometry
+        out = StepResult(
+            bearings=np.empty((E, W, M)), rewards=np.empty((E, W)), jammed=np.empty((E, W, M), dtype=np.bool_),
+            jammed_any=np.empty((E, M), dtype=np.bool_), beams=self.beams, done=np.empty(E, dtype=np.bool_),
+            adversary_actions=np.empty((E, M), dtype=np.int8), decision_kinds=np.empty((E, M), dtype=np.int8),
+        )
+        max_slew = math.inf if cfg.beam.max_slew_deg is None else math.radians(cfg.beam.max_slew_deg)
+        _step_kernel(
+            self.pos, self.heading, self.prev_action, self.beams, deltas, self.world_rng, self.sense_rng,
+            g.positions, g.facings, g.signs, cfg.beam.half_width, max_slew, math.radians(cfg.world.turn_angle_deg),
+            cfg.world.repeat_prob, cfg.world.follower_aim_prob, cfg.world.follow_distance, cfg.world.region_size,
+            cfg.world.step_length, cfg.sensing.bearing_noise_std, cfg.reward.mode == "team",
+            out.bearings, out.rewards, out.jammed, out.jammed_any, out.adversary_actions, out.decision_kinds,
+        )
+        self.t += 1
+        out.beams = self.beams.copy()
+        out.done[:] = self.t >= cfg.world.episode_steps
+        return out
+
+
+@nb.njit(cache=True)
+def _initial_headings(world_rng, M):
+    E = world_rng.shape[0]
+    out = np.empty((E, M))
+    for e in range(E):
+        for i in range(M):
+            out[e, i] = wrap_scalar(2.0 * math.pi * uniform(world_rng[e], 0))
+    return out

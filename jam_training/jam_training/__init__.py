@@ -1,0 +1,1 @@
+"""jam_training: rollouts, MAPPO training, evaluation and the `jam` command line."""

@@ -1,0 +1,62 @@
+"""The fast in-process path: world + decentralized team stepped together for E environments."""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Callable, Optional
+
+import numpy as np
+
+from jam_agent.team import JammerTeam
+from jam_sim.config import ScenarioConfig
+from jam_sim.metrics import JamMetrics
+from jam_sim.world import BatchedWorld
+
+
+@dataclass
+class Trajectory:
+    """Per-step arrays of a batch of episodes, step axis first: (T, E, ...)."""
+
+    positions: list = field(default_factory=list)  # (E, M, 2) after each step
+    bearings: list = field(default_factory=list)  # (E, W, M) observation used for the decision
+    beams: list = field(default_factory=list)  # (E, W) after each step
+    actions: list = field(default_factory=list)  # (E, W)
+    log_probs: list = field(default_factory=list)
+    inputs: list = field(default_factory=list)  # (E, W, D)
+    rewards: list = field(default_factory=list)  # (E, W)
+    jammed_any: list = field(default_factory=list)  # (E, M)
+
+    def stacked(self) -> dict[str, np.ndarray]:
+        return {k: np.stack(v) for k, v in self.__dict__.items() if v}
+
+
+def run_episode_batch(cfg: ScenarioConfig, team: JammerTeam, seeds, record: bool = False,
+                      metrics: Optional[JamMetrics] = None,
+                      on_step: Optional[Callable[[int], None]] = None) -> tuple[JamMetrics, Optional[Trajectory]]:
+    """One episode in each of E environments (seeds (E,)); returns metrics and, if asked, the trajectory."""
+    seeds = np.asarray(seeds, dtype=np.int64).reshape(-1)
+    world = BatchedWorld(cfg, len(seeds))
+    metrics = metrics if metrics is not None else JamMetrics(cfg.num_adversaries)
+    traj = Trajectory() if record else None
+    bearings = world.reset(seeds)
+    team.reset(seeds)
+    ep_reward = np.zeros(len(seeds))
+    for t in range(cfg.world.episode_steps):
+        beams_before = world.beams.copy()
+        d = team.decide(bearings, beams_before)
+        res = world.step(d.actions)
+        metrics.add_step(res.jammed_any, res.rewards)
+        ep_reward += res.rewards.sum(axis=1)
+        if traj is not None:
+            traj.positions.append(world.pos.copy())
+            traj.bearings.append(bearings)
+            traj.beams.append(res.beams)
+            traj.actions.append(d.actions)
+            traj.log_probs.append(d.log_probs)
+            traj.inputs.append(d.inputs)
+            traj.rewards.append(res.rewards)
+            traj.jammed_any.append(res.jammed_any)
+        bearings = res.bearings
+        if on_step is not None:
+            on_step(t)
+    metrics.end_episodes(ep_reward)
+    return metrics, traj

@@ -1,0 +1,177 @@
+"""Shared actor, action application, the decentralized team, and the PettingZoo environment."""
+import math
+
+import numpy as np
+import pytest
+import torch
+from pettingzoo.test import parallel_api_test
+
+from jam_agent.actor import Actor, PolicyRunner, apply_action
+from jam_agent.env import JammingParallelEnv
+from jam_agent.team import JammerTeam, make_actor
+from jam_sim.world import BatchedWorld
+from jam_training.rollout import run_episode_batch
+
+
+def test_actor_gaussian_head(cfg):
+    actor = make_actor(cfg, seed=0)
+    x = torch.randn(7, actor.input_dim)
+    mean, std = actor(x)
+    assert mean.shape == (7,) and std.shape == (7,) and bool((std > 0).all())
+    a = torch.randn(7)
+    logp, ent = actor.log_prob(x, a)
+    ref = torch.distributions.Normal(mean, std)
+    assert torch.allclose(logp, ref.log_prob(a), atol=1e-5)
+    assert torch.allclose(ent, ref.entropy(), atol=1e-5)
+
+
+def test_actor_layers_follow_table_ii(cfg):
+    actor = make_actor(cfg)
+    linears = [m for m in actor.body if isinstance(m, torch.nn.Linear)]
+    assert [(m.in_features, m.out_features) for m in linears] == [(5, 128), (128, 128), (128, 2)]
+
+
+def test_same_seed_same_weights_and_global_rng_untouched(cfg):
+    torch.manual_seed(99)
+    before = torch.rand(1)
+    torch.manual_seed(99)
+    a, b = make_actor(cfg, 3), make_actor(cfg, 3)
+    assert torch.rand(1) == before  # building actors does not consume torch's global generator
+    for pa, pb in zip(a.parameters(), b.parameters()):
+        assert torch.equal(pa, pb)
+    c = make_actor(cfg, 4)
+    assert not torch.equal(next(a.parameters()), next(c.parameters()))
+
+
+def test_deterministic_mode_returns_the_mean(cfg):
+    actor = make_actor(cfg, 0)
+    x = np.random.default_rng(0).normal(size=(4, actor.input_dim)).astype(np.float32)
+    det, sto = PolicyRunner(actor, 4, deterministic=True), PolicyRunner(actor, 4)
+    det.reset(np.arange(4, dtype=np.uint64))
+    sto.reset(np.arange(4, dtype=np.uint64))
+    a_det, lp_det, mean, std = det.act(x)
+    a_sto, lp_sto, _, _ = sto.act(x)
+    assert np.allclose(a_det, mean)
+    assert not np.allclose(a_sto, mean)
+    assert np.allclose(lp_det, -np.log(std) - 0.5 * math.log(2 * math.pi))
+    # stochastic log-probabilities agree with torch's Normal
+    ref = torch.distributions.Normal(torch.tensor(mean), torch.tensor(std)).log_prob(torch.tensor(a_sto))
+    assert np.allclose(lp_sto, ref.numpy(), atol=1e-6)
+
+
+def test_stochastic_actions_have_the_policy_std(cfg):
+    actor = make_actor(cfg, 0)
+    runner = PolicyRunner(actor, 1)
+    runner.reset([5])
+    x = np.zeros((1, actor.input_dim), dtype=np.float32)
+    acts = np.array([runner.act(x)[0][0] for _ in range(4000)])
+    _, _, mean, std = runner.act(x)
+    assert abs(acts.mean() - mean[0]) < 4 * std[0] / math.sqrt(4000)
+    assert abs(acts.std() / std[0] - 1) < 0.05
+
+
+def test_apply_action_matches_world(cfg):
+    world = BatchedWorld(cfg.with_overrides({"beam.max_slew_deg": 20}), 1)
+    world.reset([0])
+    g = np.random.default_rng(2)
+    beam = world.beams.copy()
+    for _ in range(50):
+        a = g.normal(0, 1.5, (1, 2))
+        a[0, 1] = np.nan if g.random() < 0.2 else a[0, 1]
+        expected = apply_action(beam, a, math.radians(20))
+        world.step(a)
+        assert np.array_equal(world.beams, expected)
+        assert np.all(np.abs(world.beams) <= math.pi / 2)
+        beam = world.beams.copy()
+
+
+def test_team_rejects_actor_of_wrong_size(cfg):
+    wrong = Actor(7, cfg.policy)
+    with pytest.raises(ValueError, match="needs 5"):
+        JammerTeam(cfg, wrong)
+
+
+def test_team_is_decentralized(cfg):
+    """Jammer 1's decisions do not change when jammer 0's inputs do."""
+    actor = make_actor(cfg, 1)
+    g = np.random.default_rng(0)
+    bearings = g.uniform(-1, 1, (30, 1, 2, 2))
+    out = []
+    for variant in range(2):
+        team = JammerTeam(cfg, actor, num_envs=1)
+        team.reset([8])
+        acts = []
+        for t in range(30):
+            b = bearings[t].copy()
+            if variant:
+                b[0, 0] = g.uniform(-1, 1, 2)  # perturb only jammer 0's view
+            acts.append(team.decide(b, np.zeros((1, 2))).actions[0, 1])
+        out.append(acts)
+    assert out[0] == out[1]
+
+
+def test_one_jammer_team_equals_its_slot_in_the_full_team(cfg):
+    """An agent process (team of its own jammer) decides exactly as the in-process batch does."""
+    actor = make_actor(cfg, 2)
+    full, solo = JammerTeam(cfg, actor, 1), JammerTeam(cfg, actor, 1, jammer_ids=[1])
+    full.reset([21])
+    solo.reset([21])
+    g = np.random.default_rng(1)
+    for _ in range(25):
+        b, beams = g.uniform(-2, 2, (1, 2, 2)), g.uniform(-1, 1, (1, 2))
+        d_full = full.decide(b, beams)
+        d_solo = solo.decide(b[:, 1:], beams[:, 1:])
+        assert d_full.actions[0, 1] == d_solo.actions[0, 0]
+        assert np.array_equal(d_full.inputs[0, 1], d_solo.inputs[0, 0])
+
+
+def test_rollout_batch_equals_single_runs(cfg):
+    short = cfg.with_overrides({"world.episode_steps": 60})
+    actor = make_actor(short, 0)
+    _, tb = run_episode_batch(short, JammerTeam(short, actor, 3), [5, 6, 7], record=True)
+    for e, s in enumerate([5, 6, 7]):
+        _, t1 = run_episode_batch(short, JammerTeam(short, actor, 1), [s], record=True)
+        for k, v in t1.stacked().items():
+            assert np.array_equal(v[:, 0], tb.stacked()[k][:, e]), k
+
+
+def test_rollout_is_deterministic(cfg):
+    short = cfg.with_overrides({"world.episode_steps": 50})
+    runs = [run_episode_batch(short, JammerTeam(short, make_actor(short, 0), 2), [1, 2], record=True)[1].stacked()
+            for _ in range(2)]
+    for k in runs[0]:
+        assert np.array_equal(runs[0][k], runs[1][k]), k
+    other = run_episode_batch(short, JammerTeam(short, make_actor(short, 0), 2), [3, 4], record=True)[1].stacked()
+    assert not np.array_equal(runs[0]["positions"], other["positions"])
+
+
+def test_pettingzoo_parallel_api():
+    parallel_api_test(JammingParallelEnv(), num_cycles=450)
+    parallel_api_test(JammingParallelEnv(observation="raw"), num_cycles=50)
+
+
+def test_pettingzoo_env_matches_batched_core(cfg):
+    """Same seed, same actions: the ParallelEnv's rewards equal the batched world's."""
+    env = JammingParallelEnv(cfg)
+    obs, _ = env.reset(seed=4)
+    world = BatchedWorld(cfg, 1)
+    world.reset([4])
+    g = np.random.default_rng(3)
+    for _ in range(100):
+        a = g.normal(0, 0.3, 2)
+        _, rew, _, _, _ = env.step({"jammer_0": np.array([a[0]]), "jammer_1": np.array([a[1]])})
+        res = world.step(a[None])
+        assert [rew["jammer_0"], rew["jammer_1"]] == list(res.rewards[0])
+
+
+def test_frozen_forward_matches_torch_and_is_batch_independent(cfg):
+    actor = make_actor(cfg, 5)
+    x = np.random.default_rng(4).normal(size=(300, actor.input_dim)).astype(np.float32)
+    runner = PolicyRunner(actor, 300)
+    mean, std = runner.forward(x)
+    with torch.no_grad():
+        tm, ts = actor(torch.from_numpy(x))
+    assert np.allclose(mean, tm.numpy(), atol=1e-5) and np.allclose(std, ts.numpy(), rtol=1e-5)
+    for b in (0, 17, 299):
+        m1, s1 = PolicyRunner(actor, 1).forward(x[b:b + 1])
+        assert m1[0] == mean[b] and s1[0] == std[b]
