@@ -1,0 +1,12 @@
+# One jammer's beam command for one step (published by the agent on
+# /jammer_<w>/beam_command). Angles are radians in the jammer's BODY frame.
+
+# stamp    = simulated time of the step the command answers
+# frame_id = the jammer's body frame, e.g. "jammer_0/body"
+std_msgs/Header header
+
+uint32 episode        # episode index
+uint32 step           # step index the command is for
+
+float64 delta         # rad, the policy's action: added to the current beam angle
+float64 beam_angle    # rad, body frame: resulting commanded angle after clipping to [-pi/2, pi/2]

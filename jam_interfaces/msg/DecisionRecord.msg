@@ -1,0 +1,20 @@
+# What one agent decided at one step and why (published by the agent on
+# /jammer_<w>/decision), so that a recorded bag holds all a trainer needs.
+
+# stamp    = simulated time of the step
+# frame_id = the jammer's body frame, e.g. "jammer_0/body"
+std_msgs/Header header
+
+uint32 episode        # episode index
+uint32 step           # step index
+
+string agent          # agent / jammer name, e.g. "jammer_0"
+
+# The actor's input vector: [phi_w, mean_1, var_1, ..., mean_M, var_M]
+# (angles in rad, body frame; variances are circular variances in [0, 1]).
+# Its layout depends on the configured belief encoding.
+float32[] belief_input
+
+float64 action        # rad, the delta added to the beam angle (before clipping)
+float64 log_prob      # natural log of the policy density of `action` (nats)
+string policy_version # identifier of the frozen actor that produced the action
