@@ -14,11 +14,14 @@ def wrap(a):
     """Wrap angles (scalar or array) to (-pi, pi]."""
     a = np.asarray(a, dtype=np.float64)
     w = np.mod(a + PI, TWO_PI) - PI  # in [-pi, pi)
-    return np.where(w == -PI, PI, w)
+    w = np.where(w == -PI, PI, w)
+    return np.where((a > -PI) & (a <= PI), a, w)  # exact identity inside the range, as wrap_scalar
 
 
 @nb.njit(cache=True, inline="always")
 def wrap_scalar(a):
+    if -PI < a <= PI:  # identity inside the range: (a + pi) % 2pi - pi is not exact there
+        return a
     w = (a + PI) % TWO_PI - PI
     if w == -PI:
         return PI

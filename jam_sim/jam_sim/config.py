@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
-from typing import Any, Literal, Optional
+from typing import Annotated, Any, Literal, Optional
 
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
@@ -21,12 +21,18 @@ class ConfigError(ValueError):
 
 
 class _Strict(BaseModel):
-    # extra="forbid": an unknown field is an error; strict numbers: "1" is not an int.
-    model_config = ConfigDict(extra="forbid", frozen=True, validate_default=True)
+    # extra="forbid": an unknown field is an error; strict: "1" or true is not a number;
+    # no inf/NaN anywhere. Tuples are lax only so that YAML lists can fill them.
+    model_config = ConfigDict(extra="forbid", frozen=True, validate_default=True, strict=True, allow_inf_nan=False)
+
+
+# YAML gives lists; strict mode alone would demand tuples. The items stay strict numbers.
+Point = Annotated[tuple[float, float], Field(strict=False)]
+Sizes = Annotated[tuple[int, ...], Field(strict=False)]
 
 
 class JammerConfig(_Strict):
-    position: tuple[float, float]
+    position: Point
     facing: float = Field(description="facing of the body +x axis in the world frame, rad (REP 103, CCW from +x)")
 
 
@@ -38,8 +44,8 @@ class WorldConfig(_Strict):
     region_size: float = Field(100.0, gt=0, description="square region [0, size]^2")
     jammers: list[JammerConfig] = Field(default_factory=_default_jammers, min_length=1)
     num_adversaries: int = Field(2, ge=1, le=64, description="M; index 0 is the leader")
-    leader_start: tuple[float, float] = (50.0, 60.0)
-    follower_start: tuple[float, float] = (50.0, 40.0)
+    leader_start: Point = (50.0, 60.0)
+    follower_start: Point = (50.0, 40.0)
     follower_spacing: float = Field(10.0, ge=0, description="further followers start this far below follower 1")
     step_length: float = Field(1.0, gt=0)
     turn_angle_deg: float = Field(10.0, ge=0, le=180)
@@ -91,8 +97,8 @@ class FilterConfig(_Strict):
 
 
 class PolicyConfig(_Strict):
-    actor_hidden: tuple[int, ...] = (128, 128)
-    critic_hidden: tuple[int, ...] = (256, 256)
+    actor_hidden: Sizes = (128, 128)
+    critic_hidden: Sizes = (256, 256)
     log_std_init: float = -1.0
     log_std_min: float = -5.0
     log_std_max: float = 1.0
@@ -200,9 +206,11 @@ def load_scenario(name_or_path: str | Path = "paper_2v2", overrides: Optional[di
     except OSError as err:
         raise ConfigError(f"cannot read scenario file {path}: {err.strerror}") from None
     try:
-        data = yaml.safe_load(text) or {}
+        data = yaml.safe_load(text)
     except yaml.YAMLError as err:
         raise ConfigError(f"scenario file {path} is not valid YAML: {err}") from None
+    if data is None:  # an empty document: all defaults
+        data = {}
     if isinstance(data, dict):
         data.setdefault("name", path.stem)
         if overrides:

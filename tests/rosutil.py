@@ -1,0 +1,84 @@
+"""Helpers for tests that start real ROS 2 processes (nodes found through the ament index)."""
+from __future__ import annotations
+
+import contextlib
+import os
+import random
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+
+def ros_env(**extra) -> dict:
+    """The current environment with a fresh ROS_DOMAIN_ID and localhost-only discovery."""
+    env = dict(os.environ)
+    env["ROS_DOMAIN_ID"] = str(random.SystemRandom().randint(1, 100))
+    env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    env["PYTHONUNBUFFERED"] = "1"
+    env.update({k: str(v) for k, v in extra.items()})
+    return env
+
+
+def executable(package: str, name: str) -> str:
+    """<prefix>/lib/<package>/<name>: exactly what `ros2 run package name` executes."""
+    try:
+        from ament_index_python.packages import PackageNotFoundError, get_package_prefix
+    except ImportError:
+        pytest.skip("ament_index_python not importable (source env.sh)")
+    try:
+        prefix = get_package_prefix(package)
+    except PackageNotFoundError:
+        pytest.skip(f"package {package} is not in the ament index: run scripts/setup.sh and source env.sh")
+    path = Path(prefix) / "lib" / package / name
+    assert path.exists(), f"{path} missing from the install space"
+    return str(path)
+
+
+@contextlib.contextmanager
+def processes():
+    """Yields a list to append Popen objects to; on exit every process group is stopped."""
+    procs: list[subprocess.Popen] = []
+    try:
+        yield procs
+    finally:
+        for p in procs:
+            stop(p)
+
+
+def start(cmd: list[str], env: dict, log: Path | None = None, **kw) -> subprocess.Popen:
+    out = open(log, "wb") if log else subprocess.DEVNULL
+    return subprocess.Popen(cmd, env=env, stdout=out, stderr=subprocess.STDOUT, start_new_session=True, **kw)
+
+
+def stop(p: subprocess.Popen, sig=signal.SIGINT, timeout: float = 10.0) -> int:
+    """Signal the process group, wait, then SIGKILL whatever is left."""
+    if p.poll() is None:
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(p.pid, sig)
+        try:
+            p.wait(timeout)
+        except subprocess.TimeoutExpired:
+            with contextlib.suppress(ProcessLookupError):
+                os.killpg(p.pid, signal.SIGKILL)
+            p.wait(5)
+    # children of the group (e.g. after the bootstrapper's re-exec) must not outlive the test
+    with contextlib.suppress(ProcessLookupError, PermissionError):
+        os.killpg(p.pid, signal.SIGKILL)
+    return p.returncode
+
+
+def wait_for(predicate, timeout: float, interval: float = 0.05, what: str = "condition"):
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        value = predicate()
+        if value:
+            return value
+        time.sleep(interval)
+    raise AssertionError(f"timed out after {timeout:.0f} s waiting for {what}")
+
+
+PYTHON = sys.executable
