@@ -1,0 +1,152 @@
+"""Policy checkpoints: safetensors (tensors + string metadata), loaded without executing code.
+
+Layout: tensors "actor.<param>" (and optionally "critic.<param>", "optim.<...>" for resuming
+training); metadata: format, scenario, encoding, observation, dimensions, training episodes and a
+version hash of the actor weights. A file that does not fit the scenario is refused with a reason.
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Optional
+
+import torch
+from safetensors import SafetensorError, safe_open
+from safetensors.torch import save_file
+
+from jam_sim.config import PolicyConfig, ScenarioConfig
+
+from .actor import Actor
+from .encoding import input_dim
+
+FORMAT = "jam-policy"
+FORMAT_VERSION = "1"
+REQUIRED = ("format", "format_version", "scenario", "encoding", "observation", "num_adversaries", "input_dim",
+            "actor_hidden", "log_std_min", "log_std_max", "training_episodes", "version")
+
+
+class CheckpointError(ValueError):
+    """A checkpoint that cannot be used; the message says why."""
+
+
+@dataclass
+class PolicyCheckpoint:
+    actor: Actor
+    metadata: dict[str, str]
+    extra: dict[str, torch.Tensor]  # critic / optimizer tensors, if any
+
+    @property
+    def version(self) -> str:
+        return self.metadata["version"]
+
+
+def weights_version(state: dict[str, torch.Tensor]) -> str:
+    """A short hash of the actor weights: names, shapes and bytes."""
+    h = hashlib.sha256()
+    for k in sorted(state):
+        t = state[k].detach().to(torch.float32).contiguous().cpu()
+        h.update(k.encode())
+        h.update(str(tuple(t.shape)).encode())
+        h.update(t.numpy().tobytes())
+    return h.hexdigest()[:12]
+
+
+def save_policy(path, actor: Actor, cfg: ScenarioConfig, training_episodes: int = 0,
+                observation: str = "belief", extra: Optional[dict[str, torch.Tensor]] = None,
+                extra_metadata: Optional[dict[str, str]] = None) -> str:
+    """Write a checkpoint atomically (temp file + rename); returns its version."""
+    actor_state = {k: v.detach().contiguous().cpu() for k, v in actor.state_dict().items()}
+    version = weights_version(actor_state)
+    meta = {
+        "format": FORMAT, "format_version": FORMAT_VERSION, "scenario": cfg.name,
+        "encoding": cfg.filter.encoding, "observation": observation,
+        "num_adversaries": str(cfg.num_adversaries), "input_dim": str(actor.input_dim),
+        "actor_hidden": json.dumps(list(actor.cfg.actor_hidden)),
+        "log_std_min": repr(actor.cfg.log_std_min), "log_std_max": repr(actor.cfg.log_std_max),
+        "log_std_init": repr(actor.cfg.log_std_init),
+        "training_episodes": str(int(training_episodes)), "version": version,
+        **{k: str(v) for k, v in (extra_metadata or {}).items()},
+    }
+    tensors = {f"actor.{k}": v for k, v in actor_state.items()}
+    for k, v in (extra or {}).items():
+        tensors[k if "." in k else f"extra.{k}"] = v.detach().contiguous().cpu()
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".tmp")
+    save_file(tensors, str(tmp), metadata=meta)
+    tmp.replace(path)
+    return version
+
+
+def read_metadata(path) -> dict[str, str]:
+    path = Path(path)
+    if not path.is_file():
+        raise CheckpointError(f"{path}: no such checkpoint file")
+    try:
+        with safe_open(str(path), framework="pt") as f:
+            meta = f.metadata() or {}
+    except (SafetensorError, OSError, ValueError) as err:
+        raise CheckpointError(f"{path}: not a safetensors checkpoint ({err})") from None
+    if meta.get("format") != FORMAT:
+        raise CheckpointError(f"{path}: not a jam policy (format {meta.get('format')!r})")
+    if meta.get("format_version") != FORMAT_VERSION:
+        raise CheckpointError(f"{path}: format version {meta.get('format_version')!r}, this build reads {FORMAT_VERSION}")
+    missing = [k for k in REQUIRED if k not in meta]
+    if missing:
+        raise CheckpointError(f"{path}: metadata lacks {', '.join(missing)}")
+    return meta
+
+
+def check_compatible(meta: dict[str, str], cfg: ScenarioConfig, observation: str = "belief", source: str = "") -> None:
+    """Refuse a policy whose inputs do not fit this scenario (adversaries, encoding, observation)."""
+    problems = []
+    if int(meta["num_adversaries"]) != cfg.num_adversaries:
+        problems.append(f"trained for {meta['num_adversaries']} adversaries, scenario has {cfg.num_adversaries}")
+    if meta["observation"] != observation:
+        problems.append(f"observation '{meta['observation']}', agent uses '{observation}'")
+    if observation == "belief" and meta["encoding"] != cfg.filter.encoding:
+        problems.append(f"belief encoding '{meta['encoding']}', scenario uses '{cfg.filter.encoding}'")
+    expected_dim = input_dim(cfg.filter.encoding, cfg.num_adversaries) if observation == "belief" \
+        else 1 + cfg.num_adversaries
+    if int(meta["input_dim"]) != expected_dim:
+        problems.append(f"input_dim {meta['input_dim']}, scenario needs {expected_dim}")
+    if problems:
+        raise CheckpointError(f"{source or 'checkpoint'} does not fit scenario '{cfg.name}': " + "; ".join(problems))
+
+
+def load_policy(path, cfg: Optional[ScenarioConfig] = None, observation: str = "belief") -> PolicyCheckpoint:
+    """Load and validate; with ``cfg``, also refuse a policy that does not fit the scenario."""
+    meta = read_metadata(path)
+    if cfg is not None:
+        check_compatible(meta, cfg, observation, source=str(path))
+    try:
+        hidden = tuple(int(h) for h in json.loads(meta["actor_hidden"]))
+        pcfg = PolicyConfig(actor_hidden=hidden, log_std_min=float(meta["log_std_min"]),
+                            log_std_max=float(meta["log_std_max"]),
+                            log_std_init=float(meta.get("log_std_init", "-1.0")))
+        actor = Actor(int(meta["input_dim"]), pcfg)
+    except (ValueError, TypeError) as err:
+        raise CheckpointError(f"{path}: bad policy metadata ({err})") from None
+    tensors: dict[str, torch.Tensor] = {}
+    with safe_open(str(path), framework="pt") as f:
+        for k in f.keys():
+            tensors[k] = f.get_tensor(k)
+    actor_state = {k[len("actor."):]: v for k, v in tensors.items() if k.startswith("actor.")}
+    try:
+        actor.load_state_dict(actor_state, strict=True)
+    except RuntimeError as err:
+        raise CheckpointError(f"{path}: actor weights do not match the metadata ({err})") from None
+    if not all(torch.isfinite(v).all() for v in actor_state.values()):
+        raise CheckpointError(f"{path}: actor weights contain NaN or inf")
+    if weights_version(actor_state) != meta["version"]:
+        raise CheckpointError(f"{path}: weights do not match the recorded version {meta['version']} (corrupt?)")
+    extra = {k: v for k, v in tensors.items() if not k.startswith("actor.")}
+    return PolicyCheckpoint(actor.eval(), meta, extra)
+
+
+def untrained_version(seed: int) -> str:
+    return f"untrained-seed{int(seed)}"
+
+

@@ -1,0 +1,157 @@
+"""Codecs: jam_interfaces messages <-> the records of jam_contract.records.
+
+Decoding validates: a message that does not fit the scenario (wrong array sizes, a non-finite
+beam angle) raises CodecError with the reason, so a node can log and count the rejection.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from builtin_interfaces.msg import Time
+from geometry_msgs.msg import Point
+from jam_interfaces import msg as jm
+
+from . import records as r
+from .topics import body_frame
+
+
+class CodecError(ValueError):
+    """A message that cannot become a record; the message says why."""
+
+
+def stamp_to_ns(stamp: Time) -> int:
+    return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
+
+
+def ns_to_stamp(ns: int) -> Time:
+    return Time(sec=int(ns // 1_000_000_000), nanosec=int(ns % 1_000_000_000))
+
+
+def _header(msg, stamp_ns: int, frame: str):
+    msg.header.stamp = ns_to_stamp(stamp_ns)
+    msg.header.frame_id = frame
+    return msg
+
+
+def _f64(values) -> list[float]:
+    return [float(v) for v in np.asarray(values, dtype=np.float64).ravel()]
+
+
+def _array(values, n: int | None, what: str, dtype=np.float64) -> np.ndarray:
+    a = np.asarray(values, dtype=dtype)
+    if n is not None and a.shape != (n,):
+        raise CodecError(f"{what} has {a.size} entries, expected {n}")
+    return a
+
+
+# -- Bearings -------------------------------------------------------------------------------------
+def observation_to_msg(obs: r.Observation, jammer: int) -> jm.Bearings:
+    m = _header(jm.Bearings(), obs.stamp_ns, body_frame(jammer))
+    m.episode, m.step = int(obs.episode), int(obs.step)
+    m.beam_angle = float(obs.beam_angle)
+    m.bearings = _f64(obs.bearings)
+    m.noise_std = float(obs.noise_std)
+    return m
+
+
+def msg_to_observation(m: jm.Bearings, num_adversaries: int | None = None) -> r.Observation:
+    """Non-finite bearings become NaN (missing: the filter predicts only); a bad size raises."""
+    bearings = _array(m.bearings, num_adversaries, "bearings")
+    if not math.isfinite(m.beam_angle) or abs(m.beam_angle) > math.pi / 2 + 1e-9:
+        raise CodecError(f"beam_angle {m.beam_angle!r} is not a finite angle in [-pi/2, pi/2]")
+    bearings = np.where(np.isfinite(bearings), bearings, np.nan)
+    return r.Observation(int(m.episode), int(m.step), stamp_to_ns(m.header.stamp), float(m.beam_angle),
+                         bearings, float(m.noise_std))
+
+
+# -- BeamCommand ----------------------------------------------------------------------------------
+def command_to_msg(c: r.BeamCommand, jammer: int) -> jm.BeamCommand:
+    m = _header(jm.BeamCommand(), c.stamp_ns, body_frame(jammer))
+    m.episode, m.step, m.delta, m.beam_angle = int(c.episode), int(c.step), float(c.delta), float(c.beam_angle)
+    return m
+
+
+def msg_to_command(m: jm.BeamCommand) -> r.BeamCommand:
+    return r.BeamCommand(int(m.episode), int(m.step), stamp_to_ns(m.header.stamp), float(m.delta),
+                         float(m.beam_angle))
+
+
+# -- DecisionRecord -------------------------------------------------------------------------------
+def decision_to_msg(d: r.DecisionRecord, jammer: int) -> jm.DecisionRecord:
+    m = _header(jm.DecisionRecord(), d.stamp_ns, body_frame(jammer))
+    m.episode, m.step, m.agent = int(d.episode), int(d.step), str(d.agent)
+    m.belief_input = [float(v) for v in np.asarray(d.belief_input, dtype=np.float32).ravel()]
+    m.action, m.log_prob, m.policy_version = float(d.action), float(d.log_prob), str(d.policy_version)
+    return m
+
+
+def msg_to_decision(m: jm.DecisionRecord, input_dim: int | None = None) -> r.DecisionRecord:
+    x = _array(m.belief_input, input_dim, "belief_input", np.float32)
+    return r.DecisionRecord(int(m.episode), int(m.step), stamp_to_ns(m.header.stamp), m.agent, x,
+                            float(m.action), float(m.log_prob), m.policy_version)
+
+
+# -- JamStatus ------------------------------------------------------------------------------------
+def jam_status_to_msg(s: r.JamStatus) -> jm.JamStatus:
+    m = _header(jm.JamStatus(), s.stamp_ns, "world")
+    m.episode, m.step = int(s.episode), int(s.step)
+    m.jammed = [bool(v) for v in np.asarray(s.jammed).ravel()]
+    m.jammed_by_count = bytes(int(v) for v in np.asarray(s.jammed_by_count).ravel())
+    m.rewards = _f64(s.rewards)
+    m.beam_angles = _f64(s.beam_angles)
+    return m
+
+
+def msg_to_jam_status(m: jm.JamStatus, num_jammers: int | None = None,
+                      num_adversaries: int | None = None) -> r.JamStatus:
+    return r.JamStatus(
+        int(m.episode), int(m.step), stamp_to_ns(m.header.stamp),
+        _array(m.jammed, num_adversaries, "jammed", bool),
+        _array(list(m.jammed_by_count), num_adversaries, "jammed_by_count", np.int64),
+        _array(m.rewards, num_jammers, "rewards"), _array(m.beam_angles, num_jammers, "beam_angles"))
+
+
+# -- BeamState ------------------------------------------------------------------------------------
+def beam_state_to_msg(b: r.BeamState, jammer: int) -> jm.BeamState:
+    m = _header(jm.BeamState(), b.stamp_ns, body_frame(jammer))
+    m.episode, m.step = int(b.episode), int(b.step)
+    m.beam_angle, m.beam_angle_world, m.beamwidth = float(b.beam_angle), float(b.beam_angle_world), float(b.beamwidth)
+    m.missed_commands = int(b.missed_commands)
+    return m
+
+
+def msg_to_beam_state(m: jm.BeamState) -> r.BeamState:
+    return r.BeamState(int(m.episode), int(m.step), stamp_to_ns(m.header.stamp), float(m.beam_angle),
+                       float(m.beam_angle_world), float(m.beamwidth), int(m.missed_commands))
+
+
+# -- GroundTruth ----------------------------------------------------------------------------------
+def ground_truth_to_msg(g: r.GroundTruth) -> jm.GroundTruth:
+    m = _header(jm.GroundTruth(), g.stamp_ns, "world")
+    m.episode, m.step = int(g.episode), int(g.step)
+    m.adversaries = [Point(x=float(x), y=float(y), z=0.0) for x, y in np.asarray(g.positions).reshape(-1, 2)]
+    m.headings = _f64(g.headings)
+    return m
+
+
+def msg_to_ground_truth(m: jm.GroundTruth, num_adversaries: int | None = None) -> r.GroundTruth:
+    pos = np.array([[p.x, p.y] for p in m.adversaries], dtype=np.float64).reshape(-1, 2)
+    if num_adversaries is not None and pos.shape[0] != num_adversaries:
+        raise CodecError(f"adversaries has {pos.shape[0]} entries, expected {num_adversaries}")
+    return r.GroundTruth(int(m.episode), int(m.step), stamp_to_ns(m.header.stamp), pos,
+                         _array(m.headings, pos.shape[0], "headings"))
+
+
+# -- EpisodeEvent ---------------------------------------------------------------------------------
+def episode_event_to_msg(e: r.EpisodeEvent) -> jm.EpisodeEvent:
+    m = _header(jm.EpisodeEvent(), e.stamp_ns, "world")
+    m.episode, m.event, m.steps, m.seed, m.scenario = int(e.episode), int(e.event), int(e.steps), int(e.seed), e.scenario
+    return m
+
+
+def msg_to_episode_event(m: jm.EpisodeEvent) -> r.EpisodeEvent:
+    if m.event not in (r.EPISODE_START, r.EPISODE_END, r.EPISODE_ABORT):
+        raise CodecError(f"unknown episode event {m.event}")
+    return r.EpisodeEvent(int(m.episode), int(m.event), int(m.steps), int(m.seed), m.scenario,
+                          stamp_to_ns(m.header.stamp))

@@ -1,0 +1,67 @@
+"""The `jam` command line, in-process and as the executable colcon installed."""
+import json
+import subprocess
+
+import pytest
+
+from jam_training.cli import main
+from rosutil import executable, ros_env
+
+
+def test_help_lists_subcommands(capsys):
+    with pytest.raises(SystemExit) as exc:
+        main(["--help"])
+    assert exc.value.code == 0
+    out = capsys.readouterr().out
+    for cmd in ("presets", "config", "sim", "demo", "bench"):
+        assert cmd in out
+
+
+def test_sim_json_is_exactly_one_object(capsys):
+    assert main(["sim", "--episodes", "2", "--envs", "2", "--json", "--set", "world.episode_steps=20"]) == 0
+    out = capsys.readouterr().out.strip()
+    result = json.loads(out)  # the whole of stdout is one JSON object
+    assert set(result) >= {"leader_jammed_pct", "follower_jammed_pct", "all_jammed_pct", "mean_episode_reward"}
+    assert result["steps"] == 40 and result["episodes"] == 2
+
+
+def test_bad_override_names_the_field(capsys):
+    assert main(["sim", "--set", "sensing.bearing_noise_std=-1", "--json"]) == 2
+    err = capsys.readouterr().err
+    assert "sensing.bearing_noise_std" in err
+
+
+def test_bad_set_syntax_and_unknown_preset(capsys):
+    assert main(["config", "--set", "novalue"]) == 2
+    assert "FIELD=VALUE" in capsys.readouterr().err
+    assert main(["config", "--scenario", "no_such_preset"]) == 2
+    assert "paper_2v2" in capsys.readouterr().err
+
+
+def test_config_prints_yaml_with_override(capsys):
+    assert main(["config", "--scenario", "paper_2v3", "--set", "beam.beamwidth_deg=45"]) == 0
+    out = capsys.readouterr().out
+    assert "num_adversaries: 3" in out and "beamwidth_deg: 45" in out
+
+
+def test_bench_core_quick_json(capsys):
+    assert main(["bench", "core", "--quick", "--json", "--set", "filter.num_particles=50"]) == 0
+    result = json.loads(capsys.readouterr().out)
+    assert result["particle_steps_per_s"] > 0 and result["peak_rss_mb"] > 0
+    assert set(result["env_steps_per_s"]) == {"1", "64", "256"}
+
+
+@pytest.mark.ros
+def test_installed_executables_resolve_through_the_ament_index():
+    jam = executable("jam_training", "jam")
+    out = subprocess.run([jam, "presets"], env=ros_env(), capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    assert "paper_2v2" in out.stdout.split()
+    for pkg, exe in (("jam_sim", "simulator"), ("jam_agent", "agent"), ("jam_training", "recorder"),
+                     ("jam_training", "player")):
+        executable(pkg, exe)
+    from ament_index_python.packages import get_package_share_directory
+    from pathlib import Path
+    share = Path(get_package_share_directory("jam_sim"))
+    assert (share / "presets" / "paper_2v2.yaml").exists()
+    assert (Path(get_package_share_directory("jam_interfaces")) / "msg" / "Bearings.msg").exists()
