@@ -134,6 +134,50 @@ def cmd_bench(args) -> int:
     return 0
 
 
+def cmd_up(args) -> int:
+    from jam_training.launcher import run_up
+
+    cfg = _scenario(args)
+    episodes = args.episodes if args.episodes is not None else 0
+    if not args.json:
+        print(f"jam up: '{cfg.name}' {args.mode}, {cfg.num_jammers} agents in their own processes, "
+              f"{'until stopped (Ctrl-C)' if episodes == 0 else f'{episodes} episode(s)'}"
+              f"{', recording to ' + args.record if args.record else ''}", file=sys.stderr)
+    result = run_up(cfg, args.scenario, args.set, args.seed, episodes, args.policy or "", args.record or "",
+                    args.mode, args.rate, args.deterministic, args.log_dir,
+                    progress=None if args.json else (lambda m: print(f"jam up: {m}", file=sys.stderr)))
+    _emit(_up_table(result) if not args.json else result, args.json, f"live system: {cfg.name}")
+    return 130 if result.get("interrupted") else 0
+
+
+def _up_table(result: dict) -> dict:
+    keys = ("leader_jammed_pct", "follower_jammed_pct", "all_jammed_pct", "mean_episode_reward", "episodes",
+            "steps", "missed_commands", "bag")
+    out = {k: result[k] for k in keys if k in result}
+    for a in result.get("agents", []):
+        out[f"{a['agent']}.decisions"] = a["decisions"]
+        out[f"{a['agent']}.policy"] = a["policy_version"]
+        out[f"{a['agent']}.latency_p99_ms"] = a["latency_ms"]["p99"]
+    return {k: (str(v) if isinstance(v, list) else v) for k, v in out.items()}
+
+
+def cmd_swap(args) -> int:
+    from jam_agent.checkpoint import CheckpointError, read_metadata
+    from jam_training.swap import swap_policy
+
+    try:
+        read_metadata(args.policy)  # refuse an unreadable file before touching the agents
+    except CheckpointError as err:
+        raise ConfigError(str(err)) from None
+    results = swap_policy(args.policy, args.agent)
+    if args.json:
+        print(json.dumps(results))
+    else:
+        for agent, r in results.items():
+            print(f"{agent}: {'ok' if r['success'] else 'REFUSED'} {r['reason']}".rstrip())
+    return 0 if results and all(r["success"] for r in results.values()) else 1
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="jam", description="Distributed RF-jammer simulation, agents and training.")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
@@ -162,6 +206,25 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_demo)
 
+    p = sub.add_parser("up", help="run the live ROS 2 system: simulator, one agent process per jammer, recorder")
+    _add_scenario_args(p)
+    p.add_argument("--episodes", type=int, default=None, help="episodes to run (default: until stopped)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--record", metavar="DIR", help="record every topic into this rosbag2 directory")
+    p.add_argument("--policy", metavar="FILE", help="policy checkpoint (default: the shipped default policy)")
+    p.add_argument("--mode", choices=["lockstep", "realtime"], default="lockstep")
+    p.add_argument("--rate", type=float, default=10.0, help="steps per second of sim time (realtime: wall rate)")
+    p.add_argument("--deterministic", action="store_true")
+    p.add_argument("--log-dir", help="where node logs and summaries go (default: a temp dir)")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_up)
+
+    p = sub.add_parser("swap", help="hot-swap a policy checkpoint into running agents")
+    p.add_argument("--policy", required=True, metavar="FILE")
+    p.add_argument("--agent", action="append", metavar="NAME", help="e.g. jammer_0 (default: every agent found)")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_swap)
+
     p = sub.add_parser("bench", help="measure speed and memory (core)")
     p.add_argument("target", choices=["core"])
     _add_scenario_args(p)
@@ -174,7 +237,7 @@ def build_parser() -> argparse.ArgumentParser:
 def _positive(args) -> None:
     for name in ("episodes", "envs"):
         v = getattr(args, name, None)
-        if v is not None and v < 1:
+        if v is not None and v < (0 if args.command == "up" else 1):
             raise ConfigError(f"--{name} must be >= 1, got {v}")
 
 

@@ -1,0 +1,214 @@
+"""`jam up`: the live system as separate OS processes, found through the ament index.
+
+The plan (which nodes, namespaces and parameters) is data, shared with the XML launch file test,
+so `jam up` and `ros2 launch jam_training jam_system.launch.xml` start the same system.
+"""
+from __future__ import annotations
+
+import contextlib
+import ctypes
+import json
+import os
+import signal
+import subprocess
+import tempfile
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Optional
+
+from jam_contract import topics
+from jam_sim.config import ScenarioConfig
+
+
+@dataclass
+class NodeSpec:
+    package: str
+    executable: str
+    name: str
+    namespace: str = "/"
+    parameters: dict = field(default_factory=dict)
+
+    def command(self) -> list[str]:
+        from ament_index_python.packages import get_package_prefix
+
+        exe = Path(get_package_prefix(self.package)) / "lib" / self.package / self.executable
+        if not exe.exists():
+            raise FileNotFoundError(f"{exe} not found: run scripts/setup.sh")
+        args = [str(exe), "--ros-args", "-r", f"__node:={self.name}"]
+        if self.namespace != "/":
+            args += ["-r", f"__ns:={self.namespace}"]
+        for k, v in self.parameters.items():
+            args += ["-p", f"{k}:={_param_text(v)}"]
+        return args
+
+
+def _param_text(v) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, (list, tuple)):
+        return "[" + ",".join(json.dumps(x) if isinstance(x, str) else str(x) for x in v) + "]"
+    if isinstance(v, str):
+        return json.dumps(v)  # YAML: always a string, and '' stays an empty string
+    return str(v)
+
+
+def system_plan(cfg: ScenarioConfig, scenario: str, overrides: list[str], seed: int, episodes: int,
+                policy: str = "", record: str = "", mode: str = "lockstep", rate: float = 10.0,
+                deterministic: bool = False, command_timeout: float = 1.0,
+                run_dir: Optional[str] = None) -> list[NodeSpec]:
+    """Recorder (optional), one agent per jammer, and the simulator."""
+    ov = [o for o in overrides if o] or [""]
+    plan: list[NodeSpec] = []
+    if record:
+        typed = [f"{t}:{_topic_type(t)}" for t in topics.system_topics(cfg.num_jammers)]
+        plan.append(NodeSpec("jam_training", "recorder", "recorder", "/", {"output": record, "topics": typed}))
+    for w in range(cfg.num_jammers):
+        params = {"scenario": scenario, "overrides": ov, "seed": seed, "policy_path": policy,
+                  "deterministic": deterministic}
+        if run_dir:
+            params["stats_path"] = f"{run_dir}/agent_{w}.json"
+        plan.append(NodeSpec("jam_agent", "agent", "agent", topics.jammer_namespace(w), params))
+    sim = {"scenario": scenario, "overrides": ov, "seed": seed, "episodes": episodes, "mode": mode, "rate": rate,
+           "command_timeout": command_timeout}
+    if run_dir:
+        sim["summary_path"] = f"{run_dir}/simulator.json"
+    plan.append(NodeSpec("jam_sim", "simulator", "simulator", "/", sim))
+    return plan
+
+
+def _topic_type(topic: str) -> str:
+    base = topic.rsplit("/", 1)[-1]
+    return {
+        "clock": "rosgraph_msgs/msg/Clock", "bearings": "jam_interfaces/msg/Bearings",
+        "beam_command": "jam_interfaces/msg/BeamCommand", "decision": "jam_interfaces/msg/DecisionRecord",
+        "beam_state": "jam_interfaces/msg/BeamState", "ground_truth": "jam_interfaces/msg/GroundTruth",
+        "jam_status": "jam_interfaces/msg/JamStatus", "episode": "jam_interfaces/msg/EpisodeEvent",
+        "markers": "visualization_msgs/msg/MarkerArray",
+    }[base]
+
+
+def _die_with_parent():
+    # If `jam up` itself is killed, its children get SIGTERM instead of lingering.
+    with contextlib.suppress(Exception):
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
+
+
+class System:
+    """Starts a plan's processes, waits for them, and stops them in order (finalizing the bag)."""
+
+    def __init__(self, plan: list[NodeSpec], log_dir: Path, env: Optional[dict] = None):
+        self.plan = plan
+        self.log_dir = Path(log_dir)
+        self.log_dir.mkdir(parents=True, exist_ok=True)
+        self.env = dict(env or os.environ)
+        self.procs: dict[str, subprocess.Popen] = {}
+
+    def start(self, spec: NodeSpec) -> subprocess.Popen:
+        key = f"{spec.namespace.strip('/') or 'root'}.{spec.name}"
+        log = open(self.log_dir / f"{key}.log", "wb")
+        p = subprocess.Popen(spec.command(), env=self.env, stdout=log, stderr=subprocess.STDOUT,
+                             stdin=subprocess.DEVNULL, start_new_session=True, preexec_fn=_die_with_parent)
+        self.procs[key] = p
+        return p
+
+    def stop(self, key: str, sig=signal.SIGINT, timeout: float = 15.0) -> Optional[int]:
+        p = self.procs.get(key)
+        if p is None:
+            return None
+        if p.poll() is None:
+            with contextlib.suppress(ProcessLookupError):
+                os.killpg(p.pid, sig)
+            try:
+                p.wait(timeout)
+            except subprocess.TimeoutExpired:
+                with contextlib.suppress(ProcessLookupError):
+                    os.killpg(p.pid, signal.SIGKILL)
+                p.wait(5)
+        with contextlib.suppress(ProcessLookupError, PermissionError):
+            os.killpg(p.pid, signal.SIGKILL)
+        return p.returncode
+
+    def stop_all(self) -> None:
+        # simulator first (ends the episode, writes its summary), then agents, recorder last
+        order = sorted(self.procs, key=lambda k: (0 if "simulator" in k else 2 if "recorder" in k else 1))
+        for key in order:
+            self.stop(key)
+
+
+def wait_for_subscriptions(node_name: str, wanted: list[str], env_domain_ok: bool, timeout: float) -> bool:
+    """Until the node ``node_name`` (root namespace) subscribes to every topic in ``wanted``."""
+    import rclpy
+    from rclpy.node import Node
+
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx)
+    node = Node("jam_up_observer", context=ctx)
+    try:
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            with contextlib.suppress(Exception):
+                subs = {t for t, _ in node.get_subscriber_names_and_types_by_node(node_name, "/")}
+                if all(t in subs for t in wanted):
+                    return True
+            time.sleep(0.1)
+        return False
+    finally:
+        node.destroy_node()
+        rclpy.shutdown(context=ctx)
+
+
+def run_up(cfg: ScenarioConfig, scenario: str, overrides: list[str], seed: int, episodes: int, policy: str,
+           record: str, mode: str, rate: float, deterministic: bool, log_dir: Optional[str] = None,
+           progress=None) -> dict:
+    """Run the live system; returns the simulator's summary plus the agents' stats."""
+    run_dir = Path(log_dir) if log_dir else Path(tempfile.mkdtemp(prefix="jam_up_"))
+    run_dir.mkdir(parents=True, exist_ok=True)
+    plan = system_plan(cfg, scenario, overrides, seed, episodes, policy, record and str(Path(record).resolve()),
+                       mode, rate, deterministic, run_dir=str(run_dir))
+    system = System(plan, run_dir / "logs")
+    interrupted = {"sig": None}
+
+    def on_signal(signum, frame):
+        interrupted["sig"] = signum
+
+    old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    result: dict = {}
+    try:
+        specs = {s.name + s.namespace: s for s in plan}
+        recorder = next((s for s in plan if s.executable == "recorder"), None)
+        if recorder is not None:
+            system.start(recorder)
+            wanted = [t.split(":", 1)[0] for t in recorder.parameters["topics"]]
+            if not wait_for_subscriptions("recorder", wanted, True, 30.0):
+                raise RuntimeError(f"the recorder did not subscribe to every topic; see {run_dir / 'logs'}")
+        for s in plan:
+            if s.executable == "agent":
+                system.start(s)
+        sim = system.start(next(s for s in plan if s.executable == "simulator"))
+        if progress:
+            progress(f"started {len(system.procs)} processes; logs in {run_dir / 'logs'}")
+        while sim.poll() is None:
+            if interrupted["sig"] is not None:
+                break
+            dead = [k for k, p in system.procs.items() if p.poll() is not None and "simulator" not in k]
+            if dead:
+                raise RuntimeError(f"{', '.join(dead)} exited early; see {run_dir / 'logs'}")
+            time.sleep(0.1)
+        del specs
+    finally:
+        system.stop_all()
+        for s, h in old.items():
+            signal.signal(s, h)
+    summary_file = run_dir / "simulator.json"
+    if summary_file.exists():
+        result = json.loads(summary_file.read_text())
+    result["agents"] = [json.loads(f.read_text()) for f in sorted(run_dir.glob("agent_*.json"))]
+    result["interrupted"] = interrupted["sig"] is not None
+    result["run_dir"] = str(run_dir)
+    if record:
+        result["bag"] = str(Path(record).resolve())
+    result["exit_codes"] = {k: p.returncode for k, p in system.procs.items()}
+    return result
+
+

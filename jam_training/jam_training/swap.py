@@ -1,0 +1,62 @@
+"""`jam swap`: hot-swap a policy into running agents through rcl_interfaces/SetParameters
+(exactly what `ros2 param set /jammer_0/agent policy_path ...` does)."""
+from __future__ import annotations
+
+import time
+from pathlib import Path
+from typing import Optional
+
+
+def find_agents(node, timeout: float = 3.0) -> list[str]:
+    """Fully qualified names of the running agent nodes, e.g. /jammer_0/agent."""
+    deadline = time.monotonic() + timeout
+    found: list[str] = []
+    while time.monotonic() < deadline:
+        found = sorted(f"{ns.rstrip('/')}/{name}" for name, ns in node.get_node_names_and_namespaces()
+                       if name == "agent" and ns.startswith("/jammer_"))
+        if found:
+            time.sleep(0.2)  # let discovery of the rest settle
+            found = sorted(f"{ns.rstrip('/')}/{name}" for name, ns in node.get_node_names_and_namespaces()
+                           if name == "agent" and ns.startswith("/jammer_"))
+            break
+        time.sleep(0.1)
+    return found
+
+
+def swap_policy(policy: str, agents: Optional[list[str]] = None, timeout: float = 10.0) -> dict[str, dict]:
+    """Set policy_path on each agent; returns {agent: {"success": bool, "reason": str}}."""
+    import rclpy
+    from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
+    from rcl_interfaces.srv import SetParameters
+    from rclpy.node import Node
+
+    path = str(Path(policy).resolve())
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx)
+    node = Node("jam_swap", context=ctx)
+    results: dict[str, dict] = {}
+    try:
+        targets = [a if a.startswith("/") else (f"/{a}/agent" if "/" not in a else f"/{a}") for a in agents or []]
+        targets = targets or find_agents(node)
+        if not targets:
+            raise RuntimeError("no running agent found (nodes named 'agent' in /jammer_<w>)")
+        for target in targets:
+            client = node.create_client(SetParameters, f"{target}/set_parameters")
+            if not client.wait_for_service(timeout_sec=timeout):
+                results[target] = {"success": False, "reason": "set_parameters service not available"}
+                continue
+            req = SetParameters.Request()
+            req.parameters = [Parameter(name="policy_path",
+                                        value=ParameterValue(type=ParameterType.PARAMETER_STRING, string_value=path))]
+            future = client.call_async(req)
+            rclpy.spin_until_future_complete(node, future, timeout_sec=timeout)
+            if not future.done() or future.result() is None:
+                results[target] = {"success": False, "reason": "no answer"}
+            else:
+                res = future.result().results[0]
+                results[target] = {"success": bool(res.successful), "reason": res.reason}
+            node.destroy_client(client)
+    finally:
+        node.destroy_node()
+        rclpy.shutdown(context=ctx)
+    return results

@@ -1,0 +1,71 @@
+"""The XML launch file (for full ROS installs) and `jam up` start the same system."""
+import ast
+import re
+import xml.etree.ElementTree as ET
+from pathlib import Path
+
+import pytest
+import yaml
+
+from jam_sim.config import load_scenario
+from jam_training.launcher import system_plan
+
+LAUNCH = Path(__file__).resolve().parents[1] / "jam_training" / "launch" / "jam_system.launch.xml"
+RUN_LOCAL = {"stats_path", "summary_path", "overrides"}  # jam up's own bookkeeping / defaults
+
+
+def launch_nodes(args: dict) -> list[tuple]:
+    """Evaluate the launch file's nodes for the given arguments (the subset of launch XML it uses)."""
+    root = ET.parse(LAUNCH).getroot()
+    values = {a.get("name"): a.get("default") for a in root.findall("arg")}
+    values.update({k: str(v) for k, v in args.items()})
+
+    def subst(text: str) -> str:
+        return re.sub(r"\$\(var (\w+)\)", lambda m: values[m.group(1)], text)
+
+    nodes = []
+    for n in root.findall("node"):
+        cond = n.get("unless")
+        if cond is not None:
+            inner = re.fullmatch(r"\$\(eval '(.*)'\)", subst(cond))
+            assert inner, f"unsupported condition {cond}"
+            if eval(inner.group(1).replace("\\'", "'")):  # the launch file's own python expression
+                continue
+        params = {}
+        for p in n.findall("param"):
+            raw = subst(p.get("value"))
+            val = yaml.safe_load(raw) if raw != "" else ""
+            if isinstance(val, str) and raw.startswith("["):
+                val = ast.literal_eval(raw)
+            params[p.get("name")] = val
+        ns = "/" + n.get("namespace", "").strip("/") if n.get("namespace") else "/"
+        nodes.append((n.get("pkg"), n.get("exec"), n.get("name"), ns, params))
+    return nodes
+
+
+def plan_nodes(**kw) -> list[tuple]:
+    cfg = load_scenario(kw.get("scenario", "paper_2v2"))
+    plan = system_plan(cfg, kw.get("scenario", "paper_2v2"), [], kw.get("seed", 0), kw.get("episodes", 0),
+                       kw.get("policy", ""), kw.get("record", ""), kw.get("mode", "lockstep"), kw.get("rate", 10.0),
+                       kw.get("deterministic", False), kw.get("command_timeout", 1.0), run_dir="/tmp/x")
+    return [(s.package, s.executable, s.name, s.namespace,
+             {k: v for k, v in s.parameters.items() if k not in RUN_LOCAL}) for s in plan]
+
+
+def _norm(nodes):
+    return sorted((p, e, n, ns, sorted(params.items(), key=lambda kv: kv[0])) for p, e, n, ns, params in nodes)
+
+
+@pytest.mark.parametrize("args", [
+    {},
+    {"scenario": "paper_2v2_beam45", "seed": 7, "episodes": 3, "record": "/tmp/bag", "policy": "/tmp/p.safetensors",
+     "deterministic": True, "mode": "realtime", "rate": 20.0},
+])
+def test_launch_file_and_jam_up_agree(args):
+    xml = launch_nodes({k: (str(v).lower() if isinstance(v, bool) else v) for k, v in args.items()})
+    assert _norm(xml) == _norm(plan_nodes(**args))
+
+
+def test_launch_file_is_installed_with_the_package():
+    setup_py = (LAUNCH.parents[1] / "setup.py").read_text()
+    assert "launch" in setup_py
