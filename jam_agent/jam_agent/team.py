@@ -1,12 +1,13 @@
 """W decentralized jammers over E environments, batched.
 
-Owner b = e * W + w is jammer w in environment e. Each owner's filters and action sampling use only
+Owner (e, w) is jammer w in environment e. Each owner's filters and action sampling use only
 that owner's own bearings, beam angle and random streams: the batch is a speed-up, never a channel
-between jammers. A live agent process runs this same class with E = 1, W = 1 (its own jammer).
+between jammers. A live agent process runs this same class with E = 1 and its own jammer only.
 """
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Literal, Sequence, Union
 
 import numpy as np
 import torch
@@ -17,40 +18,80 @@ from .actor import Actor, PolicyRunner
 from .encoding import encode, input_dim
 from .particle_filter import BatchedParticleFilter
 
+Observation = Literal["belief", "raw"]
+
 
 @dataclass
 class Decision:
-    inputs: np.ndarray  # (E, W, D) float32 belief input of the actor
+    inputs: np.ndarray  # (E, W, D) float32 input of the actor
     actions: np.ndarray  # (E, W) beam delta, rad
     log_probs: np.ndarray  # (E, W)
     means: np.ndarray  # (E, W) policy mean
     stds: np.ndarray  # (E, W)
 
 
-def make_actor(cfg: ScenarioConfig, seed: int = 0) -> Actor:
-    """A freshly initialised actor; the same seed gives the same weights."""
+def actor_input_dim(cfg: ScenarioConfig, observation: Observation = "belief") -> int:
+    """belief: [phi, encoded belief per adversary]; raw (no particle filter): [phi, bearings]."""
+    return input_dim(cfg.filter.encoding, cfg.num_adversaries) if observation == "belief" else 1 + cfg.num_adversaries
+
+
+def make_actor(cfg: ScenarioConfig, seed: int = 0, observation: Observation = "belief") -> Actor:
+    """A freshly initialised actor; the same seed gives the same weights (torch's global RNG untouched)."""
     with torch.random.fork_rng(devices=[]):
         torch.manual_seed(int(seed))
-        return Actor(input_dim(cfg.filter.encoding, cfg.num_adversaries), cfg.policy)
+        return Actor(actor_input_dim(cfg, observation), cfg.policy)
 
 
 class JammerTeam:
-    """Particle filters + the shared frozen actor for jammers ``jammer_ids`` in E environments."""
+    """Particle filters (or raw bearings) + frozen actor(s) for jammers ``jammer_ids`` in E environments.
 
-    def __init__(self, cfg: ScenarioConfig, actor: Actor, num_envs: int = 1, jammer_ids=None,
-                 deterministic: bool = False, parallel_filters: bool = False):
+    ``actor`` is one shared actor (MAPPO, the paper's design) or one actor per jammer (IPPO).
+    """
+
+    def __init__(self, cfg: ScenarioConfig, actor: Union[Actor, Sequence[Actor]], num_envs: int = 1,
+                 jammer_ids=None, deterministic: bool = False, parallel_filters: bool = False,
+                 observation: Observation = "belief"):
         self.cfg = cfg
         self.E = int(num_envs)
         self.jammer_ids = list(range(cfg.num_jammers)) if jammer_ids is None else [int(j) for j in jammer_ids]
         self.W = len(self.jammer_ids)
         self.M = cfg.num_adversaries
-        expected = input_dim(cfg.filter.encoding, self.M)
-        if actor.input_dim != expected:
-            raise ValueError(f"actor takes {actor.input_dim} inputs; scenario '{cfg.name}' with encoding "
-                             f"'{cfg.filter.encoding}' needs {expected}")
+        self.observation = observation
         self.filters = BatchedParticleFilter(self.E * self.W, self.M, cfg.filter, cfg.sensing.bearing_noise_std,
                                              parallel=parallel_filters)
-        self.policy = PolicyRunner(actor, self.E * self.W, deterministic)
+        self.deterministic = deterministic
+        self.set_actor(actor)
+
+    def set_actor(self, actor: Union[Actor, Sequence[Actor]]) -> None:
+        actors = list(actor) if isinstance(actor, (list, tuple)) else [actor]
+        if len(actors) not in (1, self.W):
+            raise ValueError(f"give one shared actor or one per jammer ({self.W}), got {len(actors)}")
+        expected = actor_input_dim(self.cfg, self.observation)
+        for a in actors:
+            if a.input_dim != expected:
+                raise ValueError(f"actor takes {a.input_dim} inputs; scenario '{self.cfg.name}' with "
+                                 f"{self.observation} observations (encoding '{self.cfg.filter.encoding}') "
+                                 f"needs {expected}")
+        streams = self._get_streams() if hasattr(self, "runners") else None
+        if len(actors) == 1:  # one runner over every owner, in owner order (e, w)
+            self.runners = [PolicyRunner(actors[0], self.E * self.W, self.deterministic)]
+        else:  # one runner per jammer over its E owners
+            self.runners = [PolicyRunner(a, self.E, self.deterministic) for a in actors]
+        if streams is not None:  # a swap keeps each owner's sampling stream where it is
+            self._set_streams(streams)
+
+    def _set_streams(self, streams: np.ndarray) -> None:
+        """streams (E, W) of policy stream states."""
+        if len(self.runners) == 1:
+            self.runners[0].rng[:] = streams.reshape(-1)
+        else:
+            for w, r in enumerate(self.runners):
+                r.rng[:] = streams[:, w]
+
+    def _get_streams(self) -> np.ndarray:
+        if len(self.runners) == 1:
+            return self.runners[0].rng.reshape(self.E, self.W).copy()
+        return np.stack([r.rng for r in self.runners], axis=1)
 
     def reset(self, seeds) -> None:
         """Per-environment seeds (E,): owner (e, w) takes jammer w's streams of seed e."""
@@ -58,15 +99,27 @@ class JammerTeam:
         f = [BatchedParticleFilter.owner_stream(int(s), w) for s in seeds for w in self.jammer_ids]
         p = [PolicyRunner.owner_stream(int(s), w) for s in seeds for w in self.jammer_ids]
         self.filters.reset(np.array(f, dtype=np.uint64))
-        self.policy.reset(np.array(p, dtype=np.uint64))
+        self._set_streams(np.array(p, dtype=np.uint64).reshape(self.E, self.W))
 
-    def set_actor(self, actor: Actor) -> None:
-        self.policy.set_actor(actor)
-
-    def decide(self, bearings: np.ndarray, beams: np.ndarray) -> Decision:
-        """bearings (E, W, M) and own beam angles (E, W) -> each jammer's action."""
+    def inputs(self, bearings: np.ndarray, beams: np.ndarray) -> np.ndarray:
+        """Each owner's actor input (E, W, D) from its own bearings (E, W, M) and beam (E, W)."""
         E, W, M = self.E, self.W, self.M
+        if self.observation == "raw":
+            # the no-particle-filter baseline still runs no filter: NaN (missing) bearings become 0
+            b = np.nan_to_num(np.asarray(bearings, dtype=np.float64).reshape(E, W, M))
+            return np.concatenate([np.asarray(beams).reshape(E, W, 1), b], axis=-1).astype(np.float32)
         mean, var = self.filters.step(np.asarray(bearings).reshape(E * W, M))
         x = encode(np.asarray(beams).reshape(E * W), mean, var, self.cfg.filter.encoding)
-        a, lp, mu, sd = self.policy.act(x)
-        return Decision(x.reshape(E, W, -1), a.reshape(E, W), lp.reshape(E, W), mu.reshape(E, W), sd.reshape(E, W))
+        return x.reshape(E, W, -1)
+
+    def decide(self, bearings: np.ndarray, beams: np.ndarray, world=None) -> Decision:
+        """bearings (E, W, M) and own beam angles (E, W) -> each jammer's action. ``world`` is unused
+        (decentralized); the argument exists so that centralized baselines share the interface."""
+        E, W = self.E, self.W
+        x = self.inputs(bearings, beams)
+        if len(self.runners) == 1:
+            a, lp, mu, sd = (v.reshape(E, W) for v in self.runners[0].act(x.reshape(E * W, -1)))
+        else:
+            outs = [r.act(x[:, w]) for w, r in enumerate(self.runners)]
+            a, lp, mu, sd = (np.stack([o[k] for o in outs], axis=1) for k in range(4))
+        return Decision(x, a, lp, mu, sd)

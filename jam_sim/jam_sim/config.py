@@ -122,8 +122,12 @@ class TrainingConfig(_Strict):
     critic_lr: float = Field(1e-3, gt=0)
     value_coef: float = Field(0.5, ge=0)
     epochs: int = Field(2, ge=1)
-    minibatch_size: int = Field(25, ge=1)
+    minibatch_size: int = Field(25, ge=1, description="samples (one jammer's step) per gradient step")
     episodes: int = Field(5000, ge=1)
+    episodes_per_update: int = Field(10, ge=1, description="episodes collected (in parallel) per PPO update")
+    max_grad_norm: Optional[float] = Field(0.5, gt=0, description="gradient clipping; None = off (not in the paper)")
+    normalize_advantages: bool = True
+    checkpoint_every: int = Field(50, ge=1, description="updates between resumable checkpoints")
 
 
 class ScenarioConfig(_Strict):

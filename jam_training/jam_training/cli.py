@@ -178,6 +178,16 @@ def cmd_swap(args) -> int:
     return 0 if results and all(r["success"] for r in results.values()) else 1
 
 
+def cmd_train(args) -> int:
+    from jam_training.train import train_run
+
+    cfg = _scenario(args)
+    result = train_run(cfg, args.strategy, args.seed, args.out, episodes=args.episodes,
+                       progress=not args.no_progress, tensorboard=args.tensorboard)
+    _emit(result, args.json, f"training run: {args.strategy} seed {args.seed}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="jam", description="Distributed RF-jammer simulation, agents and training.")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
@@ -218,6 +228,17 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--log-dir", help="where node logs and summaries go (default: a temp dir)")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_up)
+
+    p = sub.add_parser("train", help="train a policy on the fast in-process collector (resumable)")
+    _add_scenario_args(p)
+    p.add_argument("--strategy", choices=["mappo", "ippo", "nopf"], default="mappo")
+    p.add_argument("--seed", type=int, default=0, help="training seed")
+    p.add_argument("--episodes", type=int, default=None, help="default: training.episodes (5000)")
+    p.add_argument("--out", required=True, help="run directory; an unfinished run there is resumed")
+    p.add_argument("--tensorboard", action="store_true", help="also write TensorBoard logs")
+    p.add_argument("--no-progress", action="store_true")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_train)
 
     p = sub.add_parser("swap", help="hot-swap a policy checkpoint into running agents")
     p.add_argument("--policy", required=True, metavar="FILE")

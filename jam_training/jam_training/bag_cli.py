@@ -1,0 +1,136 @@
+"""`jam bag ...`: info / play / recover for rosbag2 bags.  Hook into the jam CLI with
+``add_bag_commands(subparsers)`` (each subcommand sets ``func``, which returns an exit code)."""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+from typing import List, Optional
+
+
+def _error(err) -> int:
+    print(f"jam bag: error: {err}", file=sys.stderr)
+    return 1
+
+
+def cmd_bag_info(args) -> int:
+    from jam_training.bag import BagError, bag_info, format_info
+    try:
+        info = bag_info(args.bag)
+    except BagError as err:
+        return _error(err)
+    if args.json:
+        print(json.dumps(info))
+    else:
+        print(format_info(info))
+    return 0
+
+
+def player_arguments(bag: str, rate: float = 1.0, topics: Optional[List[str]] = None, clock: bool = False,
+                     loop: bool = False, start_paused: bool = False, delay: float = 0.0,
+                     wait_for_subscribers: int = 0) -> List[str]:
+    """The --ros-args of the player node for these settings."""
+    params = {"bag": os.path.abspath(bag), "rate": float(rate), "clock": bool(clock), "loop": bool(loop),
+              "start_paused": bool(start_paused), "delay": float(delay),
+              "wait_for_subscribers": int(wait_for_subscribers)}
+    if topics:
+        params["topics"] = list(topics)
+    out = ["--ros-args"]
+    for k, v in params.items():
+        out += ["-p", f"{k}:={json.dumps(v)}"]  # JSON is valid YAML for rcl's parameter parser
+    return out
+
+
+def _installed_player() -> Optional[str]:
+    try:
+        from ament_index_python.packages import PackageNotFoundError, get_package_prefix
+        path = os.path.join(get_package_prefix("jam_training"), "lib", "jam_training", "player")
+        return path if os.access(path, os.X_OK) else None
+    except (ImportError, PackageNotFoundError):
+        return None
+    except Exception:
+        return None
+
+
+def cmd_bag_play(args) -> int:
+    from jam_training.bag import BagError, bag_info
+    try:
+        bag_info(args.bag)  # fail early with a clear message
+    except BagError as err:
+        return _error(err)
+    if args.rate <= 0:
+        return _error(f"--rate must be > 0, got {args.rate}")
+    ros_args = player_arguments(args.bag, args.rate, args.topics, args.clock, args.loop, args.start_paused,
+                                args.delay, args.wait_for_subscribers)
+    exe = _installed_player() if args.subprocess else None
+    if exe:
+        proc = subprocess.Popen([exe] + ros_args)
+        try:
+            return proc.wait()
+        except KeyboardInterrupt:
+            proc.wait()
+            return 130
+    from jam_training.player_node import main as player_main
+    return int(player_main(["player"] + ros_args) or 0)
+
+
+def cmd_bag_recover(args) -> int:
+    from jam_training.bag import BagError, recover
+    try:
+        result = recover(args.bag)
+    except BagError as err:
+        return _error(err)
+    if args.json:
+        print(json.dumps(result))
+    elif result["already_finalized"]:
+        print(f"{result['path']}: already finalized ({result['message_count']} messages); nothing to do")
+    else:
+        print(f"{result['path']}: recovered {result['message_count']} messages "
+              f"(rewrote {', '.join(result['rewritten']) or 'no files'}; "
+              f"{result['dropped_bytes']} bytes of incomplete records dropped); metadata.yaml written")
+    return 0
+
+
+def add_bag_commands(subparsers) -> argparse.ArgumentParser:
+    """Add `bag info|play|recover` to an argparse subparsers object; returns the `bag` parser."""
+    bag = subparsers.add_parser("bag", help="rosbag2 bags: info, play, recover")
+    sub = bag.add_subparsers(dest="bag_command", metavar="BAG_COMMAND", required=True)
+
+    p = sub.add_parser("info", help="what is in a bag (like `ros2 bag info`)")
+    p.add_argument("bag", metavar="BAG", help="bag directory (or .mcap file)")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.set_defaults(func=cmd_bag_info)
+
+    p = sub.add_parser("play", help="play a bag back on ROS 2 topics (like `ros2 bag play`)")
+    p.add_argument("bag", metavar="BAG", help="bag directory (or .mcap file)")
+    p.add_argument("--rate", type=float, default=1.0, help="playback speed factor (default 1.0)")
+    p.add_argument("--topics", nargs="+", default=None, metavar="TOPIC", help="only these topics")
+    p.add_argument("--clock", action="store_true", help="publish /clock from the recorded times")
+    p.add_argument("--loop", action="store_true", help="start over at the end")
+    p.add_argument("--start-paused", action="store_true", help="start paused (~/pause, ~/resume services)")
+    p.add_argument("--delay", type=float, default=0.0, help="seconds to wait before playing")
+    p.add_argument("--wait-for-subscribers", type=int, default=0, metavar="N",
+                   help="wait (up to 10 s) for N subscribers on every topic before playing")
+    p.add_argument("--subprocess", action="store_true",
+                   help="run the installed `player` executable instead of playing in-process")
+    p.set_defaults(func=cmd_bag_play)
+
+    p = sub.add_parser("recover", help="finalize a bag whose recorder was killed (keeps every complete chunk)")
+    p.add_argument("bag", metavar="BAG", help="bag directory")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.set_defaults(func=cmd_bag_recover)
+    return bag
+
+
+def main(argv=None) -> int:
+    """Stand-alone entry (python -m jam_training.bag_cli bag info BAG)."""
+    parser = argparse.ArgumentParser(prog="jam")
+    add_bag_commands(parser.add_subparsers(dest="command", required=True))
+    args = parser.parse_args(argv)
+    return int(args.func(args) or 0)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

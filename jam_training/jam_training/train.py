@@ -1,0 +1,159 @@
+"""Training runs: in-process collection + PPO updates, resumable, with CSV/TensorBoard logs.
+
+A run directory holds:
+  checkpoint.safetensors  actor(s) + critic(s) + optimizer state + metadata (resume from here)
+  policy.safetensors      the shared actor alone, for agent nodes (IPPO: policy_jammer_<w>.safetensors)
+  curve.csv               one row per update: episodes, jamming metrics of the collected batch, losses
+  done.json               written when the run has finished all its episodes
+"""
+from __future__ import annotations
+
+import csv
+import json
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Optional
+
+import numpy as np
+import torch
+
+from jam_agent.checkpoint import CheckpointError, load_policy, save_policy
+from jam_agent.team import JammerTeam, actor_input_dim
+from jam_sim.config import ScenarioConfig
+
+from .mappo import Learner
+from .rollouts import RolloutBatch, collect
+
+# strategy -> (learner mode, observation)
+TRAINED_STRATEGIES = {"mappo": ("mappo", "belief"), "ippo": ("ippo", "belief"), "nopf": ("mappo", "raw")}
+CURVE_FIELDS = ["update", "episodes", "leader_jammed_pct", "follower_jammed_pct", "all_jammed_pct",
+                "mean_episode_reward", "actor_loss", "value_loss", "entropy", "approx_kl", "clip_frac", "seconds"]
+
+
+def training_seed(run_seed: int, episode: int) -> int:
+    """Environment seed of training episode ``episode`` of run ``run_seed`` (disjoint from evaluation)."""
+    return 1_000_003 * (int(run_seed) + 1) + int(episode)
+
+
+@dataclass
+class RunPaths:
+    root: Path
+
+    @property
+    def checkpoint(self) -> Path:
+        return self.root / "checkpoint.safetensors"
+
+    @property
+    def policy(self) -> Path:
+        return self.root / "policy.safetensors"
+
+    def jammer_policy(self, w: int) -> Path:
+        return self.root / f"policy_jammer_{w}.safetensors"
+
+    @property
+    def curve(self) -> Path:
+        return self.root / "curve.csv"
+
+    @property
+    def done(self) -> Path:
+        return self.root / "done.json"
+
+
+def save_learner(path: Path, learner: Learner, cfg: ScenarioConfig, strategy: str, observation: str,
+                 seed: int) -> str:
+    return save_policy(path, learner.actors[0], cfg, training_episodes=learner.episodes, observation=observation,
+                       extra=learner.state_tensors(),
+                       extra_metadata={"strategy": strategy, "updates": learner.updates, "seed": seed,
+                                       "learner_mode": learner.mode, "num_jammers": len(cfg.world.jammers)})
+
+
+def load_learner(path: Path, cfg: ScenarioConfig, strategy: str, seed: int) -> Learner:
+    mode, observation = TRAINED_STRATEGIES[strategy]
+    ckpt = load_policy(path, cfg, observation)
+    if ckpt.metadata.get("strategy", strategy) != strategy:
+        raise CheckpointError(f"{path} is a '{ckpt.metadata['strategy']}' run, not '{strategy}'")
+    learner = Learner.create(mode, actor_input_dim(cfg, observation), cfg.num_jammers, cfg.policy, cfg.training, seed)
+    learner.actors[0].load_state_dict(ckpt.actor.state_dict())
+    if ckpt.extra:
+        learner.load_state_tensors(ckpt.extra)
+    learner.episodes = int(ckpt.metadata["training_episodes"])
+    learner.updates = int(ckpt.metadata.get("updates", "0"))
+    return learner
+
+
+def export_policies(paths: RunPaths, learner: Learner, cfg: ScenarioConfig, observation: str, strategy: str) -> str:
+    meta = {"strategy": strategy}
+    version = save_policy(paths.policy, learner.actors[0], cfg, learner.episodes, observation, extra_metadata=meta)
+    if len(learner.actors) > 1:
+        for w, a in enumerate(learner.actors):
+            save_policy(paths.jammer_policy(w), a, cfg, learner.episodes, observation, extra_metadata=meta)
+    return version
+
+
+def train_run(cfg: ScenarioConfig, strategy: str, seed: int, out_dir, episodes: Optional[int] = None,
+              progress: bool = True, tensorboard: bool = False, num_threads: int = 1) -> dict:
+    """Train (or resume) one run; returns the final summary. Safe to interrupt at any point."""
+    if strategy not in TRAINED_STRATEGIES:
+        raise ValueError(f"strategy '{strategy}' is not trained; trained strategies: {sorted(TRAINED_STRATEGIES)}")
+    torch.set_num_threads(num_threads)  # many tiny minibatches: threads cost more than they give
+    mode, observation = TRAINED_STRATEGIES[strategy]
+    tcfg = cfg.training
+    total = int(episodes if episodes is not None else tcfg.episodes)
+    paths = RunPaths(Path(out_dir))
+    paths.root.mkdir(parents=True, exist_ok=True)
+    if paths.done.exists():
+        done = json.loads(paths.done.read_text())
+        if done.get("episodes", 0) >= total:
+            return done
+    if paths.checkpoint.exists():
+        learner = load_learner(paths.checkpoint, cfg, strategy, seed)
+    else:
+        learner = Learner.create(mode, actor_input_dim(cfg, observation), cfg.num_jammers, cfg.policy, tcfg, seed)
+        with paths.curve.open("w", newline="") as f:
+            csv.writer(f).writerow(CURVE_FIELDS)
+    writer = None
+    if tensorboard:
+        from torch.utils.tensorboard import SummaryWriter
+        writer = SummaryWriter(str(paths.root / "tensorboard"))
+    from tqdm import tqdm
+
+    bar = tqdm(total=total, initial=learner.episodes, desc=f"{strategy} seed {seed}", unit="ep",
+               disable=not progress, file=sys.stderr, dynamic_ncols=True)
+    t_start = time.perf_counter()
+    while learner.episodes < total:
+        n = min(tcfg.episodes_per_update, total - learner.episodes)
+        ids = learner.episodes + np.arange(n)
+        team = JammerTeam(cfg, learner.acting(), n, observation=observation)
+        batch = collect(cfg, team, [training_seed(seed, int(k)) for k in ids], episode_ids=ids)
+        gen = torch.Generator().manual_seed(int(seed) * 100_003 + learner.updates)
+        stats = learner.update(batch, tcfg, gen)
+        metrics = batch.metrics()
+        row = {"update": learner.updates, "episodes": learner.episodes, **{k: metrics[k] for k in CURVE_FIELDS[2:6]},
+               **{k: stats[k] for k in CURVE_FIELDS[6:11]}, "seconds": round(time.perf_counter() - t_start, 3)}
+        with paths.curve.open("a", newline="") as f:
+            csv.DictWriter(f, CURVE_FIELDS).writerow(row)
+        if writer is not None:
+            for k, v in row.items():
+                if k not in ("update", "episodes"):
+                    writer.add_scalar(k, v, learner.episodes)
+        if learner.updates % tcfg.checkpoint_every == 0 or learner.episodes >= total:
+            save_learner(paths.checkpoint, learner, cfg, strategy, observation, seed)
+        bar.update(n)
+        bar.set_postfix(all=f"{metrics['all_jammed_pct']:.1f}%", reward=f"{metrics['mean_episode_reward']:.0f}")
+    bar.close()
+    if writer is not None:
+        writer.close()
+    save_learner(paths.checkpoint, learner, cfg, strategy, observation, seed)
+    version = export_policies(paths, learner, cfg, observation, strategy)
+    summary = {"strategy": strategy, "seed": seed, "scenario": cfg.name, "episodes": learner.episodes,
+               "updates": learner.updates, "policy_version": version, "policy": str(paths.policy)}
+    paths.done.write_text(json.dumps(summary, indent=1))
+    return summary
+
+
+def train_on_batch(learner: Learner, batch: RolloutBatch, cfg: ScenarioConfig, seed: int = 0) -> dict:
+    """One PPO update on a given batch (e.g. read from a bag)."""
+    gen = torch.Generator().manual_seed(int(seed) * 100_003 + learner.updates)
+    return learner.update(batch, cfg.training, gen)

@@ -1,0 +1,180 @@
+"""GAE, the PPO update, learner checkpoints and refusal of bad checkpoint files."""
+import json
+import pickle
+
+import numpy as np
+import pytest
+import torch
+
+from jam_agent.checkpoint import CheckpointError, load_policy, read_metadata, save_policy
+from jam_agent.team import JammerTeam, make_actor
+from jam_sim.config import load_scenario
+from jam_training.mappo import Learner, gae
+from jam_training.rollouts import collect
+from jam_training.train import load_learner, save_learner, train_run
+
+
+def test_gae_hand_computed():
+    r = np.array([1.0, 0.0, 2.0])
+    v = np.array([0.5, 1.0, 0.0])
+    g, lam = 0.9, 0.8
+    # deltas: d2 = 2 - 0 = 2; d1 = 0 + 0.9*0 - 1 = -1; d0 = 1 + 0.9*1 - 0.5 = 1.4
+    a2 = 2.0
+    a1 = -1.0 + g * lam * a2  # 0.44
+    a0 = 1.4 + g * lam * a1  # 1.7168
+    adv, ret = gae(r, v, g, lam)
+    assert adv == pytest.approx([a0, a1, a2])
+    assert ret == pytest.approx([a0 + 0.5, a1 + 1.0, a2 + 0.0])
+
+
+def test_gae_lambda_one_gives_discounted_returns():
+    r = np.array([[1.0, 2.0, 3.0, 4.0]])
+    v = np.array([[9.0, -3.0, 0.5, 7.0]])
+    _, ret = gae(r, v, 0.5, 1.0)
+    expected = [1 + 0.5 * 2 + 0.25 * 3 + 0.125 * 4, 2 + 0.5 * 3 + 0.25 * 4, 3 + 0.5 * 4, 4]
+    assert ret[0] == pytest.approx(expected)
+
+
+@pytest.fixture(scope="module")
+def small():
+    cfg = load_scenario("paper_2v2", {"world.episode_steps": 50, "filter.num_particles": 100,
+                                       "training.minibatch_size": 50})
+    learner = Learner.create("mappo", 5, 2, cfg.policy, cfg.training, seed=0)
+    batch = collect(cfg, JammerTeam(cfg, learner.acting(), 4), [1, 2, 3, 4])
+    return cfg, learner, batch
+
+
+def _losses(learner, batch, cfg):
+    """The PPO objective (clip + value) on the whole batch, without updating."""
+    from jam_training.mappo import gae as _gae
+    values = learner.values(batch)
+    adv, ret = _gae(batch.rewards.mean(-1), values, cfg.training.discount, cfg.training.gae_lambda)
+    with torch.no_grad():
+        v = learner.critics[0](torch.from_numpy(batch.critic_inputs()))
+        value_loss = float((v.double() - torch.from_numpy(ret)).pow(2).mean())
+    return value_loss
+
+
+def test_ppo_update_lowers_the_loss_on_a_fixed_batch(small):
+    cfg, learner, batch = small
+    before_value = _losses(learner, batch, cfg)
+    x = torch.from_numpy(batch.inputs.reshape(-1, 5))
+    a = torch.from_numpy(batch.actions.reshape(-1)).float()
+    values = learner.values(batch)
+    adv, _ = gae(batch.rewards.mean(-1), values, cfg.training.discount, cfg.training.gae_lambda)
+    adv = np.repeat(adv[..., None], 2, axis=-1).reshape(-1)
+    adv_t = torch.from_numpy((adv - adv.mean()) / adv.std()).float()
+    with torch.no_grad():
+        before_surrogate = float((learner.actors[0].log_prob(x, a)[0] * adv_t).mean())
+    gen = torch.Generator().manual_seed(0)
+    for _ in range(5):
+        stats = learner.update(batch, cfg.training, gen)
+    after_value = _losses(learner, batch, cfg)
+    with torch.no_grad():
+        after_surrogate = float((learner.actors[0].log_prob(x, a)[0] * adv_t).mean())
+    assert after_value < 0.7 * before_value  # the critic fits the returns
+    assert after_surrogate > before_surrogate  # likelier actions where the advantage is positive
+    assert stats["gradient_steps"] == 2 * (4 * 50 * 2) // 50
+
+
+def test_learner_checkpoint_round_trip_resumes_exactly(small, tmp_path):
+    cfg, _, batch = small
+    a = Learner.create("mappo", 5, 2, cfg.policy, cfg.training, seed=3)
+    a.update(batch, cfg.training, torch.Generator().manual_seed(1))
+    path = tmp_path / "ckpt.safetensors"
+    save_learner(path, a, cfg, "mappo", "belief", seed=3)
+    b = load_learner(path, cfg, "mappo", seed=3)
+    assert b.updates == 1 and b.episodes == 4
+    for pa, pb in zip(list(a.actors[0].parameters()) + list(a.critics[0].parameters()),
+                      list(b.actors[0].parameters()) + list(b.critics[0].parameters())):
+        assert torch.equal(pa, pb)
+    sa = a.update(batch, cfg.training, torch.Generator().manual_seed(2))
+    sb = b.update(batch, cfg.training, torch.Generator().manual_seed(2))
+    assert sa == sb  # optimizer state came back too
+    for pa, pb in zip(a.actors[0].parameters(), b.actors[0].parameters()):
+        assert torch.equal(pa, pb)
+
+
+def test_ippo_round_trip(small, tmp_path):
+    cfg, _, batch = small
+    a = Learner.create("ippo", 5, 2, cfg.policy, cfg.training, seed=4)
+    a.update(batch, cfg.training, torch.Generator().manual_seed(1))
+    save_learner(tmp_path / "i.safetensors", a, cfg, "ippo", "belief", seed=4)
+    b = load_learner(tmp_path / "i.safetensors", cfg, "ippo", seed=4)
+    for w in range(2):
+        for pa, pb in zip(a.actors[w].parameters(), b.actors[w].parameters()):
+            assert torch.equal(pa, pb)
+    assert not torch.equal(next(a.actors[0].parameters()), next(a.actors[1].parameters()))
+
+
+def test_policy_round_trip_and_metadata(tmp_path):
+    cfg = load_scenario()
+    actor = make_actor(cfg, 9)
+    v = save_policy(tmp_path / "p.safetensors", actor, cfg, training_episodes=12)
+    ck = load_policy(tmp_path / "p.safetensors", cfg)
+    assert ck.version == v and ck.metadata["training_episodes"] == "12"
+    assert ck.metadata["scenario"] == "paper_2v2" and ck.metadata["encoding"] == "paper"
+    for pa, pb in zip(actor.parameters(), ck.actor.parameters()):
+        assert torch.equal(pa, pb)
+
+
+def test_mismatched_checkpoints_are_refused(tmp_path):
+    cfg3 = load_scenario("paper_2v3")
+    save_policy(tmp_path / "m3.safetensors", make_actor(cfg3, 0), cfg3)
+    with pytest.raises(CheckpointError, match="3 adversaries"):
+        load_policy(tmp_path / "m3.safetensors", load_scenario())
+    cos = load_scenario("paper_2v2", {"filter.encoding": "cossin"})
+    save_policy(tmp_path / "cos.safetensors", make_actor(cos, 0), cos)
+    with pytest.raises(CheckpointError, match="encoding"):
+        load_policy(tmp_path / "cos.safetensors", load_scenario())
+    raw = load_scenario()
+    save_policy(tmp_path / "raw.safetensors", make_actor(raw, 0, observation="raw"), raw, observation="raw")
+    with pytest.raises(CheckpointError, match="observation"):
+        load_policy(tmp_path / "raw.safetensors", raw)
+
+
+class _Evil:
+    def __reduce__(self):
+        import os
+        return (os.system, (f"touch {self.marker}",))
+
+
+def test_code_carrying_and_corrupt_files_are_refused_without_running_code(tmp_path):
+    marker = tmp_path / "pwned"
+    evil = _Evil()
+    evil.marker = marker
+    bad = tmp_path / "evil.safetensors"
+    bad.write_bytes(pickle.dumps(evil))
+    torch_pickle = tmp_path / "evil.pt"
+    torch.save({"x": evil}, torch_pickle)
+    for f in (bad, torch_pickle):
+        with pytest.raises(CheckpointError, match="not a safetensors"):
+            load_policy(f)
+    assert not marker.exists()
+    good = tmp_path / "good.safetensors"
+    save_policy(good, make_actor(load_scenario(), 0), load_scenario())
+    (tmp_path / "cut.safetensors").write_bytes(good.read_bytes()[:-100])
+    with pytest.raises(CheckpointError):
+        load_policy(tmp_path / "cut.safetensors")
+    # flipped weight bytes: the version hash no longer matches
+    data = bytearray(good.read_bytes())
+    data[-8:] = b"\x00\x00\x80\x3f" * 2
+    (tmp_path / "flip.safetensors").write_bytes(bytes(data))
+    with pytest.raises(CheckpointError, match="version"):
+        load_policy(tmp_path / "flip.safetensors")
+    with pytest.raises(CheckpointError, match="no such"):
+        read_metadata(tmp_path / "missing.safetensors")
+
+
+def test_train_run_resumes_where_it_stopped(tmp_path):
+    cfg = load_scenario("paper_2v2", {"world.episode_steps": 40, "filter.num_particles": 64,
+                                       "training.episodes_per_update": 2, "training.checkpoint_every": 1})
+    full = train_run(cfg, "mappo", 5, tmp_path / "full", episodes=6, progress=False)
+    part = train_run(cfg, "mappo", 5, tmp_path / "part", episodes=4, progress=False)
+    assert part["episodes"] == 4
+    resumed = train_run(cfg, "mappo", 5, tmp_path / "part", episodes=6, progress=False)
+    assert resumed["episodes"] == 6
+    assert resumed["policy_version"] == full["policy_version"]  # bit-identical to an uninterrupted run
+    rows = (tmp_path / "part" / "curve.csv").read_text().strip().splitlines()
+    assert len(rows) == 1 + 3
+    assert json.loads((tmp_path / "part" / "done.json").read_text())["episodes"] == 6
