@@ -24,6 +24,7 @@ setup(
     name=package_name,
     version='0.1.0',
     packages=find_packages(exclude=['test', 'test.*']),
+    package_data={package_name: ['policies/*.safetensors', 'policies/*.md']},
     data_files=data_files,
     zip_safe=False,
     maintainer='Jammer Project',

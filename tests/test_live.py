@@ -104,7 +104,7 @@ def test_hot_swap_mid_episode(tmp_path):
         assert [r.step for r in recs] == list(range(steps))
         versions = [r.policy_version for r in recs]
         first_new = versions.index(version)
-        assert set(versions[:first_new]) == {"untrained-seed0"}
+        assert versions[0] != version and set(versions[:first_new]) == {versions[0]}
         assert set(versions[first_new:]) == {version}  # atomic: one switch, from one step on
         assert 0 < first_new < steps
     stats = json.loads((tmp_path / "agent_0.json").read_text())

@@ -135,11 +135,17 @@ def main(argv=None) -> int:
             ov["filter.num_particles"] = particles
         cfg = load_scenario(scenario, ov)
         core = AgentCore(cfg, jammer, seed, deterministic)
+        from .policies import default_policy_path
+
+        shipped = default_policy_path()
         if policy_path:
             core.load(policy_path, immediate=True)
             log.info(f"policy {policy_path} (version {core.version})")
+        elif shipped is not None:
+            core.load(str(shipped), immediate=True)
+            log.info(f"no policy_path: using the shipped default policy {shipped.name} (version {core.version})")
         else:
-            log.warn(f"no policy_path: using the untrained seeded default actor ({core.version})")
+            log.warn(f"no policy_path and no shipped default policy: using an untrained seeded actor ({core.version})")
     except (ConfigError, CheckpointError) as err:
         log.fatal(str(err))
         node.destroy_node()

@@ -104,6 +104,7 @@ def main(argv=None) -> int:
     overrides = p("overrides", [""]).value
     seed = int(p("seed", 0).value)
     episodes = int(p("episodes", 1).value)
+    first_episode = int(p("first_episode", 0).value)
     mode = p("mode", "lockstep").value
     rate = float(p("rate", 10.0).value)
     timeout = float(p("command_timeout", 1.0).value)
@@ -214,12 +215,13 @@ def main(argv=None) -> int:
             core.episode, event, steps, ep_seed, cfg.name, core.stamp_ns())))
 
     period = 1.0 / rate
-    ep = 0
+    ep = first_episode
+    last_episode = first_episode + episodes  # exclusive; unused when episodes <= 0
     aborted = False
     log.info(f"scenario '{cfg.name}' ({W} jammers, {M} adversaries), {mode}, seed {seed}, "
              f"episodes {episodes if episodes > 0 else 'unlimited'}")
     try:
-        while (episodes <= 0 or ep < episodes) and not stopping["flag"]:
+        while (episodes <= 0 or ep < last_episode) and not stopping["flag"]:
             ep_seed = core.start_episode(ep)
             for w in range(W):
                 commands[w].clear()
@@ -277,7 +279,8 @@ def main(argv=None) -> int:
         spin_until(lambda: False, time.monotonic() + 0.2)
     except (KeyboardInterrupt, ExternalShutdownException):
         aborted = True
-    summary = core.summary() | {"aborted": aborted, "episodes_completed": ep, "mode": mode}
+    summary = core.summary() | {"aborted": aborted, "episodes_completed": ep - first_episode, "mode": mode,
+                                "first_episode": first_episode}
     if summary_path:
         Path(summary_path).parent.mkdir(parents=True, exist_ok=True)
         Path(summary_path).write_text(json.dumps(summary, default=float))

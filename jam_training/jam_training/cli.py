@@ -8,6 +8,7 @@ import argparse
 import json
 import math
 import sys
+import tempfile
 from typing import Any, Optional, Sequence
 
 import yaml
@@ -188,6 +189,63 @@ def cmd_train(args) -> int:
     return 0
 
 
+def cmd_eval(args) -> int:
+    from jam_training.evaluate import METRICS, evaluate
+
+    overrides = _parse_overrides(args.set)
+    if args.noise is not None:
+        overrides["sensing.bearing_noise_std"] = args.noise
+    cfg = load_scenario(args.scenario, overrides)
+    try:
+        result = evaluate(cfg, args.strategy, args.episodes, args.seeds, args.policy, progress=not args.json)
+    except FileNotFoundError as err:
+        raise ConfigError(str(err)) from None
+    if args.json:
+        print(json.dumps(_json_safe(result)))
+        return 0
+    table = {"strategy": result["label"], "scenario": cfg.name, "p_m": cfg.sensing.bearing_noise_std,
+             "episodes x seeds": f"{args.episodes} x {args.seeds}"}
+    for k in METRICS:
+        m = result[k]
+        table[k] = f"{m['mean']:.2f} +- {m['ci95']:.2f}" if m["n"] > 1 else f"{m['mean']:.2f}"
+    _emit(table, False, "evaluation (mean +- 95 % interval over seeds)")
+    return 0
+
+
+def cmd_loop(args) -> int:
+    from jam_training.loop import run_loop
+
+    cfg = _scenario(args)
+    policy = args.policy if args.policy is not None else _default_policy()
+    out = args.out or tempfile.mkdtemp(prefix="jam_loop_")
+    if not args.json:
+        print(f"jam loop: {args.iterations} iteration(s) x {args.episodes} lockstep episode(s) of '{cfg.name}', "
+              f"starting from {policy or 'an untrained actor'}; output in {out}", file=sys.stderr)
+
+    def report(row):
+        if not args.json:
+            print(f"iteration {row['iteration']}: leader {row['leader_jammed_pct']:.1f} %  follower "
+                  f"{row['follower_jammed_pct']:.1f} %  all {row['all_jammed_pct']:.1f} %  reward "
+                  f"{row['mean_episode_reward']:.1f}  [{row['dataset']}; missed {row['missed_commands']}; "
+                  f"acted {row['acted_with']} -> swapped in {row['new_version']}; {row['iteration_s']:.1f} s]",
+                  file=sys.stderr, flush=True)
+
+    rows = run_loop(cfg, args.scenario, args.set, args.seed, args.iterations, args.episodes, out, policy, report)
+    if args.json:
+        print(json.dumps(_json_safe({"iterations": rows, "out": out})))
+    else:
+        _emit({f"iteration {r['iteration']}": f"all {r['all_jammed_pct']:.1f} %, reward {r['mean_episode_reward']:.1f}"
+               for r in rows}, False, "jam loop: jamming per iteration")
+    return 0
+
+
+def _default_policy() -> str:
+    from jam_agent.policies import default_policy_path
+
+    p = default_policy_path()
+    return str(p) if p else ""
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="jam", description="Distributed RF-jammer simulation, agents and training.")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
@@ -240,6 +298,29 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_train)
 
+    from jam_training.strategies import ALL_STRATEGIES
+
+    p = sub.add_parser("eval", help="evaluate a strategy: jammed %% and reward with 95 %% intervals over seeds")
+    _add_scenario_args(p)
+    p.add_argument("--strategy", choices=ALL_STRATEGIES, required=True)
+    p.add_argument("--policy", help="checkpoint file, run dir or root of seed*/ runs "
+                                    "(default: results/runs/<scenario>/<strategy>)")
+    p.add_argument("--noise", type=float, help="bearing noise p_m (rad); shorthand for --set sensing.bearing_noise_std")
+    p.add_argument("--episodes", type=int, default=100, help="evaluation episodes per seed")
+    p.add_argument("--seeds", type=int, default=4)
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_eval)
+
+    p = sub.add_parser("loop", help="the live loop: record K episodes, train on the bag, hot-swap, repeat")
+    _add_scenario_args(p)
+    p.add_argument("--iterations", type=int, default=3)
+    p.add_argument("--episodes", type=int, default=10, help="lockstep episodes per iteration")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--policy", help="start from this checkpoint (default: the shipped default policy)")
+    p.add_argument("--out", help="bags, policies and logs (default: a temp dir)")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_loop)
+
     p = sub.add_parser("swap", help="hot-swap a policy checkpoint into running agents")
     p.add_argument("--policy", required=True, metavar="FILE")
     p.add_argument("--agent", action="append", metavar="NAME", help="e.g. jammer_0 (default: every agent found)")
@@ -256,7 +337,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _positive(args) -> None:
-    for name in ("episodes", "envs"):
+    for name in ("episodes", "envs", "seeds", "iterations"):
         v = getattr(args, name, None)
         if v is not None and v < (0 if args.command == "up" else 1):
             raise ConfigError(f"--{name} must be >= 1, got {v}")

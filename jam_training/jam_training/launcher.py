@@ -56,7 +56,7 @@ def _param_text(v) -> str:
 def system_plan(cfg: ScenarioConfig, scenario: str, overrides: list[str], seed: int, episodes: int,
                 policy: str = "", record: str = "", mode: str = "lockstep", rate: float = 10.0,
                 deterministic: bool = False, command_timeout: float = 1.0,
-                run_dir: Optional[str] = None) -> list[NodeSpec]:
+                run_dir: Optional[str] = None, first_episode: int = 0) -> list[NodeSpec]:
     """Recorder (optional), one agent per jammer, and the simulator."""
     ov = [o for o in overrides if o] or [""]
     plan: list[NodeSpec] = []
@@ -71,6 +71,8 @@ def system_plan(cfg: ScenarioConfig, scenario: str, overrides: list[str], seed: 
         plan.append(NodeSpec("jam_agent", "agent", "agent", topics.jammer_namespace(w), params))
     sim = {"scenario": scenario, "overrides": ov, "seed": seed, "episodes": episodes, "mode": mode, "rate": rate,
            "command_timeout": command_timeout}
+    if first_episode:
+        sim["first_episode"] = first_episode
     if run_dir:
         sim["summary_path"] = f"{run_dir}/simulator.json"
     plan.append(NodeSpec("jam_sim", "simulator", "simulator", "/", sim))

@@ -6,7 +6,6 @@ from typing import Callable, Optional
 
 import numpy as np
 
-from jam_agent.team import JammerTeam
 from jam_sim.config import ScenarioConfig
 from jam_sim.metrics import JamMetrics
 from jam_sim.world import BatchedWorld
@@ -29,10 +28,13 @@ class Trajectory:
         return {k: np.stack(v) for k, v in self.__dict__.items() if v}
 
 
-def run_episode_batch(cfg: ScenarioConfig, team: JammerTeam, seeds, record: bool = False,
+def run_episode_batch(cfg: ScenarioConfig, team, seeds, record: bool = False,
                       metrics: Optional[JamMetrics] = None,
                       on_step: Optional[Callable[[int], None]] = None) -> tuple[JamMetrics, Optional[Trajectory]]:
-    """One episode in each of E environments (seeds (E,)); returns metrics and, if asked, the trajectory."""
+    """One episode in each of E environments (seeds (E,)); returns metrics and, if asked, the trajectory.
+
+    ``team`` is a JammerTeam or any controller with reset(seeds) and decide(bearings, beams, world).
+    """
     seeds = np.asarray(seeds, dtype=np.int64).reshape(-1)
     world = BatchedWorld(cfg, len(seeds))
     metrics = metrics if metrics is not None else JamMetrics(cfg.num_adversaries)
@@ -42,7 +44,7 @@ def run_episode_batch(cfg: ScenarioConfig, team: JammerTeam, seeds, record: bool
     ep_reward = np.zeros(len(seeds))
     for t in range(cfg.world.episode_steps):
         beams_before = world.beams.copy()
-        d = team.decide(bearings, beams_before)
+        d = team.decide(bearings, beams_before, world)
         res = world.step(d.actions)
         metrics.add_step(res.jammed_any, res.rewards)
         ep_reward += res.rewards.sum(axis=1)
@@ -51,8 +53,9 @@ def run_episode_batch(cfg: ScenarioConfig, team: JammerTeam, seeds, record: bool
             traj.bearings.append(bearings)
             traj.beams.append(res.beams)
             traj.actions.append(d.actions)
-            traj.log_probs.append(d.log_probs)
-            traj.inputs.append(d.inputs)
+            if hasattr(d, "log_probs"):  # learned policies; baselines have no belief inputs
+                traj.log_probs.append(d.log_probs)
+                traj.inputs.append(d.inputs)
             traj.rewards.append(res.rewards)
             traj.jammed_any.append(res.jammed_any)
         bearings = res.bearings

@@ -1,0 +1,116 @@
+"""Rollout datasets read from recorded bags.
+
+Joins every jammer's decision records (/jammer_<w>/decision) with the jam status (rewards, jam
+flags: /world/jam_status) and the episode events (/world/episode) by episode and step. An episode
+is used only when it is complete: START and END events, and for every step one jam status and one
+decision per jammer. Anything else is left out and counted, never silently used.
+"""
+from __future__ import annotations
+
+from collections import defaultdict
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Iterable
+
+import numpy as np
+
+from jam_contract import records as rec
+from jam_contract import topics
+from jam_sim.config import ScenarioConfig
+
+from .bag import iter_messages
+from .rollouts import RolloutBatch
+
+
+@dataclass
+class DatasetReport:
+    bags: list = field(default_factory=list)
+    episodes_seen: int = 0
+    episodes_used: int = 0
+    left_out: dict = field(default_factory=dict)  # reason -> count
+    malformed_messages: int = 0
+    truncated_bags: int = 0
+
+    def leave_out(self, reason: str) -> None:
+        self.left_out[reason] = self.left_out.get(reason, 0) + 1
+
+    def line(self) -> str:
+        out = f"{self.episodes_used} of {self.episodes_seen} episodes complete and used"
+        if self.left_out:
+            out += "; left out: " + ", ".join(f"{n} {r}" for r, n in sorted(self.left_out.items()))
+        if self.malformed_messages:
+            out += f"; {self.malformed_messages} malformed messages skipped"
+        if self.truncated_bags:
+            out += f"; {self.truncated_bags} bag(s) truncated (read up to the last complete chunk)"
+        return out
+
+
+def read_rollouts(bags: Iterable, cfg: ScenarioConfig, input_dim: int) -> tuple[RolloutBatch, DatasetReport]:
+    """Every complete episode in ``bags`` (directories), as one RolloutBatch, and the report."""
+    from rclpy.serialization import deserialize_message
+
+    from jam_contract import codecs
+    from jam_interfaces.msg import DecisionRecord, EpisodeEvent, JamStatus
+
+    W, M, T = cfg.num_jammers, cfg.num_adversaries, cfg.world.episode_steps
+    decision_topics = {topics.jammer_topic(w, topics.DECISION): w for w in range(W)}
+    wanted = list(decision_topics) + [topics.JAM_STATUS, topics.EPISODE]
+    report = DatasetReport()
+    # keyed by (bag index, episode): a bag restarts episode numbering only if a run is repeated
+    decisions: dict = defaultdict(dict)
+    status: dict = defaultdict(dict)
+    events: dict = defaultdict(dict)
+    for b, bag in enumerate(bags):
+        report.bags.append(str(bag))
+        it = iter_messages(Path(bag), wanted)
+        for topic, _type, _t, data in it:
+            try:
+                if topic in decision_topics:
+                    d = codecs.msg_to_decision(deserialize_message(data, DecisionRecord), input_dim)
+                    decisions[(b, d.episode)][(d.step, decision_topics[topic])] = d
+                elif topic == topics.JAM_STATUS:
+                    s = codecs.msg_to_jam_status(deserialize_message(data, JamStatus), W, M)
+                    status[(b, s.episode)][s.step] = s
+                else:
+                    e = codecs.msg_to_episode_event(deserialize_message(data, EpisodeEvent))
+                    events[(b, e.episode)][e.event] = e
+            except (codecs.CodecError, ValueError, TypeError):
+                report.malformed_messages += 1
+        if getattr(it, "truncated", False):
+            report.truncated_bags += 1
+    keys = sorted(set(decisions) | set(status) | set(events))
+    report.episodes_seen = len(keys)
+    rows = []
+    for key in keys:
+        ev, st, de = events.get(key, {}), status.get(key, {}), decisions.get(key, {})
+        if rec.EPISODE_START not in ev:
+            report.leave_out("without a START event")
+            continue
+        if rec.EPISODE_END not in ev:
+            report.leave_out("aborted" if rec.EPISODE_ABORT in ev else "without an END event")
+            continue
+        if len(st) != T or set(st) != set(range(T)):
+            report.leave_out("missing jam status")
+            continue
+        if len(de) != T * W:
+            report.leave_out("missing decision records")
+            continue
+        rows.append((key, st, de))
+    report.episodes_used = len(rows)
+    N = len(rows)
+    D = input_dim
+    batch = RolloutBatch(
+        inputs=np.zeros((N, T, W, D), np.float32), actions=np.zeros((N, T, W)), log_probs=np.zeros((N, T, W)),
+        rewards=np.zeros((N, T, W)), jammed=np.zeros((N, T, M), bool), episodes=np.zeros(N, np.int64), versions=[])
+    for n, ((_, ep), st, de) in enumerate(rows):
+        batch.episodes[n] = ep
+        for t in range(T):
+            batch.rewards[n, t] = st[t].rewards
+            batch.jammed[n, t] = st[t].jammed
+            for w in range(W):
+                d = de[(t, w)]
+                batch.inputs[n, t, w] = d.belief_input
+                batch.actions[n, t, w] = d.action
+                batch.log_probs[n, t, w] = d.log_prob
+        batch.versions.append(de[(0, 0)].policy_version)
+    return batch, report

@@ -1,0 +1,69 @@
+"""Evaluation: jamming metrics of a strategy over evaluation episodes, mean and 95 % interval over seeds."""
+from __future__ import annotations
+
+import math
+import sys
+from typing import Optional
+
+import numpy as np
+
+from jam_sim.config import ScenarioConfig
+from jam_sim.metrics import JamMetrics
+
+from .rollout import run_episode_batch
+from .strategies import LABELS, TRAINED, make_controller, policy_files
+
+METRICS = ("leader_jammed_pct", "follower_jammed_pct", "all_jammed_pct", "mean_episode_reward")
+# Student t quantiles t_{0.975, n-1} for small n (the paper uses 4 seeds)
+_T975 = {1: 12.706, 2: 4.303, 3: 3.182, 4: 2.776, 5: 2.571, 6: 2.447, 7: 2.365, 8: 2.306, 9: 2.262, 10: 2.228,
+         15: 2.131, 20: 2.086, 30: 2.042}
+
+
+def evaluation_seed(seed_index: int, episode: int) -> int:
+    """Environment seed of evaluation episode ``episode`` for seed ``seed_index`` (disjoint from training)."""
+    return 2_000_000_000 + 100_000 * int(seed_index) + int(episode)
+
+
+def t975(n: int) -> float:
+    if n - 1 in _T975:
+        return _T975[n - 1]
+    return 1.96 if n > 31 else _T975[min(k for k in _T975 if k >= n - 1)]
+
+
+def mean_ci(values) -> dict:
+    v = np.asarray([x for x in values if x is not None and not (isinstance(x, float) and math.isnan(x))], float)
+    if v.size == 0:
+        return {"mean": math.nan, "ci95": math.nan, "n": 0}
+    half = t975(v.size) * v.std(ddof=1) / math.sqrt(v.size) if v.size > 1 else math.nan
+    return {"mean": float(v.mean()), "ci95": float(half), "n": int(v.size)}
+
+
+def evaluate(cfg: ScenarioConfig, strategy: str, episodes: int, seeds: int, policy: Optional[str] = None,
+             envs: int = 50, progress: bool = True) -> dict:
+    """Per seed: a trained strategy's policy of that training seed (baselines: a fresh seed set)."""
+    from tqdm import tqdm
+
+    files = policy_files(policy, strategy, cfg.name, seeds) if strategy in TRAINED else [None] * seeds
+    per_seed = []
+    bar = tqdm(total=episodes * seeds, desc=f"eval {strategy}", unit="ep", disable=not progress, file=sys.stderr)
+    for j in range(seeds):
+        m = JamMetrics(cfg.num_adversaries)
+        done = 0
+        while done < episodes:
+            n = min(envs, episodes - done)
+            ctrl = make_controller(strategy, cfg, n, files[j])
+            run_episode_batch(cfg, ctrl, [evaluation_seed(j, done + k) for k in range(n)], metrics=m)
+            done += n
+            bar.update(n)
+        per_seed.append(m.summary())
+    bar.close()
+    out = {"strategy": strategy, "label": LABELS[strategy], "scenario": cfg.name,
+           "bearing_noise_std": cfg.sensing.bearing_noise_std, "beamwidth_deg": cfg.beam.beamwidth_deg,
+           "adversaries": cfg.num_adversaries, "episodes": episodes, "seeds": seeds,
+           "decentralized": strategy != "oracle"}
+    for k in METRICS:
+        out[k] = mean_ci([s[k] for s in per_seed])
+    out["per_seed"] = [{k: s[k] for k in METRICS} for s in per_seed]
+    if strategy in TRAINED:
+        out["policies"] = [[str(f) for f in fs] for fs in files]
+    return out

@@ -1,0 +1,167 @@
+"""Every strategy behind one interface: reset(seeds) and decide(bearings, beams, world) -> actions.
+
+Trained (decentralized): mappo, mappo_det (the mean action of a MAPPO policy), ippo, nopf.
+Baselines: random (beam uniform in the front half-plane each step), fixed (beam straight ahead),
+heuristic (hand-written, decentralized), and oracle - CENTRALIZED: it sees the true positions of
+every adversary and sets all beams jointly; an upper bound, not a decentralized strategy.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Optional
+
+import numpy as np
+
+from jam_agent.checkpoint import load_policy
+from jam_agent.particle_filter import BatchedParticleFilter
+from jam_agent.team import JammerTeam
+from jam_sim.angles import wrap
+from jam_sim.config import ScenarioConfig
+from jam_sim.rng import STREAM_POLICY, stream_seed, uniform
+
+BEAM_LIMIT = math.pi / 2
+TRAINED = {"mappo": ("mappo", "belief", False), "mappo_det": ("mappo", "belief", True),
+           "ippo": ("ippo", "belief", False), "nopf": ("nopf", "raw", False)}
+BASELINES = ("random", "fixed", "heuristic", "oracle")
+ALL_STRATEGIES = tuple(TRAINED) + BASELINES
+LABELS = {"mappo": "MAPPO (stochastic)", "mappo_det": "MAPPO (deterministic)", "ippo": "IPPO",
+          "nopf": "MAPPO without particle filter", "random": "random beam", "fixed": "fixed beam",
+          "heuristic": "decentralized heuristic", "oracle": "centralized oracle (not decentralized)"}
+
+
+@dataclass
+class Actions:
+    actions: np.ndarray  # (E, W)
+
+
+def _to_beam(target: np.ndarray, beams: np.ndarray) -> Actions:
+    return Actions(np.clip(target, -BEAM_LIMIT, BEAM_LIMIT) - beams)
+
+
+class RandomBeam:
+    def __init__(self, cfg: ScenarioConfig, num_envs: int):
+        self.E, self.W = num_envs, cfg.num_jammers
+        self.rng = np.zeros(self.E * self.W, dtype=np.uint64)
+
+    def reset(self, seeds):
+        self.rng[:] = [stream_seed(int(s), STREAM_POLICY, w) for s in np.broadcast_to(seeds, (self.E,))
+                       for w in range(self.W)]
+
+    def decide(self, bearings, beams, world=None):
+        u = np.array([uniform(self.rng, b) for b in range(self.E * self.W)]).reshape(self.E, self.W)
+        return _to_beam((2 * u - 1) * BEAM_LIMIT, beams)
+
+
+class FixedBeam:
+    def __init__(self, cfg: ScenarioConfig, num_envs: int):
+        pass
+
+    def reset(self, seeds):
+        pass
+
+    def decide(self, bearings, beams, world=None):
+        return _to_beam(np.zeros_like(beams), beams)
+
+
+class Heuristic:
+    """Decentralized and hand-written, on each jammer's own particle-filter beliefs.
+
+    If the believed bearings of all adversaries fit inside one beam, cover them all (aim at the
+    middle of their span). Otherwise jammer w covers adversary w mod M - a convention fixed in
+    advance, not communication: no jammer learns anything about another at run time.
+    """
+
+    def __init__(self, cfg: ScenarioConfig, num_envs: int):
+        self.cfg, self.E, self.W, self.M = cfg, num_envs, cfg.num_jammers, cfg.num_adversaries
+        self.filters = BatchedParticleFilter(self.E * self.W, self.M, cfg.filter, cfg.sensing.bearing_noise_std)
+        self.width = 2 * cfg.beam.half_width
+
+    def reset(self, seeds):
+        self.filters.reset([BatchedParticleFilter.owner_stream(int(s), w) for s in np.broadcast_to(seeds, (self.E,))
+                            for w in range(self.W)])
+
+    def decide(self, bearings, beams, world=None):
+        mean, _ = self.filters.step(np.asarray(bearings).reshape(self.E * self.W, self.M))
+        mean = wrap(mean).reshape(self.E, self.W, self.M)
+        lo, hi = mean.min(axis=-1), mean.max(axis=-1)
+        span_ok = (hi - lo) <= self.width * 0.9
+        own = mean[:, np.arange(self.W), np.arange(self.W) % self.M]
+        target = np.where(span_ok, 0.5 * (lo + hi), own)
+        return _to_beam(target, beams)
+
+
+class Oracle:
+    """CENTRALIZED upper bound: true positions, extrapolated one step straight ahead, and a joint
+    search over candidate beams (at each adversary, and at the middle of each pair that fits)."""
+
+    def __init__(self, cfg: ScenarioConfig, num_envs: int):
+        self.cfg, self.E, self.W, self.M = cfg, num_envs, cfg.num_jammers, cfg.num_adversaries
+        self.hw = cfg.beam.half_width
+
+    def reset(self, seeds):
+        pass
+
+    def decide(self, bearings, beams, world=None):
+        if world is None:
+            raise ValueError("the oracle needs the world (it is centralized)")
+        from jam_sim.world import _true_bearings
+        w_ = world
+        step = self.cfg.world.step_length
+        nxt = w_.pos + step * np.stack([np.cos(w_.heading), np.sin(w_.heading)], axis=-1)
+        nxt = np.clip(nxt, 0, self.cfg.world.region_size)
+        g = w_.geometry
+        tb = np.empty((self.E, self.W, self.M))
+        _true_bearings(nxt, g.positions, g.facings, g.signs, tb)
+        target = np.zeros((self.E, self.W))
+        for e in range(self.E):
+            cands = []
+            for w in range(self.W):
+                c = [b for b in tb[e, w] if abs(b) <= BEAM_LIMIT + self.hw]
+                for i in range(self.M):
+                    for j in range(i + 1, self.M):
+                        if abs(wrap(tb[e, w, i] - tb[e, w, j])) <= 2 * self.hw:
+                            c.append(float(wrap(tb[e, w, j] + 0.5 * wrap(tb[e, w, i] - tb[e, w, j]))))
+                cands.append(np.clip(np.array(c or [0.0]), -BEAM_LIMIT, BEAM_LIMIT))
+            best, best_k = None, -1
+            for combo in np.array(np.meshgrid(*cands)).reshape(self.W, -1).T:
+                covered = (np.abs(wrap(tb[e] - combo[:, None])) <= self.hw).any(axis=0).sum()
+                if covered > best_k:
+                    best, best_k = combo, covered
+            target[e] = best
+        return _to_beam(target, beams)
+
+
+def policy_files(policy: Optional[str], strategy: str, scenario: str, seeds: int) -> list[list[Path]]:
+    """Per training seed, the checkpoint(s) to act with: one shared file, or one per jammer (IPPO).
+
+    ``policy`` is a file (used for every seed), a run directory (policy.safetensors), or a root
+    holding seed*/ run directories; default: results/runs/<scenario>/<trained strategy>/.
+    """
+    trained = TRAINED[strategy][0]
+    root = Path(policy) if policy else Path("results/runs") / scenario / trained
+    if root.is_file():
+        return [[root]] * seeds
+    runs = [root] if (root / "policy.safetensors").exists() else sorted(
+        (d for d in root.glob("seed*") if (d / "policy.safetensors").exists()), key=lambda d: int(d.name[4:]))
+    if not runs:
+        raise FileNotFoundError(f"no trained '{trained}' policy under {root} (train one with `jam train`)")
+    if len(runs) < seeds:
+        raise FileNotFoundError(f"{seeds} seeds asked, {len(runs)} trained '{trained}' runs under {root}")
+    out = []
+    for d in runs[:seeds]:
+        per_jammer = sorted(d.glob("policy_jammer_*.safetensors"))
+        out.append(per_jammer if trained == "ippo" and per_jammer else [d / "policy.safetensors"])
+    return out
+
+
+def make_controller(strategy: str, cfg: ScenarioConfig, num_envs: int, files: Optional[list[Path]] = None):
+    if strategy in TRAINED:
+        _, observation, deterministic = TRAINED[strategy]
+        actors = [load_policy(f, cfg, observation).actor for f in files]
+        return JammerTeam(cfg, actors[0] if len(actors) == 1 else actors, num_envs, deterministic=deterministic,
+                          observation=observation)
+    return {"random": RandomBeam, "fixed": FixedBeam, "heuristic": Heuristic, "oracle": Oracle}[strategy](cfg, num_envs)
+
+
