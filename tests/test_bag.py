@@ -197,9 +197,9 @@ def test_split_by_size(tmp_path):
                 assert len(mid["files"]) >= 1 and mid["message_count"] == sum(f["message_count"] for f in mid["files"])
                 assert 0 < mid["message_count"] <= 300
     md = metadata(out)
-    files = sorted(p.name for p in out.glob("*.mcap"))
+    files = {p.name for p in out.glob("*.mcap")}
     assert len(files) >= 3
-    assert sorted(md["relative_file_paths"]) == files == sorted(f["path"] for f in md["files"])
+    assert set(md["relative_file_paths"]) == files and [f["path"] for f in md["files"]] == md["relative_file_paths"]
     assert md["relative_file_paths"] == [f"split_{i}.mcap" for i in range(len(files))]
     assert md["message_count"] == n == sum(f["message_count"] for f in md["files"])
     assert md["topics_with_message_count"][0]["message_count"] == n
@@ -261,7 +261,7 @@ def test_unfinalized_split_bag_recovers_every_file(tmp_path):
     assert steps == list(range(len(steps))) and len(steps) > md["message_count"]
     recover(snap)
     md = metadata(snap)
-    assert sorted(md["relative_file_paths"]) == on_disk and md["message_count"] == len(steps)
+    assert md["relative_file_paths"] == on_disk and md["message_count"] == len(steps)
     assert [x[3].step for x in read_rosbags(snap)] == steps
 
 

@@ -220,6 +220,7 @@ def main(argv=None) -> int:
     aborted = False
     log.info(f"scenario '{cfg.name}' ({W} jammers, {M} adversaries), {mode}, seed {seed}, "
              f"episodes {episodes if episodes > 0 else 'unlimited'}")
+    t_run = time.monotonic()
     try:
         while (episodes <= 0 or ep < last_episode) and not stopping["flag"]:
             ep_seed = core.start_episode(ep)
@@ -275,11 +276,13 @@ def main(argv=None) -> int:
                      f"{s['follower_jammed_pct']:.1f} % all {s['all_jammed_pct']:.1f} % (cumulative), "
                      f"missed commands {core.missed.tolist()}")
             ep += 1
+        wall = time.monotonic() - t_run
         # let the last messages leave before the publishers go away
         spin_until(lambda: False, time.monotonic() + 0.2)
     except (KeyboardInterrupt, ExternalShutdownException):
         aborted = True
-    summary = core.summary() | {"aborted": aborted, "episodes_completed": ep - first_episode, "mode": mode,
+        wall = time.monotonic() - t_run
+    summary = core.summary() | {"wall_s": wall, "steps_per_s": core.metrics.steps / wall if wall > 0 else None,"aborted": aborted, "episodes_completed": ep - first_episode, "mode": mode,
                                 "first_episode": first_episode}
     if summary_path:
         Path(summary_path).parent.mkdir(parents=True, exist_ok=True)

@@ -908,6 +908,9 @@ def _load_metadata(directory: Path) -> Optional[Dict[str, Any]]:
     storage = info.get("storage_identifier", "")
     if storage and storage != "mcap":
         raise BagError(directory, f"unsupported storage '{storage}' (only mcap bags are supported)")
+    if info.get("compression_format") or info.get("compression_mode"):
+        raise BagError(directory, f"compressed bags ({info.get('compression_format')}/"
+                                  f"{info.get('compression_mode')}) are not supported")
     return info
 
 
@@ -928,8 +931,6 @@ def _open_bag(path) -> _Bag:
         listed = [str(x) for x in (meta.get("relative_file_paths") or [])]
         for rel in listed:
             if not (p / rel).is_file():
-                if (p / rel).with_suffix("").suffix == ".mcap" or rel.endswith((".zstd", ".lz4")):
-                    raise BagError(p, f"compressed bag files are not supported ({rel})")
                 raise BagError(p / rel, "file listed in metadata.yaml is missing")
         unlisted = [n for n in on_disk if n not in listed]
         names = listed + unlisted

@@ -63,3 +63,80 @@ def bench_core(cfg: ScenarioConfig, sizes=(1, 64, 256), quick: bool = False) -> 
         "env_steps_per_s": env,
         "peak_rss_mb": _peak_rss_mb(),
     }
+
+
+def bench_ros(cfg: ScenarioConfig, scenario: str, episodes: int = 3, seed: int = 0) -> dict:
+    """The live system in lockstep with the recorder on: throughput, decision latency, losses."""
+    import os
+    import random
+    import tempfile
+    from pathlib import Path
+
+    from jam_contract import topics
+
+    from .bag import bag_info
+    from .launcher import run_up
+
+    run_dir = Path(tempfile.mkdtemp(prefix="jam_bench_ros_"))
+    bag = run_dir / "bag"
+    env_domain = os.environ.get("ROS_DOMAIN_ID")
+    os.environ["ROS_DOMAIN_ID"] = os.environ.get("JAM_BENCH_DOMAIN_ID", str(random.randint(110, 160)))
+    try:
+        r = run_up(cfg, scenario, [], seed, episodes, "", str(bag), "lockstep", 10.0, False, str(run_dir))
+    finally:
+        if env_domain is None:
+            os.environ.pop("ROS_DOMAIN_ID", None)
+        else:
+            os.environ["ROS_DOMAIN_ID"] = env_domain
+    steps = episodes * cfg.world.episode_steps
+    W = cfg.num_jammers
+    expected = {topics.JAM_STATUS: steps, topics.GROUND_TRUTH: steps, topics.EPISODE: 2 * episodes}
+    for w in range(W):
+        for name in (topics.BEARINGS, topics.BEAM_COMMAND, topics.DECISION, topics.BEAM_STATE):
+            expected[topics.jammer_topic(w, name)] = steps
+    info = bag_info(bag)
+    recorded = {t: v["count"] for t, v in info["topics"].items()}
+    lost = {t: n - recorded.get(t, 0) for t, n in expected.items() if recorded.get(t, 0) != n}
+    missed = int(sum(r.get("missed_commands", [])))
+    return {
+        "scenario": cfg.name, "episodes": episodes, "steps": steps, "particles": cfg.filter.num_particles,
+        "lockstep_steps_per_s": r.get("steps_per_s"),
+        "decision_latency_ms": {a["agent"]: {"p50": a["latency_ms"]["p50"], "p99": a["latency_ms"]["p99"]}
+                                for a in r.get("agents", [])},
+        "messages_lost": int(sum(max(v, 0) for v in lost.values())) + missed,
+        "lost_by_topic": lost, "missed_commands": missed, "bag_messages": sum(recorded.values()),
+        "bag": str(bag),
+    }
+
+
+def bench_train(cfg: ScenarioConfig, scenario: str, loop_episodes: int = 10) -> dict:
+    """Paper-scale training speed (fast collector + updates) and one live-loop iteration."""
+    import csv
+    import os
+    import random
+    import tempfile
+    from pathlib import Path
+
+    from .loop import run_loop
+    from .train import train_run
+
+    tmp = Path(tempfile.mkdtemp(prefix="jam_bench_train_"))
+    train_run(cfg, "mappo", 0, tmp / "run", episodes=100, progress=False)
+    with (tmp / "run" / "curve.csv").open() as f:
+        seconds = float(list(csv.DictReader(f))[-1]["seconds"])
+    env = dict(os.environ)
+    env["ROS_DOMAIN_ID"] = os.environ.get("JAM_BENCH_DOMAIN_ID", str(random.randint(110, 160)))
+    saved = os.environ.get("ROS_DOMAIN_ID")
+    os.environ["ROS_DOMAIN_ID"] = env["ROS_DOMAIN_ID"]
+    try:
+        rows = run_loop(cfg, scenario, [], 0, 2, loop_episodes, tmp / "loop", None, env=env)
+    finally:
+        if saved is None:
+            os.environ.pop("ROS_DOMAIN_ID", None)
+        else:
+            os.environ["ROS_DOMAIN_ID"] = saved
+    return {"scenario": cfg.name, "seconds_per_100_episodes": seconds,
+            "paper_scale_minutes": seconds * cfg.training.episodes / 100 / 60,
+            "loop_iteration_s": max(r["iteration_s"] for r in rows),
+            "loop_iterations": [{k: r[k] for k in ("iteration", "episodes", "live_s", "iteration_s")} for r in rows],
+            "loop_episodes_per_iteration": loop_episodes}

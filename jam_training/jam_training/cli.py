@@ -113,14 +113,10 @@ def cmd_sim(args) -> int:
 
 
 def cmd_demo(args) -> int:
-    """The main job. Until the live ROS system lands, a short in-process run of the whole core."""
-    cfg = _scenario(args)
-    print(f"jam demo: {args.episodes} episode(s) of '{cfg.name}' ({cfg.num_jammers} jammers, "
-          f"{cfg.num_adversaries} adversaries, {cfg.filter.num_particles} particles) in-process; "
-          "the policy is an untrained seeded actor until training lands.", file=sys.stderr)
-    result = run_in_process(cfg, args.episodes, args.episodes, args.seed, False, progress=not args.json)
-    _emit(result, args.json, f"jamming metrics: {cfg.name}")
-    return 0
+    """The main job: a short run of the whole live loop (record -> train on the bag -> hot swap)."""
+    args.out = args.out or tempfile.mkdtemp(prefix="jam_demo_")
+    args.policy = None
+    return cmd_loop(args)
 
 
 def cmd_bench(args) -> int:
@@ -129,8 +125,12 @@ def cmd_bench(args) -> int:
     cfg = _scenario(args)
     if args.target == "core":
         result = bench_core(cfg, quick=args.quick)
-    else:  # argparse restricts the choices
-        raise SystemExit(f"unknown benchmark {args.target}")
+    elif args.target == "ros":
+        from jam_training.bench import bench_ros
+        result = bench_ros(cfg, args.scenario, episodes=1 if args.quick else 3)
+    else:
+        from jam_training.bench import bench_train
+        result = bench_train(cfg, args.scenario, loop_episodes=2 if args.quick else 10)
     _emit(result, args.json, f"jam bench {args.target}")
     return 0
 
@@ -267,10 +267,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-progress", action="store_true")
     p.set_defaults(func=cmd_sim)
 
-    p = sub.add_parser("demo", help="the main job: a short run of the whole loop")
+    p = sub.add_parser("demo", help="the main job: a short live loop (2 x 3 episodes: record, train, hot-swap)")
     _add_scenario_args(p)
-    p.add_argument("--episodes", type=int, default=4)
+    p.add_argument("--iterations", type=int, default=2)
+    p.add_argument("--episodes", type=int, default=3, help="lockstep episodes per iteration")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--out", help="bags, policies and logs (default: a temp dir)")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_demo)
 
@@ -327,8 +329,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_swap)
 
-    p = sub.add_parser("bench", help="measure speed and memory (core)")
-    p.add_argument("target", choices=["core"])
+    from jam_training.bag_cli import add_bag_commands
+
+    add_bag_commands(sub)
+
+    p = sub.add_parser("bench", help="measure speed and memory: core | ros | train")
+    p.add_argument("target", choices=["core", "ros", "train"])
     _add_scenario_args(p)
     p.add_argument("--quick", action="store_true", help="fewer repetitions (smoke test)")
     p.add_argument("--json", action="store_true")

@@ -21,9 +21,9 @@ import signal
 import sys
 import threading
 import time
-from typing import Dict, List, Optional
+from typing import Dict, List
 
-from jam_training.bag import BagError, bag_info, iter_messages, normalize_type
+from jam_training.bag import BagError, bag_info, iter_messages
 
 CLOCK_TOPIC = "/clock"
 CLOCK_PERIOD_S = 0.025  # /clock at >= 40 Hz during gaps between messages (rosbag2's default rate)

@@ -21,7 +21,8 @@ import threading
 import time
 from typing import Dict, List, Optional
 
-from jam_training.bag import BagError, BagWriter, DEFAULT_CHUNK_SIZE, normalize_type, qos_profile_to_dict
+from jam_training.bag import (DEFAULT_CHUNK_SIZE, BagError, BagWriter, default_qos_profile, normalize_type,
+                              qos_profile_to_dict)
 
 EXCLUDED_TOPICS = ("/rosout", "/parameter_events")
 DISCOVERY_PERIOD_S = 0.5
@@ -63,7 +64,16 @@ def _make_node():
             topics = p("topics")
             if isinstance(topics, str):
                 topics = [t for t in topics.replace(",", " ").split() if t]
-            self.wanted: Optional[List[str]] = [self._fq(t) for t in topics] if topics else None
+            # "name:pkg/msg/Type" entries are subscribed at once (reliable, volatile), before any
+            # publisher exists, so that a system started after the recorder loses nothing
+            self.typed: Dict[str, str] = {}
+            names = []
+            for t in topics or []:
+                name, sep, type_name = str(t).partition(":")
+                names.append(self._fq(name))
+                if sep and type_name:
+                    self.typed[self._fq(name)] = type_name
+            self.wanted: Optional[List[str]] = names or None
             self.max_bag_size = int(p("max_bag_size") or 0)
             self.chunk_size = int(p("chunk_size") or DEFAULT_CHUNK_SIZE)
             self.flush_interval = float(p("flush_interval") or 0.0)
@@ -71,13 +81,14 @@ def _make_node():
                                     chunk_size=self.chunk_size)
             self._subs: Dict[str, object] = {}
             self._warned: set = set()
-            self._last_flush = time.monotonic()
             mode = "all topics" if self.wanted is None else ", ".join(self.wanted)
             self.get_logger().info(f"recording {mode} to {os.path.abspath(self.output)}")
+            for topic, type_name in self.typed.items():
+                self._subscribe(topic, type_name, [])
             self._discover()
             self.create_timer(DISCOVERY_PERIOD_S, self._discover)
             if self.flush_interval > 0:
-                self.create_timer(min(self.flush_interval, 0.5), self._maybe_flush)
+                self.create_timer(self.flush_interval, self._flush)
 
         def _fq(self, topic: str) -> str:
             return topic if topic.startswith("/") else "/" + topic
@@ -113,11 +124,12 @@ def _make_node():
                 self._warn_once(topic, f"{topic}: message type {type_name} is not installed ({err}); not recorded")
                 return
             reliable = all(p.qos_profile.reliability == ReliabilityPolicy.RELIABLE for p in pubs)
-            transient = all(p.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL for p in pubs)
+            # with no publisher known yet (typed topics): volatile, which matches either durability
+            transient = bool(pubs) and all(p.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL for p in pubs)
             qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=RELIABLE_DEPTH,
                              reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
                              durability=DurabilityPolicy.TRANSIENT_LOCAL if transient else DurabilityPolicy.VOLATILE)
-            offered = [qos_profile_to_dict(p.qos_profile) for p in pubs]
+            offered = [qos_profile_to_dict(p.qos_profile) for p in pubs] or [default_qos_profile()]
             hashes = {str(p.topic_type_hash) for p in pubs if getattr(p, "topic_type_hash", None) is not None}
             hashes = {h for h in hashes if h.startswith("RIHS01_")}
             try:
@@ -137,10 +149,9 @@ def _make_node():
                 f"subscribed to {topic} [{normalize_type(type_name)}] "
                 f"({'reliable' if reliable else 'best_effort'}, {'transient_local' if transient else 'volatile'})")
 
-        def _maybe_flush(self) -> None:
-            if not self.writer.closed and time.monotonic() - self._last_flush >= self.flush_interval:
-                self.writer.flush()
-                self._last_flush = time.monotonic()
+        def _flush(self) -> None:
+            if not self.writer.closed:
+                self.writer.flush()  # ends the chunk in progress (no-op when it is empty)
 
         def finish(self) -> None:
             if self.writer.closed:

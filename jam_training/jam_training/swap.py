@@ -28,12 +28,15 @@ def swap_policy(policy: str, agents: Optional[list[str]] = None, timeout: float 
     import rclpy
     from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
     from rcl_interfaces.srv import SetParameters
+    from rclpy.executors import SingleThreadedExecutor
     from rclpy.node import Node
 
     path = str(Path(policy).resolve())
     ctx = rclpy.Context()
     rclpy.init(context=ctx)
     node = Node("jam_swap", context=ctx)
+    executor = SingleThreadedExecutor(context=ctx)  # own context: never rclpy's global one
+    executor.add_node(node)
     results: dict[str, dict] = {}
     try:
         targets = [a if a.startswith("/") else (f"/{a}/agent" if "/" not in a else f"/{a}") for a in agents or []]
@@ -49,7 +52,7 @@ def swap_policy(policy: str, agents: Optional[list[str]] = None, timeout: float 
             req.parameters = [Parameter(name="policy_path",
                                         value=ParameterValue(type=ParameterType.PARAMETER_STRING, string_value=path))]
             future = client.call_async(req)
-            rclpy.spin_until_future_complete(node, future, timeout_sec=timeout)
+            executor.spin_until_future_complete(future, timeout_sec=timeout)
             if not future.done() or future.result() is None:
                 results[target] = {"success": False, "reason": "no answer"}
             else:
@@ -57,6 +60,7 @@ def swap_policy(policy: str, agents: Optional[list[str]] = None, timeout: float 
                 results[target] = {"success": bool(res.successful), "reason": res.reason}
             node.destroy_client(client)
     finally:
+        executor.shutdown()
         node.destroy_node()
         rclpy.shutdown(context=ctx)
     return results
