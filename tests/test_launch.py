@@ -21,16 +21,16 @@ def launch_nodes(args: dict) -> list[tuple]:
     values.update({k: str(v) for k, v in args.items()})
 
     def subst(text: str) -> str:
-        return re.sub(r"\$\(var (\w+)\)", lambda m: values[m.group(1)], text)
+        text = re.sub(r"\$\(var (\w+)\)", lambda m: values[m.group(1)], text)
+        inner = re.fullmatch(r"\$\(eval '(.*)'\)", text)
+        # $(eval ...) is the launch file's own python expression; launch turns its result into text
+        return str(eval(inner.group(1).replace("\\'", "'"))) if inner else text
 
     nodes = []
     for n in root.findall("node"):
         cond = n.get("unless")
-        if cond is not None:
-            inner = re.fullmatch(r"\$\(eval '(.*)'\)", subst(cond))
-            assert inner, f"unsupported condition {cond}"
-            if eval(inner.group(1).replace("\\'", "'")):  # the launch file's own python expression
-                continue
+        if cond is not None and yaml.safe_load(subst(cond)) is True:
+            continue
         params = {}
         for p in n.findall("param"):
             raw = subst(p.get("value"))

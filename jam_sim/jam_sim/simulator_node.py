@@ -110,7 +110,7 @@ def main(argv=None) -> int:
     timeout = float(p("command_timeout", 1.0).value)
     marker_every = int(p("marker_every", 10).value)
     wait_agents = float(p("wait_for_agents", 30.0).value)
-    wait_subs = list(p("wait_for_subscribers", [""]).value)
+    wait_recorder = bool(p("wait_for_recorder", False).value)
     summary_path = p("summary_path", "").value
     try:
         if mode not in ("lockstep", "realtime"):
@@ -176,16 +176,18 @@ def main(argv=None) -> int:
             executor.spin_once(timeout_sec=min(remaining, 0.05))
         return True
 
-    # wait for the agents (and optional listeners such as the recorder) to be matched
+    # wait until the agents (and, if asked, a recorder) are matched with our publishers
+    world_pubs = [pub_clock, pub_truth, pub_status, pub_episode, pub_markers] + pub_beam
+
     def matched():
-        ok = all(pb.get_subscription_count() > 0 for pb in pub_bearings)
+        listeners = 2 if wait_recorder else 1  # the agent (+ the recorder) on each jammer's bearings
+        ok = all(pb.get_subscription_count() >= listeners for pb in pub_bearings)
         ok = ok and all(node.count_publishers(topics.jammer_topic(w, topics.BEAM_COMMAND)) > 0 for w in range(W))
-        for t in wait_subs:
-            if t:
-                ok = ok and node.count_subscribers(t) > 0
+        if wait_recorder:
+            ok = ok and all(pb.get_subscription_count() > 0 for pb in world_pubs)
         return ok
 
-    if mode == "lockstep" and wait_agents > 0:
+    if (mode == "lockstep" or wait_recorder) and wait_agents > 0:
         if not spin_until(matched, time.monotonic() + wait_agents):
             if not stopping["flag"]:
                 log.warn(f"not every agent/listener appeared within {wait_agents:.0f} s; starting anyway")

@@ -73,6 +73,7 @@ def system_plan(cfg: ScenarioConfig, scenario: str, overrides: list[str], seed: 
            "command_timeout": command_timeout}
     if first_episode:
         sim["first_episode"] = first_episode
+    sim["wait_for_recorder"] = bool(record)
     if run_dir:
         sim["summary_path"] = f"{run_dir}/simulator.json"
     plan.append(NodeSpec("jam_sim", "simulator", "simulator", "/", sim))

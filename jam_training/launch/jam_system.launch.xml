@@ -37,5 +37,6 @@
     <param name="mode" value="$(var mode)"/>
     <param name="rate" value="$(var rate)"/>
     <param name="command_timeout" value="$(var command_timeout)"/>
+    <param name="wait_for_recorder" value="$(eval '\'$(var record)\' != \'\'')"/>
   </node>
 </launch>

@@ -1,0 +1,110 @@
+"""The live ROS system and the fast in-process core produce the same trajectories, and a bag and
+the in-process collector give the same training batch (same seed, same policy)."""
+import numpy as np
+import pytest
+
+from livesystem import live_system, start_simulator
+
+pytestmark = [pytest.mark.ros, pytest.mark.slow]
+
+SEED, EPISODES, STEPS = 11, 2, 150
+
+
+@pytest.fixture(scope="module")
+def recorded(tmp_path_factory):
+    from jam_agent.checkpoint import load_policy, save_policy
+    from jam_agent.team import make_actor
+    from jam_sim.config import load_scenario
+
+    tmp = tmp_path_factory.mktemp("equivalence")
+    overrides = [f"world.episode_steps={STEPS}"]
+    cfg = load_scenario("paper_2v2", {"world.episode_steps": STEPS})
+    policy = tmp / "policy.safetensors"
+    save_policy(policy, make_actor(cfg, 3), cfg)
+    bag = tmp / "bag"
+    with live_system(tmp, overrides=overrides, seed=SEED, episodes=EPISODES, record=str(bag),
+                     policy=str(policy)) as (system, env, plan):
+        sim = start_simulator(system, plan)
+        assert sim.wait(120) == 0
+    return cfg, load_policy(policy, cfg).actor, bag
+
+
+def _bag_arrays(bag, cfg):
+    from rclpy.serialization import deserialize_message
+
+    from jam_contract import codecs
+    from jam_interfaces.msg import Bearings, GroundTruth, JamStatus
+    from jam_training.bag import iter_messages
+
+    W, M = cfg.num_jammers, cfg.num_adversaries
+    shape = (EPISODES, STEPS)
+    out = {"positions": np.full(shape + (M, 2), np.nan), "bearings": np.full(shape + (W, M), np.nan),
+           "beams": np.full(shape + (W,), np.nan), "rewards": np.full(shape + (W,), np.nan)}
+    for topic, _, _, data in iter_messages(bag):
+        if topic.endswith("/bearings"):
+            o = codecs.msg_to_observation(deserialize_message(data, Bearings), M)
+            out["bearings"][o.episode, o.step, int(topic.split("/")[1].split("_")[1])] = o.bearings
+        elif topic == "/world/ground_truth":
+            g = codecs.msg_to_ground_truth(deserialize_message(data, GroundTruth), M)
+            out["positions"][g.episode, g.step] = g.positions
+        elif topic == "/world/jam_status":
+            s = codecs.msg_to_jam_status(deserialize_message(data, JamStatus), W, M)
+            out["beams"][s.episode, s.step] = s.beam_angles
+            out["rewards"][s.episode, s.step] = s.rewards
+    return out
+
+
+def test_live_trajectory_equals_in_process(recorded):
+    from jam_agent.team import JammerTeam
+    from jam_training.rollout import run_episode_batch
+
+    cfg, actor, bag = recorded
+    live = _bag_arrays(bag, cfg)
+    for k in range(EPISODES):
+        _, traj = run_episode_batch(cfg, JammerTeam(cfg, actor, 1), [SEED + k], record=True)
+        s = traj.stacked()
+        for key in ("positions", "bearings", "beams", "rewards"):
+            np.testing.assert_array_equal(live[key][k], s[key][:, 0], err_msg=f"{key}, episode {k}")
+
+
+def test_bag_and_collector_give_the_same_training_batch(recorded):
+    from jam_agent.team import JammerTeam, actor_input_dim
+    from jam_training.dataset import read_rollouts
+    from jam_training.rollouts import collect
+
+    cfg, actor, bag = recorded
+    from_bag, report = read_rollouts([bag], cfg, actor_input_dim(cfg))
+    assert report.episodes_used == EPISODES and not report.left_out
+    in_proc = collect(cfg, JammerTeam(cfg, actor, EPISODES), [SEED + k for k in range(EPISODES)],
+                      episode_ids=np.arange(EPISODES))
+    for key in ("inputs", "actions", "log_probs", "rewards", "jammed", "episodes"):
+        np.testing.assert_array_equal(getattr(from_bag, key), getattr(in_proc, key), err_msg=key)
+
+
+def test_bag_reads_back_with_rosbags_and_counts_match(recorded):
+    from rosbags.highlevel import AnyReader
+    from rosbags.typesys import Stores, get_typestore, get_types_from_msg
+
+    from jam_training.bag import bag_info, bag_schemas
+
+    cfg, _, bag = recorded
+    info = bag_info(bag)
+    assert info["finalized"]
+    store = get_typestore(Stores.ROS2_JAZZY)
+    for type_name, text in bag_schemas(bag).items():
+        if type_name.startswith("jam_interfaces/"):
+            store.register(get_types_from_msg(text.split("=" * 80)[0], type_name))
+    counts = {}
+    with AnyReader([bag], default_typestore=store) as reader:
+        for conn, _, raw in reader.messages():
+            counts[conn.topic] = counts.get(conn.topic, 0) + 1
+            if conn.topic == "/world/jam_status":
+                msg = reader.deserialize(raw, conn.msgtype)
+                assert len(msg.rewards) == cfg.num_jammers
+    import yaml
+    meta = yaml.safe_load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    recorded_counts = {t["topic_metadata"]["name"]: t["message_count"] for t in meta["topics_with_message_count"]}
+    assert counts == {t: n for t, n in recorded_counts.items() if n}
+    assert counts["/world/jam_status"] == EPISODES * STEPS
+    assert counts["/jammer_0/decision"] == counts["/jammer_1/bearings"] == EPISODES * STEPS
+    assert counts["/world/episode"] == 2 * EPISODES

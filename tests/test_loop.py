@@ -1,0 +1,82 @@
+"""The live record-train-swap loop end to end, and `jam up` stopped with SIGINT."""
+import json
+import os
+import signal
+import subprocess
+
+import pytest
+
+from rosutil import executable, ros_env, wait_for
+
+pytestmark = [pytest.mark.ros, pytest.mark.slow]
+
+
+def _mean_reward(cfg, actor, seeds):
+    from jam_agent.team import JammerTeam
+    from jam_training.rollout import run_episode_batch
+
+    m, _ = run_episode_batch(cfg, JammerTeam(cfg, actor, len(seeds)), seeds)
+    return m.summary()["mean_episode_reward"]
+
+
+def test_loop_trains_on_real_bags_and_raises_the_reward(tmp_path):
+    from jam_agent.checkpoint import load_policy
+    from jam_sim.config import load_scenario
+    from jam_training.loop import run_loop
+
+    cfg = load_scenario("paper_2v2")
+    env = ros_env()
+    saved = os.environ.get("ROS_DOMAIN_ID")
+    os.environ["ROS_DOMAIN_ID"] = env["ROS_DOMAIN_ID"]  # the loop's own graph queries and swaps
+    try:
+        rows = run_loop(cfg, "paper_2v2", [], seed=3, iterations=3, episodes_per_iteration=6, out_dir=tmp_path,
+                        policy=None, env=env)
+    finally:
+        if saved is None:
+            os.environ.pop("ROS_DOMAIN_ID")
+        else:
+            os.environ["ROS_DOMAIN_ID"] = saved
+    assert [r["episodes"] for r in rows] == [6, 6, 6]
+    for prev, row in zip(rows, rows[1:]):
+        assert row["acted_with"] == prev["new_version"]  # the swapped-in actor acted next
+    assert all(r["missed_commands"] == [0, 0] for r in rows)
+    first = load_policy(tmp_path / "policies" / "iter_000.safetensors", cfg).actor
+    last = load_policy(tmp_path / "policies" / "iter_003.safetensors", cfg).actor
+    seeds = list(range(900, 916))
+    before, after = _mean_reward(cfg, first, seeds), _mean_reward(cfg, last, seeds)
+    # three PPO updates on 18 recorded episodes: the summed episode reward rises clearly
+    assert after > before + 100, (before, after)
+
+
+def test_jam_up_sigint_stops_everything_and_finalizes_the_bag(tmp_path):
+    jam = executable("jam_training", "jam")
+    bag = tmp_path / "bag"
+    env = ros_env()
+    p = subprocess.Popen([jam, "up", "--record", str(bag), "--log-dir", str(tmp_path / "run"), "--json"], env=env,
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, start_new_session=True, text=True)
+    try:
+        from jam_training.bag import BagError, bag_info
+
+        def recording():
+            try:
+                return bag_info(bag)["message_count"] > 2000  # the unfinalized bag, read while it grows
+            except (BagError, OSError, KeyError):
+                return False
+        wait_for(recording, 90, interval=0.5, what="episodes under way and recorded")
+        os.killpg(p.pid, signal.SIGINT)
+        out, err = p.communicate(timeout=60)
+    finally:
+        if p.poll() is None:
+            os.killpg(p.pid, signal.SIGKILL)
+    assert p.returncode == 130, err
+    result = json.loads(out)
+    assert result["interrupted"] and result["bag"] == str(bag)
+    # nothing left behind: every process of the run is gone
+    for key, code in result["exit_codes"].items():
+        assert code is not None, key
+    pids = subprocess.run(["pgrep", "-f", str(tmp_path)], capture_output=True, text=True).stdout.split()
+    assert pids == []
+    info = bag_info(bag)
+    assert info["finalized"] and info["message_count"] > 0
+    assert (bag / "metadata.yaml").exists()
+    assert result["missed_commands"] == [0, 0]
