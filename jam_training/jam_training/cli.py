@@ -246,6 +246,33 @@ def _default_policy() -> str:
     return str(p) if p else ""
 
 
+def _floats_or_none(text: str):
+    return [None if v in ("", "default") else float(v) for v in text.split(",")]
+
+
+def cmd_sweep(args) -> int:
+    from jam_training.sweep import run_sweep
+
+    results = run_sweep(args.scenarios.split(","), _floats_or_none(args.noise), args.strategies.split(","),
+                        [int(s) for s in args.seeds.split(",")], args.episodes, args.eval_episodes, args.jobs)
+    if args.json:
+        print(json.dumps(_json_safe(results)))
+    else:
+        for r in results:
+            print(f"{r['key']:<24} {r['strategy']:<10} all jammed {r['all_jammed_pct']['mean']:6.1f} %  "
+                  f"reward {r['mean_episode_reward']['mean']:8.1f}")
+    return 0
+
+
+def cmd_report(args) -> int:
+    from pathlib import Path
+
+    from jam_training.report import write_report
+
+    print(write_report(Path(args.results), Path(args.docs)))
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="jam", description="Distributed RF-jammer simulation, agents and training.")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
@@ -322,6 +349,22 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", help="bags, policies and logs (default: a temp dir)")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_loop)
+
+    p = sub.add_parser("sweep", help="train + evaluate a grid of runs (resumable), saved under results/runs")
+    p.add_argument("--scenarios", default="paper_2v2", help="comma-separated presets")
+    p.add_argument("--noise", default="default", help="comma-separated p_m values ('default' = the scenario's)")
+    p.add_argument("--strategies", default="mappo,mappo_det,ippo,nopf,heuristic,fixed,random,oracle")
+    p.add_argument("--seeds", default="0,1,2,3")
+    p.add_argument("--episodes", type=int, default=5000, help="training episodes per run")
+    p.add_argument("--eval-episodes", type=int, default=100)
+    p.add_argument("--jobs", type=int, default=2, help="training runs in parallel")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_sweep)
+
+    p = sub.add_parser("report", help="write docs/results.md and its figures from saved runs")
+    p.add_argument("--results", default="results/runs")
+    p.add_argument("--docs", default="docs")
+    p.set_defaults(func=cmd_report)
 
     p = sub.add_parser("swap", help="hot-swap a policy checkpoint into running agents")
     p.add_argument("--policy", required=True, metavar="FILE")

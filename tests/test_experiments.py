@@ -1,0 +1,50 @@
+"""Evaluation, sweeps (resumable) and the generated results page."""
+import json
+import math
+
+import pytest
+
+from jam_sim.config import load_scenario
+from jam_training.evaluate import evaluate, mean_ci
+from jam_training.report import write_report
+from jam_training.sweep import run_sweep
+
+
+def test_mean_ci_uses_student_t():
+    r = mean_ci([1.0, 2.0, 3.0, 4.0])
+    assert r["mean"] == 2.5 and r["n"] == 4
+    assert r["ci95"] == pytest.approx(3.182 * math.sqrt(5 / 3) / 2, rel=1e-3)
+    assert math.isnan(mean_ci([5.0])["ci95"])
+
+
+def test_baselines_order_as_expected():
+    cfg = load_scenario("paper_2v2", {"world.episode_steps": 100, "filter.num_particles": 200})
+    res = {s: evaluate(cfg, s, 6, 2, progress=False)["all_jammed_pct"]["mean"]
+           for s in ("random", "fixed", "heuristic", "oracle")}
+    assert res["oracle"] >= res["heuristic"] > res["fixed"]
+    assert res["heuristic"] > res["random"]
+    assert res["oracle"] > 90
+
+
+def test_oracle_is_labelled_centralized():
+    cfg = load_scenario("paper_2v2", {"world.episode_steps": 20})
+    r = evaluate(cfg, "oracle", 2, 1, progress=False)
+    assert r["decentralized"] is False and "not decentralized" in r["label"]
+
+
+def test_sweep_resumes_and_report_is_generated(tmp_path):
+    root, docs = tmp_path / "runs", tmp_path / "docs"
+    kw = dict(scenarios=["paper_2v2"], noises=[None], strategies=["mappo", "mappo_det", "fixed"], seeds=[0, 1],
+              episodes=10, eval_episodes=3, jobs=2, root=root, log=lambda s: None)
+    first = run_sweep(**kw)
+    assert {r["strategy"] for r in first} == {"mappo", "mappo_det", "fixed"}
+    done = json.loads((root / "paper_2v2" / "mappo" / "seed1" / "done.json").read_text())
+    assert done["episodes"] == 10
+    stamp = (root / "paper_2v2" / "mappo" / "seed0" / "policy.safetensors").stat().st_mtime_ns
+    again = run_sweep(**kw)  # nothing to train or evaluate again
+    assert (root / "paper_2v2" / "mappo" / "seed0" / "policy.safetensors").stat().st_mtime_ns == stamp
+    assert [r["all_jammed_pct"] for r in again] == [r["all_jammed_pct"] for r in first]
+    page = write_report(root, docs).read_text()
+    assert "Table III" in page and "MAPPO (stochastic)" in page and "70 / 38 / 25" in page
+    assert "10 training episodes x 2 seeds" in page
+    assert (docs / "figures" / "fig4_learning_curves.png").stat().st_size > 1000
