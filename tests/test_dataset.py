@@ -1,0 +1,74 @@
+"""Rollout datasets from bags: complete episodes are used, anything else is left out and counted."""
+import numpy as np
+import pytest
+
+pytest.importorskip("rclpy")
+
+from jam_contract import codecs, records as rec, topics  # noqa: E402
+from jam_sim.config import load_scenario  # noqa: E402
+from jam_training.bag import BagWriter  # noqa: E402
+from jam_training.dataset import read_rollouts  # noqa: E402
+
+T = 5
+CFG = load_scenario("paper_2v2", {"world.episode_steps": T})
+D = 5
+
+
+def _write(bag, episodes):
+    """episodes: {episode: set of things to omit}; writes a bag of synthetic records."""
+    from rclpy.serialization import serialize_message
+
+    t = 0
+    with BagWriter(bag) as w:
+        def put(topic, type_name, msg):
+            nonlocal t
+            t += 1000
+            w.write(topic, serialize_message(msg), t, msg_type=type_name)
+
+        for ep, omit in episodes.items():
+            put(topics.EPISODE, "jam_interfaces/msg/EpisodeEvent",
+                codecs.episode_event_to_msg(rec.EpisodeEvent(ep, rec.EPISODE_START, 0, 100 + ep, "paper_2v2")))
+            for step in range(T):
+                for j in range(2):
+                    if ("decision", step, j) in omit:
+                        continue
+                    d = rec.DecisionRecord(ep, step, step, f"jammer_{j}", np.full(D, ep + step / 10, np.float32),
+                                           0.1 * j, -1.0, "v1")
+                    put(topics.jammer_topic(j, topics.DECISION), "jam_interfaces/msg/DecisionRecord",
+                        codecs.decision_to_msg(d, j))
+                if ("status", step) not in omit:
+                    s = rec.JamStatus(ep, step, step, np.array([True, False]), np.array([1, 0]),
+                                      np.array([1.0, -2.0]), np.zeros(2))
+                    put(topics.JAM_STATUS, "jam_interfaces/msg/JamStatus", codecs.jam_status_to_msg(s))
+            end = rec.EPISODE_ABORT if "abort" in omit else rec.EPISODE_END
+            if "end" not in omit:
+                put(topics.EPISODE, "jam_interfaces/msg/EpisodeEvent",
+                    codecs.episode_event_to_msg(rec.EpisodeEvent(ep, end, T, 100 + ep, "paper_2v2")))
+
+
+def test_incomplete_episodes_are_left_out_and_counted(tmp_path):
+    bag = tmp_path / "bag"
+    _write(bag, {0: set(), 1: {("decision", 3, 1)}, 2: {"abort"}, 3: {("status", 0)}, 4: {"end"}, 5: set()})
+    batch, report = read_rollouts([bag], CFG, D)
+    assert report.episodes_seen == 6 and report.episodes_used == 2
+    assert report.left_out == {"missing decision records": 1, "aborted": 1, "missing jam status": 1,
+                               "without an END event": 1}
+    assert list(batch.episodes) == [0, 5]
+    assert batch.inputs.shape == (2, T, 2, D)
+    np.testing.assert_array_equal(batch.rewards[0, :, 0], np.ones(T))
+    np.testing.assert_allclose(batch.inputs[1, 2, 0], np.full(D, 5.2, np.float32))
+    assert batch.actions[0, 0, 1] == pytest.approx(0.1)
+    assert "2 of 6 episodes complete and used" in report.line()
+
+
+def test_truncated_bag_keeps_complete_episodes(tmp_path):
+    bag = tmp_path / "bag"
+    _write(bag, {e: set() for e in range(600)})  # several chunks
+    mcap = next(bag.glob("*.mcap"))
+    data = mcap.read_bytes()
+    mcap.write_bytes(data[: int(len(data) * 0.5)])  # what a SIGKILL mid-write leaves
+    (bag / "metadata.yaml").unlink()
+    batch, report = read_rollouts([bag], CFG, D)
+    assert 0 < report.episodes_used < 600 and report.truncated_bags == 1
+    assert list(batch.episodes) == list(range(report.episodes_used))  # a prefix of whole episodes
+    assert report.episodes_seen - report.episodes_used <= 1  # at most the one cut mid-way
