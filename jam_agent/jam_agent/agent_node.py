@@ -103,10 +103,11 @@ class AgentCore:
 def main(argv=None) -> int:
     import rclpy
     from rcl_interfaces.msg import SetParametersResult
-    from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+    from rclpy.executors import ExternalShutdownException
     from rclpy.node import Node
 
     from jam_contract import codecs, records, topics
+    from jam_contract.executors import make_executor
     from jam_interfaces import msg as jm
     from jam_interfaces import srv as js
 
@@ -213,7 +214,7 @@ def main(argv=None) -> int:
 
     node.create_service(js.Reload, topics.RELOAD, on_reload)
 
-    executor = SingleThreadedExecutor()
+    executor = make_executor()
     executor.add_node(node)
     stop = {"flag": False}
 

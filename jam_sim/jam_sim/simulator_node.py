@@ -87,11 +87,12 @@ class SimulatorCore:
 
 def main(argv=None) -> int:
     import rclpy
-    from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+    from rclpy.executors import ExternalShutdownException
     from rclpy.node import Node
     from rosgraph_msgs.msg import Clock
 
     from jam_contract import codecs, records, topics
+    from jam_contract.executors import make_executor
     from jam_interfaces import msg as jm
 
     from .markers import world_markers
@@ -156,7 +157,7 @@ def main(argv=None) -> int:
         node.create_subscription(jm.BeamCommand, topics.jammer_topic(w, topics.BEAM_COMMAND), on_command(w),
                                  topics.qos(topics.BEAM_COMMAND))
 
-    executor = SingleThreadedExecutor()
+    executor = make_executor()
     executor.add_node(node)
     stopping = {"flag": False}
 

@@ -172,7 +172,7 @@ def _make_node():
 
 def main(args=None) -> int:
     import rclpy
-    from rclpy.executors import SingleThreadedExecutor
+    from jam_contract.executors import make_executor
     from rclpy.signals import SignalHandlerOptions
 
     stop = threading.Event()
@@ -192,7 +192,7 @@ def main(args=None) -> int:
         except (BagError, ValueError) as err:
             print(f"recorder: error: {err}", file=sys.stderr)
             return 1
-        executor = SingleThreadedExecutor()
+        executor = make_executor()
         executor.add_node(node)
         while not stop.is_set() and rclpy.ok():
             executor.spin_once(timeout_sec=0.1)
