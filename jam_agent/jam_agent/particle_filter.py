@@ -103,37 +103,34 @@ def _filter_one(parts, tmp, cdf, guide, rng, b, psi, missing, pp, inv2r):
     return math.atan2(S, C), 1.0 - math.sqrt(C * C + S * S) * inv
 
 
+@nb.njit(cache=True, inline="always")
+def _step_owner(parts, scratch, tmp, cdf, guide, bearings, rng, b, pp, inv2r, method, out_mean, out_var):
+    """Every filter of owner b: predict, update, summary, resample."""
+    for m in range(parts.shape[1]):
+        psi = bearings[b, m]
+        mean, var = _filter_one(parts[b, m], tmp, cdf, guide, rng, b, psi, np.isnan(psi), pp, inv2r)
+        out_mean[b, m] = mean
+        out_var[b, m] = var
+        _resample_one(parts[b, m], scratch, tmp, cdf, guide, rng, b, method)
+        parts[b, m, :] = scratch
+
+
 @nb.njit(cache=True)
 def _step_kernel(parts, scratch, bearings, rng, pp, pm, method, out_mean, out_var):
-    B, M, N = parts.shape
-    tmp = np.empty(N)
-    cdf = np.empty(N)
-    guide = np.empty(N, dtype=np.int64)
+    N = parts.shape[2]
+    tmp, cdf, guide = np.empty(N), np.empty(N), np.empty(N, dtype=np.int64)
     inv2r = 1.0 / (2.0 * pm * pm) if pm > 0 else 1e12
-    for b in range(B):
-        for m in range(M):
-            mean, var = _filter_one(parts[b, m], tmp, cdf, guide, rng, b, bearings[b, m], np.isnan(bearings[b, m]), pp, inv2r)
-            out_mean[b, m] = mean
-            out_var[b, m] = var
-            _resample_one(parts[b, m], scratch, tmp, cdf, guide, rng, b, method)
-            parts[b, m, :] = scratch
+    for b in range(parts.shape[0]):
+        _step_owner(parts, scratch, tmp, cdf, guide, bearings, rng, b, pp, inv2r, method, out_mean, out_var)
 
 
 @nb.njit(cache=True, parallel=True)
 def _step_kernel_parallel(parts, bearings, rng, pp, pm, method, out_mean, out_var):
-    B, M, N = parts.shape
+    N = parts.shape[2]
     inv2r = 1.0 / (2.0 * pm * pm) if pm > 0 else 1e12
-    for b in nb.prange(B):
-        tmp = np.empty(N)
-        cdf = np.empty(N)
-        guide = np.empty(N, dtype=np.int64)
-        scratch = np.empty(N)
-        for m in range(M):
-            mean, var = _filter_one(parts[b, m], tmp, cdf, guide, rng, b, bearings[b, m], np.isnan(bearings[b, m]), pp, inv2r)
-            out_mean[b, m] = mean
-            out_var[b, m] = var
-            _resample_one(parts[b, m], scratch, tmp, cdf, guide, rng, b, method)
-            parts[b, m, :] = scratch
+    for b in nb.prange(parts.shape[0]):
+        scratch, tmp, cdf, guide = np.empty(N), np.empty(N), np.empty(N), np.empty(N, dtype=np.int64)
+        _step_owner(parts, scratch, tmp, cdf, guide, bearings, rng, b, pp, inv2r, method, out_mean, out_var)
 
 
 @nb.njit(cache=True)
@@ -145,7 +142,8 @@ def _estimate_kernel(parts, bearings, rng, pp, pm, out_mean, out_var, out_weight
     inv2r = 1.0 / (2.0 * pm * pm) if pm > 0 else 1e12
     for b in range(B):
         for m in range(M):
-            mean, var = _filter_one(parts[b, m], out_weights[b, m], cdf, guide, rng, b, bearings[b, m], np.isnan(bearings[b, m]), pp, inv2r)
+            psi = bearings[b, m]
+            mean, var = _filter_one(parts[b, m], out_weights[b, m], cdf, guide, rng, b, psi, np.isnan(psi), pp, inv2r)
             out_mean[b, m] = mean
             out_var[b, m] = var
 

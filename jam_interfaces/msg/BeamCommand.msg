@@ -9,4 +9,5 @@ uint32 episode        # episode index
 uint32 step           # step index the command is for
 
 float64 delta         # rad, the policy's action: added to the current beam angle
-float64 beam_angle    # rad, body frame: resulting commanded angle after clipping to [-pi/2, pi/2]
+float64 beam_angle    # rad, body frame: the angle the agent expects (slew limit, then clip to [-pi/2, pi/2]);
+                      # informative: the simulator applies `delta`

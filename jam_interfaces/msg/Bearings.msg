@@ -1,6 +1,7 @@
 # One jammer's observation for one simulation step (published by the simulator
 # on /jammer_<w>/bearings). All angles are radians in the jammer's BODY frame:
-# 0 = the jammer's facing direction, positive counter-clockwise (REP 103).
+# 0 = the jammer's facing direction, positive counter-clockwise (REP 103); under the `mirror`
+# frame convention a jammer facing -x uses a reflected frame (positive = clockwise in the world).
 
 # stamp    = simulated time of this step (same clock as /clock)
 # frame_id = the jammer's body frame, e.g. "jammer_0/body"

@@ -11,4 +11,4 @@ uint32 step             # step index
 bool[] jammed           # per adversary (index 0 = leader): jammed by at least one jammer
 uint8[] jammed_by_count # per adversary: number of jammers whose beam covers it
 float64[] rewards       # per jammer: reward r_w of this step
-float64[] beam_angles   # per jammer: rad, that jammer's BODY frame, beam angle during this step
+float64[] beam_angles   # per jammer: rad, that jammer's BODY frame, the beam after this step's command (the one that jammed)

@@ -20,6 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .angles import wrap
 from .config import ConfigError, ScenarioConfig, load_scenario
 from .metrics import JamMetrics
 from .world import BatchedWorld
@@ -208,7 +209,7 @@ def main(argv=None) -> int:
             obs = records.Observation(core.episode, core.step, stamp, float(beams[w]), core.bearings[0, w],
                                       cfg.sensing.bearing_noise_std)
             pub_bearings[w].publish(codecs.observation_to_msg(obs, w))
-            world_angle = float(core.world.geometry.beam_world_angle(beams)[w])
+            world_angle = float(wrap(core.world.geometry.beam_world_angle(beams)[w]))
             pub_beam[w].publish(codecs.beam_state_to_msg(records.BeamState(
                 core.episode, core.step, stamp, float(beams[w]), world_angle, math.radians(cfg.beam.beamwidth_deg),
                 int(core.missed[w])), w))
