@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from jam_sim.config import ConfigError, ScenarioConfig, load_scenario
+from jam_sim.config import ConfigError, ScenarioConfig, load_scenario, parse_overrides
 
 from .checkpoint import CheckpointError, load_policy, untrained_version
 from .team import JammerTeam, make_actor
@@ -111,7 +111,6 @@ def main(argv=None) -> int:
     from jam_interfaces import msg as jm
     from jam_interfaces import srv as js
 
-    from jam_sim.simulator_node import parse_overrides
 
     rclpy.init(args=argv if argv is not None else sys.argv)
     node = Node("agent")

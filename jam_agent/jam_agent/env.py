@@ -6,7 +6,6 @@ Action: the beam delta in radians (Box), added to phi_w and clipped to [-pi/2, p
 """
 from __future__ import annotations
 
-import functools
 import math
 from typing import Literal, Optional
 
@@ -35,16 +34,18 @@ class JammingParallelEnv(ParallelEnv):
         self._obs_dim = (input_dim(self.cfg.filter.encoding, self.cfg.num_adversaries) if observation == "belief"
                          else 1 + self.cfg.num_adversaries)
         self._seed = 0
-        self._last: dict = {}
-
-    @functools.lru_cache(maxsize=None)
-    def observation_space(self, agent: str) -> spaces.Box:
+        # one space object per agent (PettingZoo expects the same object on every call):
         # beam angles lie in [-pi/2, pi/2]; belief features within [-2pi, 2pi]
-        return spaces.Box(-2 * math.pi, 2 * math.pi, shape=(self._obs_dim,), dtype=np.float32)
+        self._observation_spaces = {a: spaces.Box(-2 * math.pi, 2 * math.pi, shape=(self._obs_dim,), dtype=np.float32)
+                                    for a in self.possible_agents}
+        self._action_spaces = {a: spaces.Box(-math.pi, math.pi, shape=(1,), dtype=np.float32)
+                               for a in self.possible_agents}
 
-    @functools.lru_cache(maxsize=None)
+    def observation_space(self, agent: str) -> spaces.Box:
+        return self._observation_spaces[agent]
+
     def action_space(self, agent: str) -> spaces.Box:
-        return spaces.Box(-math.pi, math.pi, shape=(1,), dtype=np.float32)
+        return self._action_spaces[agent]
 
     def _observe(self, bearings: np.ndarray) -> dict[str, np.ndarray]:
         beams = self._world.beams[0]

@@ -194,6 +194,22 @@ def from_dict(data: dict[str, Any], source: str = "dict") -> ScenarioConfig:
         raise ConfigError(_format_error(err, source)) from None
 
 
+def parse_overrides(items) -> dict[str, Any]:
+    """["field.path=value", ...] (values in YAML) -> {"field.path": value}; empty items are ignored."""
+    out: dict[str, Any] = {}
+    for item in items or []:
+        if not item:
+            continue
+        key, sep, value = str(item).partition("=")
+        if not sep or not key.strip():
+            raise ConfigError(f"override '{item}' is not FIELD=VALUE (e.g. sensing.bearing_noise_std=0.2)")
+        try:
+            out[key.strip()] = yaml.safe_load(value)
+        except yaml.YAMLError as err:
+            raise ConfigError(f"override '{item}': the value is not valid YAML ({err})") from None
+    return out
+
+
 def preset_names() -> list[str]:
     return sorted(p.stem for p in PRESET_DIR.glob("*.yaml"))
 

@@ -21,23 +21,9 @@ from pathlib import Path
 import numpy as np
 
 from .angles import wrap
-from .config import ConfigError, ScenarioConfig, load_scenario
+from .config import ConfigError, ScenarioConfig, load_scenario, parse_overrides
 from .metrics import JamMetrics
 from .world import BatchedWorld
-
-
-def parse_overrides(items) -> dict:
-    import yaml
-
-    out = {}
-    for item in items or []:
-        if not item:
-            continue
-        key, sep, value = str(item).partition("=")
-        if not sep:
-            raise ConfigError(f"override '{item}' is not FIELD=VALUE")
-        out[key.strip()] = yaml.safe_load(value)
-    return out
 
 
 class SimulatorCore:
@@ -238,7 +224,7 @@ def main(argv=None) -> int:
                 publish_clock()
                 publish_observations()
                 if mode == "lockstep":
-                    spin_until(lambda: all(t in commands[w] for w in range(W)), time.monotonic() + timeout)
+                    spin_until(lambda t=t: all(t in commands[w] for w in range(W)), time.monotonic() + timeout)
                 else:
                     next_tick += period
                     spin_until(lambda: False, next_tick)

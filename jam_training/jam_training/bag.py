@@ -1135,7 +1135,6 @@ def iter_messages(path, topics: Optional[Iterable[str]] = None) -> MessageIterat
 # ================================================================================================
 def _rewrite_file(scan: _FileScan, chunk_size: int) -> Dict[str, Any]:
     """Rewrite one unfinalized/truncated file into a finalized MCAP (every complete chunk kept)."""
-    from mcap.records import Channel, Message, Schema
     from mcap.writer import Writer
     tmp = scan.path.with_name(scan.path.name + ".recover.tmp")
     if tmp.exists():
@@ -1200,7 +1199,7 @@ def recover(path, chunk_size: int = DEFAULT_CHUNK_SIZE) -> Dict[str, Any]:
         return {"path": str(bag.path), "already_finalized": True, "rewritten": [],
                 "message_count": sum(s.message_count for s in bag.scans), "dropped_bytes": 0}
     rewritten = []
-    for i, s in enumerate(bag.scans):
+    for s in bag.scans:
         if not s.finalized:
             rewritten.append(_rewrite_file(s, chunk_size))
     # re-index everything (rewritten files now have summaries)

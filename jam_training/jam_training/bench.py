@@ -1,8 +1,13 @@
 """Benchmarks behind `jam bench ...`: figures measured here, never typed by hand."""
 from __future__ import annotations
 
+import contextlib
+import os
+import random
 import resource
+import tempfile
 import time
+from pathlib import Path
 
 import numba
 import numpy as np
@@ -65,13 +70,22 @@ def bench_core(cfg: ScenarioConfig, sizes=(1, 64, 256), quick: bool = False) -> 
     }
 
 
+@contextlib.contextmanager
+def own_ros_domain():
+    """A ROS domain of the benchmark's own (JAM_BENCH_DOMAIN_ID or a random one), restored after."""
+    saved = os.environ.get("ROS_DOMAIN_ID")
+    os.environ["ROS_DOMAIN_ID"] = os.environ.get("JAM_BENCH_DOMAIN_ID", str(random.randint(110, 160)))
+    try:
+        yield dict(os.environ)
+    finally:
+        if saved is None:
+            os.environ.pop("ROS_DOMAIN_ID", None)
+        else:
+            os.environ["ROS_DOMAIN_ID"] = saved
+
+
 def bench_ros(cfg: ScenarioConfig, scenario: str, episodes: int = 3, seed: int = 0) -> dict:
     """The live system in lockstep with the recorder on: throughput, decision latency, losses."""
-    import os
-    import random
-    import tempfile
-    from pathlib import Path
-
     from jam_contract import topics
 
     from .bag import bag_info
@@ -79,15 +93,8 @@ def bench_ros(cfg: ScenarioConfig, scenario: str, episodes: int = 3, seed: int =
 
     run_dir = Path(tempfile.mkdtemp(prefix="jam_bench_ros_"))
     bag = run_dir / "bag"
-    env_domain = os.environ.get("ROS_DOMAIN_ID")
-    os.environ["ROS_DOMAIN_ID"] = os.environ.get("JAM_BENCH_DOMAIN_ID", str(random.randint(110, 160)))
-    try:
+    with own_ros_domain():
         r = run_up(cfg, scenario, [], seed, episodes, "", str(bag), "lockstep", 10.0, False, str(run_dir))
-    finally:
-        if env_domain is None:
-            os.environ.pop("ROS_DOMAIN_ID", None)
-        else:
-            os.environ["ROS_DOMAIN_ID"] = env_domain
     steps = episodes * cfg.world.episode_steps
     W = cfg.num_jammers
     expected = {topics.JAM_STATUS: steps, topics.GROUND_TRUTH: steps, topics.EPISODE: 2 * episodes}
@@ -112,10 +119,6 @@ def bench_ros(cfg: ScenarioConfig, scenario: str, episodes: int = 3, seed: int =
 def bench_train(cfg: ScenarioConfig, scenario: str, loop_episodes: int = 10) -> dict:
     """Paper-scale training speed (fast collector + updates) and one live-loop iteration."""
     import csv
-    import os
-    import random
-    import tempfile
-    from pathlib import Path
 
     from .loop import run_loop
     from .train import train_run
@@ -124,17 +127,8 @@ def bench_train(cfg: ScenarioConfig, scenario: str, loop_episodes: int = 10) -> 
     train_run(cfg, "mappo", 0, tmp / "run", episodes=100, progress=False)
     with (tmp / "run" / "curve.csv").open() as f:
         seconds = float(list(csv.DictReader(f))[-1]["seconds"])
-    env = dict(os.environ)
-    env["ROS_DOMAIN_ID"] = os.environ.get("JAM_BENCH_DOMAIN_ID", str(random.randint(110, 160)))
-    saved = os.environ.get("ROS_DOMAIN_ID")
-    os.environ["ROS_DOMAIN_ID"] = env["ROS_DOMAIN_ID"]
-    try:
+    with own_ros_domain() as env:
         rows = run_loop(cfg, scenario, [], 0, 2, loop_episodes, tmp / "loop", None, env=env)
-    finally:
-        if saved is None:
-            os.environ.pop("ROS_DOMAIN_ID", None)
-        else:
-            os.environ["ROS_DOMAIN_ID"] = saved
     return {"scenario": cfg.name, "seconds_per_100_episodes": seconds,
             "paper_scale_minutes": seconds * cfg.training.episodes / 100 / 60,
             "loop_iteration_s": max(r["iteration_s"] for r in rows),

@@ -9,25 +9,14 @@ import json
 import math
 import sys
 import tempfile
-from typing import Any, Optional, Sequence
-
-import yaml
-
-from jam_sim.config import ConfigError, ScenarioConfig, load_scenario, preset_names
+from typing import Optional, Sequence
 
 
-def _parse_overrides(pairs: Sequence[str]) -> dict[str, Any]:
-    out: dict[str, Any] = {}
-    for pair in pairs or ():
-        key, sep, value = pair.partition("=")
-        if not sep or not key:
-            raise ConfigError(f"--set expects FIELD=VALUE (e.g. sensing.bearing_noise_std=0.2), got '{pair}'")
-        out[key.strip()] = yaml.safe_load(value)
-    return out
+from jam_sim.config import ConfigError, ScenarioConfig, load_scenario, parse_overrides, preset_names
 
 
 def _scenario(args) -> ScenarioConfig:
-    return load_scenario(args.scenario, _parse_overrides(args.set))
+    return load_scenario(args.scenario, parse_overrides(args.set))
 
 
 def _add_scenario_args(p: argparse.ArgumentParser) -> None:
@@ -192,7 +181,7 @@ def cmd_train(args) -> int:
 def cmd_eval(args) -> int:
     from jam_training.evaluate import METRICS, evaluate
 
-    overrides = _parse_overrides(args.set)
+    overrides = parse_overrides(args.set)
     if args.noise is not None:
         overrides["sensing.bearing_noise_std"] = args.noise
     cfg = load_scenario(args.scenario, overrides)
