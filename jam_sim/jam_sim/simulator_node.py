@@ -97,7 +97,7 @@ def main(argv=None) -> int:
     rate = float(p("rate", 10.0).value)
     timeout = float(p("command_timeout", 1.0).value)
     marker_every = int(p("marker_every", 10).value)
-    wait_agents = float(p("wait_for_agents", 30.0).value)
+    wait_agents = float(p("wait_for_agents", -1.0).value)
     wait_recorder = bool(p("wait_for_recorder", False).value)
     summary_path = p("summary_path", "").value
     try:
@@ -175,7 +175,9 @@ def main(argv=None) -> int:
             ok = ok and all(pb.get_subscription_count() > 0 for pb in world_pubs)
         return ok
 
-    if (mode == "lockstep" or wait_recorder) and wait_agents > 0:
+    if wait_agents < 0:  # default: lockstep (or recording) waits; plain realtime starts at once
+        wait_agents = 30.0 if (mode == "lockstep" or wait_recorder) else 0.0
+    if wait_agents > 0:  # the wait is before the first tick: realtime stepping still never blocks
         if not spin_until(matched, time.monotonic() + wait_agents):
             if not stopping["flag"]:
                 log.warn(f"not every agent/listener appeared within {wait_agents:.0f} s; starting anyway")

@@ -1,0 +1,256 @@
+"""Robustness of the real nodes (separate processes): bad input, bad start-up configuration,
+realtime mode that never blocks, lockstep with an agent missing."""
+from __future__ import annotations
+
+import contextlib
+import json
+import math
+import time
+from pathlib import Path
+
+import pytest
+
+from livesystem import Probe
+from rosutil import executable, processes, ros_env, start, stop, wait_for
+
+pytestmark = pytest.mark.ros
+
+
+def _log(path: Path) -> str:
+    return path.read_text(errors="replace") if path.exists() else "<no log>"
+
+
+def _agent_cmd(ns: str, *params: str) -> list[str]:
+    cmd = [executable("jam_agent", "agent"), "--ros-args", "-r", f"__ns:={ns}"]
+    for prm in params:
+        cmd += ["-p", prm]
+    return cmd
+
+
+def _sim_cmd(*params: str) -> list[str]:
+    cmd = [executable("jam_sim", "simulator"), "--ros-args"]
+    for prm in params:
+        cmd += ["-p", prm]
+    return cmd
+
+
+def _wait_agents_up(probe: Probe, namespaces, timeout=30.0):
+    """Each agent subscribed to its bearings and publishing its beam commands (as the probe sees it)."""
+    for ns in namespaces:
+        wait_for(lambda ns=ns: probe.node.count_subscribers(f"{ns}/bearings") > 0, timeout,
+                 what=f"{ns} agent subscribed")
+        wait_for(lambda ns=ns: probe.node.count_publishers(f"{ns}/beam_command") > 0, timeout,
+                 what=f"{ns} agent publisher")
+
+
+# -- 1. the agent drops bad input and keeps going --------------------------------------------------
+def _bearings(episode: int, step: int, bearings, beam_angle: float = 0.1):
+    from jam_interfaces.msg import Bearings
+
+    from jam_contract import codecs
+
+    m = Bearings()
+    m.header.stamp = codecs.ns_to_stamp(step * 100_000_000)
+    m.header.frame_id = "jammer_0/body"
+    m.episode, m.step = episode, step
+    m.beam_angle = float(beam_angle)
+    m.bearings = [float(b) for b in bearings]
+    m.noise_std = 0.05
+    return m
+
+
+@pytest.mark.slow
+def test_agent_drops_bad_input_and_stays_alive(tmp_path):
+    pytest.importorskip("rclpy")
+    from jam_interfaces.msg import Bearings, BeamCommand
+
+    from jam_contract import topics
+
+    env = ros_env()
+    stats_path = tmp_path / "a.json"
+    log = tmp_path / "agent.log"
+    nan, inf = float("nan"), float("inf")
+    sequence = [  # (message, answered?)
+        (_bearings(0, 0, [0.3, -0.2]), True),
+        (_bearings(0, 1, [0.3, -0.2, 0.5]), False),  # 3 bearings, the scenario has 2 adversaries
+        (_bearings(0, 1, [nan, -0.2]), True),  # missing bearing: the filter predicts only
+        (_bearings(0, 2, [0.3, -0.2], beam_angle=inf), False),  # non-finite beam angle
+        (_bearings(0, 2, [0.3, -0.2]), True),
+        (_bearings(0, 2, [0.3, -0.2]), False),  # duplicate: stale
+        (_bearings(0, 1, [0.3, -0.2]), False),  # out of order
+        (_bearings(0, 3, [0.31, -0.21]), True),
+        (_bearings(1, 0, [0.1, 0.4]), True),  # a new episode starts again at step 0
+    ]
+    expected = [(m.episode, m.step) for m, ok in sequence if ok]
+    with processes() as procs:
+        agent = start(_agent_cmd("/jammer_0", f"stats_path:={stats_path}"), env, log)
+        procs.append(agent)
+        probe = Probe(env)
+        try:
+            commands = probe.collect(BeamCommand, "/jammer_0/beam_command")
+            pub = probe.node.create_publisher(Bearings, "/jammer_0/bearings", topics.qos("bearings"))
+            _wait_agents_up(probe, ["/jammer_0"])
+            wait_for(lambda: pub.get_subscription_count() > 0, 20, what="agent matched with the probe's publisher")
+            time.sleep(0.5)  # the reverse direction (agent publisher -> probe subscription) settles
+            assert agent.poll() is None, _log(log)
+            for msg, _ in sequence:
+                pub.publish(msg)
+                time.sleep(0.05)
+            wait_for(lambda: len(commands) >= len(expected), 20, what=f"{len(expected)} beam commands")
+            time.sleep(1.0)  # nothing else may follow
+            assert agent.poll() is None, "the agent died on bad input:\n" + _log(log)
+            got = [(c.episode, c.step) for c in commands]
+            assert got == expected, _log(log)
+            for c in commands:
+                assert math.isfinite(c.delta) and math.isfinite(c.beam_angle), c
+                assert abs(c.beam_angle) <= math.pi / 2 + 1e-9, c
+                assert c.header.frame_id == "jammer_0/body"
+        finally:
+            probe.close()
+        rc = stop(agent)
+    assert rc == 0, _log(log)
+    assert stats_path.exists(), "the agent wrote no stats on SIGINT:\n" + _log(log)
+    stats = json.loads(stats_path.read_text())
+    rejected = stats["rejected"]
+    assert rejected.get("malformed bearings", 0) >= 2, stats
+    assert rejected.get("stale or out-of-order step", 0) >= 2, stats
+    assert stats["missing_bearings"] >= 1, stats
+    assert stats["decisions"] == len(commands) == len(expected), stats
+    assert stats["agent"] == "jammer_0"
+
+
+# -- 2. bad start-up configuration ---------------------------------------------------------------
+@pytest.mark.parametrize("param, message", [
+    ("scenario:=no_such_preset", "presets: paper_2v2"),
+    ("policy_path:=/nonexistent.safetensors", "no such checkpoint"),
+])
+def test_agent_refuses_bad_config(tmp_path, param, message):
+    log = tmp_path / "agent.log"
+    with processes() as procs:
+        agent = start(_agent_cmd("/jammer_0", param), ros_env(), log)
+        procs.append(agent)
+        rc = agent.wait(30)
+    text = _log(log)
+    assert rc == 2, text
+    assert message in text, text
+    assert "Traceback" not in text, text
+
+
+def test_simulator_refuses_bad_mode(tmp_path):
+    log = tmp_path / "sim.log"
+    t0 = time.monotonic()
+    with processes() as procs:
+        sim = start(_sim_cmd("mode:=sideways"), ros_env(), log)
+        procs.append(sim)
+        rc = sim.wait(30)
+    text = _log(log)
+    assert rc == 2, text
+    assert "sideways" in text and "lockstep or realtime" in text, text
+    assert time.monotonic() - t0 < 15, "the bad parameter must be refused at once"
+
+
+# -- 3. realtime never blocks --------------------------------------------------------------------
+@pytest.mark.slow
+def test_simulator_realtime_without_agents_never_blocks(tmp_path):
+    pytest.importorskip("rclpy")
+    # no agents at all: the simulator steps at its rate and counts every command as missed
+    summary_path, log = tmp_path / "s.json", tmp_path / "sim.log"
+    with processes() as procs:
+        t0 = time.monotonic()
+        sim = start(_sim_cmd("mode:=realtime", "rate:=100.0", "episodes:=1", 'overrides:=["world.episode_steps=60"]',
+                             f"summary_path:={summary_path}"), ros_env(), log)
+        procs.append(sim)
+        rc = sim.wait(20)
+        elapsed = time.monotonic() - t0
+    assert rc == 0, _log(log)
+    assert elapsed < 10, f"realtime run without agents took {elapsed:.1f} s"
+    s = json.loads(summary_path.read_text())
+    assert s["mode"] == "realtime" and s["steps"] == 60 and not s["aborted"], s
+    assert s["wall_s"] < 3.0, s  # 60 ticks at 100 Hz: about 0.6 s
+    assert s["missed_commands"] == [60, 60], s
+
+
+@pytest.mark.slow
+def test_simulator_realtime_with_agents_keeps_rate(tmp_path):
+    """Two agents up before the simulator: few missed commands, the rate still holds.
+
+    wait_for_agents is passed explicitly: a realtime run may wait for discovery *before* its first
+    tick (that is not blocking the stepping). Without such a wait every observation published
+    before the simulator's publishers are matched is lost (on a loaded machine ~1 s of ticks).
+    """
+    pytest.importorskip("rclpy")
+    env = ros_env()
+    summary_path, log = tmp_path / "s.json", tmp_path / "sim.log"
+    with processes() as procs:
+        agents = [start(_agent_cmd(f"/jammer_{w}", f"stats_path:={tmp_path}/agent_{w}.json"), env,
+                        tmp_path / f"agent_{w}.log") for w in (0, 1)]
+        procs += agents
+        probe = Probe(env)
+        try:
+            _wait_agents_up(probe, ["/jammer_0", "/jammer_1"])
+        finally:
+            probe.close()
+        time.sleep(0.5)
+        sim = start(_sim_cmd("mode:=realtime", "rate:=50.0", "episodes:=1", 'overrides:=["world.episode_steps=100"]',
+                             "wait_for_agents:=10.0", f"summary_path:={summary_path}"), env, log)
+        procs.append(sim)
+        rc = sim.wait(30)
+        for w, p in enumerate(agents):
+            assert p.poll() is None, _log(tmp_path / f"agent_{w}.log")
+            assert stop(p) == 0, _log(tmp_path / f"agent_{w}.log")
+    assert rc == 0, _log(log)
+    s = json.loads(summary_path.read_text())
+    stats = [json.loads((tmp_path / f"agent_{w}.json").read_text()) for w in (0, 1)]
+    assert s["steps"] == 100 and not s["aborted"], s
+    assert s["rejected_commands"].get("non-finite delta", 0) == 0, s
+    assert all(m < 20 for m in s["missed_commands"]), (
+        f"missed commands {s['missed_commands']}; agent decisions {[a['decisions'] for a in stats]}, "
+        f"agent rejections {[a['rejected'] for a in stats]}")
+    assert 1.5 <= s["wall_s"] <= 4.0, s
+
+
+# -- 4. lockstep with an agent missing -----------------------------------------------------------
+@pytest.mark.slow
+def test_simulator_lockstep_with_one_agent_missing(tmp_path):
+    pytest.importorskip("rclpy")
+    from jam_interfaces.msg import BeamCommand, BeamState
+
+    env = ros_env()
+    summary_path, log = tmp_path / "s.json", tmp_path / "sim.log"
+    steps = 30
+    with processes() as procs:
+        agent = start(_agent_cmd("/jammer_0"), env, tmp_path / "agent_0.log")
+        procs.append(agent)
+        probe = Probe(env)
+        try:
+            beam1 = probe.collect(BeamState, "/jammer_1/beam_state")
+            commands0 = probe.collect(BeamCommand, "/jammer_0/beam_command")
+            _wait_agents_up(probe, ["/jammer_0"])
+            # wait_for_agents: jammer 1 never appears, so the simulator waits all of it before starting.
+            # 2 s is not always enough for the simulator to discover agent 0 on the loaded machine (DDS
+            # re-announces every ~3 s when the initial burst is missed); then steps 0.. are lost.
+            sim = start(_sim_cmd("command_timeout:=0.05", "wait_for_agents:=5.0", "episodes:=1",
+                                 f'overrides:=["world.episode_steps={steps}"]', f"summary_path:={summary_path}"),
+                        env, log)
+            procs.append(sim)
+            rc = sim.wait(30)
+            with contextlib.suppress(AssertionError):
+                wait_for(lambda: len(commands0) >= steps, 5, what="every command of jammer 0")
+        finally:
+            probe.close()
+        assert agent.poll() is None, _log(tmp_path / "agent_0.log")
+    assert rc == 0, _log(log)
+    s = json.loads(summary_path.read_text())
+    assert s["mode"] == "lockstep" and s["steps"] == steps and not s["aborted"], s
+    # jammer 0 answered every step ...
+    assert [(c.episode, c.step) for c in commands0] == [(0, t) for t in range(steps)], _log(log)
+    missed0, missed1 = s["missed_commands"]
+    assert missed1 == steps, s  # ... jammer 1 never did: each step's miss is counted
+    # With the 50 ms timeout on a loaded 2-core machine an answer of jammer 0 occasionally arrives
+    # after the timeout (counted as missed, then rejected as stale when it lands); the expected
+    # result is [0, steps], a few late answers are tolerated, a lost one is not.
+    assert missed0 == s["rejected_commands"].get("stale", 0) and missed0 <= 3, s
+    # jammer 1's beam holds: the same angle at every step, its misses counted one by one
+    assert beam1, "no beam state of jammer 1 received"
+    assert len({round(b.beam_angle, 12) for b in beam1}) == 1, [b.beam_angle for b in beam1]
+    assert [b.missed_commands for b in beam1] == [b.step for b in beam1]
