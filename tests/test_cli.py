@@ -65,3 +65,14 @@ def test_installed_executables_resolve_through_the_ament_index():
     share = Path(get_package_share_directory("jam_sim"))
     assert (share / "presets" / "paper_2v2.yaml").exists()
     assert (Path(get_package_share_directory("jam_interfaces")) / "msg" / "Bearings.msg").exists()
+
+
+def test_sweep_command_runs_a_tiny_grid(tmp_path, capsys):
+    args = ["sweep", "--strategies", "fixed,random", "--seeds", "0,1", "--episodes", "1", "--eval-episodes", "1",
+            "--results", str(tmp_path), "--json"]
+    assert main(args) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert {r["strategy"] for r in out} == {"fixed", "random"}
+    assert (tmp_path / "paper_2v2" / "fixed" / "eval.json").exists()
+    assert main(["sweep", "--strategies", "bogus", "--results", str(tmp_path)]) == 2
+    assert main(["sweep", "--seeds", "a,b", "--results", str(tmp_path)]) == 2

@@ -242,8 +242,22 @@ def _floats_or_none(text: str):
 def cmd_sweep(args) -> int:
     from jam_training.sweep import run_sweep
 
-    results = run_sweep(args.scenarios.split(","), _floats_or_none(args.noise), args.strategies.split(","),
-                        [int(s) for s in args.seeds.split(",")], args.episodes, args.eval_episodes, args.jobs)
+    from pathlib import Path
+
+    try:
+        noises = _floats_or_none(args.noise)
+        seeds = [int(s) for s in args.seeds.split(",")]
+    except ValueError as err:
+        raise ConfigError(f"--noise and --seeds take comma-separated numbers ({err})") from None
+    strategies = args.strategies.split(",")
+    from jam_training.strategies import ALL_STRATEGIES
+    unknown = [s for s in strategies if s not in ALL_STRATEGIES]
+    if unknown:
+        raise ConfigError(f"unknown strategies {unknown}; choose from {', '.join(ALL_STRATEGIES)}")
+    for sc in args.scenarios.split(","):
+        load_scenario(sc)  # an unknown preset is an error before anything starts
+    results = run_sweep(args.scenarios.split(","), noises, strategies, seeds, args.episodes, args.eval_episodes,
+                        args.jobs, root=Path(args.results))
     if args.json:
         print(json.dumps(_json_safe(results)))
     else:
@@ -347,6 +361,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--episodes", type=int, default=5000, help="training episodes per run")
     p.add_argument("--eval-episodes", type=int, default=100)
     p.add_argument("--jobs", type=int, default=2, help="training runs in parallel")
+    p.add_argument("--results", default="results/runs", help="where runs are saved")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_sweep)
 
@@ -377,7 +392,7 @@ def build_parser() -> argparse.ArgumentParser:
 def _positive(args) -> None:
     for name in ("episodes", "envs", "seeds", "iterations"):
         v = getattr(args, name, None)
-        if v is not None and v < (0 if args.command == "up" else 1):
+        if isinstance(v, int) and v < (0 if args.command == "up" else 1):
             raise ConfigError(f"--{name} must be >= 1, got {v}")
 
 
