@@ -30,26 +30,29 @@ def _init_kernel(parts, rng):
 
 
 @nb.njit(cache=True, inline="always")
-def _resample_one(src, dst, w, cdf, guide, rng, b, method):
-    """Draw len(src) particles from src with probabilities w (already normalised)."""
+def _resample_one(src, dst, w, inv_total, cdf, guide, rng, b, method):
+    """Draw len(src) particles from src with probabilities w * inv_total (w need not be normalised).
+
+    The CDF is kept scaled to [0, N], so that positions k + U compare without divisions.
+    """
     N = src.shape[0]
+    scale = inv_total * N
     acc = 0.0
     for j in range(N):
         acc += w[j]
-        cdf[j] = acc
-    cdf[N - 1] = 1.0 + 1e-12  # guard against round-off at the top
+        cdf[j] = acc * scale
+    cdf[N - 1] = N * (1.0 + 1e-12)  # guard against round-off at the top
     if method == 0:
         # multinomial: i.i.d. uniforms through a guide table (Chen's index search), O(1) expected
         j = 0
         for k in range(N):
-            thr = k / N
-            while cdf[j] <= thr:
+            while cdf[j] <= k:
                 j += 1
             guide[k] = j
         for k in range(N):
-            u = uniform(rng, b)
-            j = guide[int(u * N)]
-            while cdf[j] <= u:
+            x = uniform(rng, b) * N
+            j = guide[int(x)]
+            while cdf[j] <= x:
                 j += 1
             dst[k] = src[j]
     else:
@@ -57,15 +60,16 @@ def _resample_one(src, dst, w, cdf, guide, rng, b, method):
         u0 = uniform(rng, b)
         j = 0
         for k in range(N):
-            u = (k + (u0 if method == 1 else uniform(rng, b))) / N
-            while cdf[j] <= u:
+            x = k + (u0 if method == 1 else uniform(rng, b))
+            while cdf[j] <= x:
                 j += 1
             dst[k] = src[j]
 
 
 @nb.njit(cache=True, fastmath=True)
 def _filter_one(parts, tmp, cdf, guide, rng, b, psi, missing, pp, inv2r):
-    """Predict + update one filter in place; returns (circular mean, circular variance); weights in tmp.
+    """Predict + update one filter in place; returns (circular mean, circular variance, 1 / sum of
+    weights); the unnormalised weights are left in tmp.
 
     ``missing`` is decided by the caller: fastmath here may assume that no value is NaN.
     """
@@ -77,10 +81,10 @@ def _filter_one(parts, tmp, cdf, guide, rng, b, psi, missing, pp, inv2r):
     S = 0.0
     if missing:  # no bearing this step: predict only, weights stay uniform
         for j in range(N):
-            tmp[j] = 1.0 / N
+            tmp[j] = 1.0
             C += math.cos(parts[j])
             S += math.sin(parts[j])
-        return math.atan2(S, C), 1.0 - math.sqrt(C * C + S * S) / N
+        return math.atan2(S, C), 1.0 - math.sqrt(C * C + S * S) / N, 1.0 / N
     maxlw = -1e300
     for j in range(N):
         d = psi - parts[j]
@@ -98,9 +102,7 @@ def _filter_one(parts, tmp, cdf, guide, rng, b, psi, missing, pp, inv2r):
         C += wj * math.cos(parts[j])
         S += wj * math.sin(parts[j])
     inv = 1.0 / total
-    for j in range(N):
-        tmp[j] *= inv
-    return math.atan2(S, C), 1.0 - math.sqrt(C * C + S * S) * inv
+    return math.atan2(S, C), 1.0 - math.sqrt(C * C + S * S) * inv, inv
 
 
 @nb.njit(cache=True, inline="always")
@@ -108,10 +110,10 @@ def _step_owner(parts, scratch, tmp, cdf, guide, bearings, rng, b, pp, inv2r, me
     """Every filter of owner b: predict, update, summary, resample."""
     for m in range(parts.shape[1]):
         psi = bearings[b, m]
-        mean, var = _filter_one(parts[b, m], tmp, cdf, guide, rng, b, psi, np.isnan(psi), pp, inv2r)
+        mean, var, inv = _filter_one(parts[b, m], tmp, cdf, guide, rng, b, psi, np.isnan(psi), pp, inv2r)
         out_mean[b, m] = mean
         out_var[b, m] = var
-        _resample_one(parts[b, m], scratch, tmp, cdf, guide, rng, b, method)
+        _resample_one(parts[b, m], scratch, tmp, inv, cdf, guide, rng, b, method)
         parts[b, m, :] = scratch
 
 
@@ -143,7 +145,9 @@ def _estimate_kernel(parts, bearings, rng, pp, pm, out_mean, out_var, out_weight
     for b in range(B):
         for m in range(M):
             psi = bearings[b, m]
-            mean, var = _filter_one(parts[b, m], out_weights[b, m], cdf, guide, rng, b, psi, np.isnan(psi), pp, inv2r)
+            mean, var, inv = _filter_one(parts[b, m], out_weights[b, m], cdf, guide, rng, b, psi, np.isnan(psi),
+                                         pp, inv2r)
+            out_weights[b, m] *= inv
             out_mean[b, m] = mean
             out_var[b, m] = var
 

@@ -22,8 +22,8 @@ def _peak_rss_mb() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 
 
-def particle_steps_per_s(cfg: ScenarioConfig, owners: int = 256, steps: int = 40) -> float:
-    """Filter throughput on one core: (owners x M filters x N particles) per second."""
+def particle_steps_per_s(cfg: ScenarioConfig, owners: int = 256, steps: int = 20, repeats: int = 5) -> list[float]:
+    """Filter throughput on one core, (owners x M filters x N particles) per second, per repetition."""
     threads = numba.get_num_threads()
     numba.set_num_threads(1)
     try:
@@ -31,13 +31,15 @@ def particle_steps_per_s(cfg: ScenarioConfig, owners: int = 256, steps: int = 40
         pf.reset(np.arange(owners, dtype=np.uint64))
         obs = np.random.default_rng(0).uniform(-np.pi, np.pi, (steps + 1, owners, cfg.num_adversaries))
         pf.step(obs[0])  # compile / warm up
-        t0 = time.perf_counter()
-        for t in range(steps):
-            pf.step(obs[t + 1])
-        dt = time.perf_counter() - t0
+        rates = []
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            for t in range(steps):
+                pf.step(obs[t + 1])
+            rates.append(owners * cfg.num_adversaries * cfg.filter.num_particles * steps / (time.perf_counter() - t0))
     finally:
         numba.set_num_threads(threads)
-    return owners * cfg.num_adversaries * cfg.filter.num_particles * steps / dt
+    return rates
 
 
 def env_steps_per_s(cfg: ScenarioConfig, num_envs: int, steps: int = 100, parallel: bool = True) -> float:
@@ -56,7 +58,7 @@ def env_steps_per_s(cfg: ScenarioConfig, num_envs: int, steps: int = 100, parall
 
 
 def bench_core(cfg: ScenarioConfig, sizes=(1, 64, 256), quick: bool = False) -> dict:
-    pps = particle_steps_per_s(cfg, steps=10 if quick else 40)
+    runs = particle_steps_per_s(cfg, steps=5 if quick else 20, repeats=1 if quick else 5)
     env = {str(E): env_steps_per_s(cfg, E, steps=20 if quick else (400 if E == 1 else 100)) for E in sizes}
     return {
         "scenario": cfg.name,
@@ -64,7 +66,8 @@ def bench_core(cfg: ScenarioConfig, sizes=(1, 64, 256), quick: bool = False) -> 
         "jammers": cfg.num_jammers,
         "adversaries": cfg.num_adversaries,
         "numba_threads": numba.get_num_threads(),
-        "particle_steps_per_s": pps,
+        "particle_steps_per_s": float(np.median(runs)),  # median of the repetitions
+        "particle_steps_per_s_runs": [round(r) for r in runs],
         "env_steps_per_s": env,
         "peak_rss_mb": _peak_rss_mb(),
     }
