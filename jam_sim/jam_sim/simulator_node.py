@@ -140,9 +140,8 @@ def main(argv=None) -> int:
             commands[w][c.step] = c
         return cb
 
-    for w in range(W):
-        node.create_subscription(jm.BeamCommand, topics.jammer_topic(w, topics.BEAM_COMMAND), on_command(w),
-                                 topics.qos(topics.BEAM_COMMAND))
+    sub_commands = [node.create_subscription(jm.BeamCommand, topics.jammer_topic(w, topics.BEAM_COMMAND),
+                                             on_command(w), topics.qos(topics.BEAM_COMMAND)) for w in range(W)]
 
     executor = make_executor()
     executor.add_node(node)
@@ -170,7 +169,8 @@ def main(argv=None) -> int:
     def matched():
         listeners = 2 if wait_recorder else 1  # the agent (+ the recorder) on each jammer's bearings
         ok = all(pb.get_subscription_count() >= listeners for pb in pub_bearings)
-        ok = ok and all(node.count_publishers(topics.jammer_topic(w, topics.BEAM_COMMAND)) > 0 for w in range(W))
+        # matched, not merely discovered: a command sent before the match would be lost
+        ok = ok and all(sc.get_publisher_count() > 0 for sc in sub_commands)
         if wait_recorder:
             ok = ok and all(pb.get_subscription_count() > 0 for pb in world_pubs)
         return ok
