@@ -90,81 +90,73 @@ class Learner:
             x = torch.from_numpy(batch.inputs)
             return torch.stack([c(x[:, :, w]) for w, c in enumerate(self.critics)], dim=-1).double().numpy()
 
-    def update(self, batch: RolloutBatch, tcfg: TrainingConfig, generator: torch.Generator) -> dict:
+    def _groups(self, batch: RolloutBatch, tcfg: TrainingConfig) -> list[tuple]:
+        """The independent learners of this update, each with its samples as flat tensors.
+
+        MAPPO: one learner (shared actor, joint critic) over every jammer's samples, all with the
+        joint advantage. IPPO: one learner per jammer on its own samples and its own reward.
+        """
         N, T, W, D = batch.inputs.shape
         values = self.values(batch)
+        f32 = lambda v: torch.from_numpy(np.ascontiguousarray(v).reshape(-1)).float()  # noqa: E731
         if self.mode == "mappo":
             adv, ret = gae(batch.rewards.mean(axis=-1), values, tcfg.discount, tcfg.gae_lambda)  # (N, T)
-            adv_s = np.repeat(adv[..., None], W, axis=-1)  # the joint advantage, for every jammer
-            ret_s = np.repeat(ret[..., None], W, axis=-1)
-            critic_x = torch.from_numpy(np.repeat(batch.critic_inputs()[:, :, None, :], W, axis=2).reshape(-1, W * D))
+            critic_x = np.repeat(batch.critic_inputs()[:, :, None, :], W, axis=2).reshape(-1, W * D)
+            parts = [(0, batch.inputs.reshape(-1, D), critic_x, batch.actions, batch.log_probs,
+                      np.repeat(adv[..., None], W, axis=-1), np.repeat(ret[..., None], W, axis=-1))]
         else:
-            adv_s, ret_s = gae(batch.rewards.swapaxes(1, 2), values.swapaxes(1, 2), tcfg.discount, tcfg.gae_lambda)
-            adv_s, ret_s = adv_s.swapaxes(1, 2), ret_s.swapaxes(1, 2)  # (N, T, W)
-            critic_x = torch.from_numpy(batch.inputs.reshape(-1, D))
-        x = torch.from_numpy(batch.inputs.reshape(-1, D))
-        a = torch.from_numpy(batch.actions.reshape(-1)).float()
-        old_lp = torch.from_numpy(batch.log_probs.reshape(-1)).float()
-        adv_t = torch.from_numpy(adv_s.reshape(-1)).float()
-        ret_t = torch.from_numpy(ret_s.reshape(-1)).float()
-        who = torch.arange(N * T * W) % W  # the jammer of each sample (IPPO routes by it)
-        if tcfg.normalize_advantages:
-            adv_t = (adv_t - adv_t.mean()) / (adv_t.std() + 1e-8)
-        params = [p for g in self.optimizer.param_groups for p in g["params"]]
-        n = x.shape[0]
+            parts = []
+            for w in range(W):
+                adv, ret = gae(batch.rewards[:, :, w], values[:, :, w], tcfg.discount, tcfg.gae_lambda)
+                x = batch.inputs[:, :, w].reshape(-1, D)
+                parts.append((w, x, x, batch.actions[:, :, w], batch.log_probs[:, :, w], adv, ret))
+        groups = []
+        for k, x, cx, a, lp, adv, ret in parts:
+            adv_t = f32(adv)
+            if tcfg.normalize_advantages:
+                adv_t = (adv_t - adv_t.mean()) / (adv_t.std() + 1e-8)
+            params = list(self.actors[k].parameters()) + list(self.critics[k].parameters())
+            groups.append((self.actors[k], self.critics[k], params, torch.from_numpy(np.ascontiguousarray(x)),
+                           torch.from_numpy(np.ascontiguousarray(cx)), f32(a), f32(lp), adv_t, f32(ret)))
+        return groups
+
+    def update(self, batch: RolloutBatch, tcfg: TrainingConfig, generator: torch.Generator) -> dict:
+        N = batch.inputs.shape[0]
+        groups = self._groups(batch, tcfg)
         mb = tcfg.minibatch_size
         # running sums stay tensors: one conversion at the end instead of five per gradient step
         sums = torch.zeros(5)
         steps = 0
         for _ in range(tcfg.epochs):
-            perm = torch.randperm(n, generator=generator)
-            # gather once per epoch; minibatches are then contiguous slices (views)
-            xs, as_, lps, advs, rets, cxs, whos = (t[perm] for t in (x, a, old_lp, adv_t, ret_t, critic_x, who))
-            for start in range(0, n, mb):
-                sl = slice(start, start + mb)
-                if self.mode == "mappo":
-                    logp, ent = self.actors[0].log_prob(xs[sl], as_[sl])
-                    v = self.critics[0](cxs[sl])
-                else:
-                    logp, ent, v = self._ippo_forward(xs[sl], as_[sl], cxs[sl], whos[sl])
-                ratio = torch.exp(logp - lps[sl])
-                s1 = ratio * advs[sl]
-                s2 = torch.clamp(ratio, 1 - tcfg.clip, 1 + tcfg.clip) * advs[sl]
-                actor_loss = -torch.min(s1, s2).mean() - tcfg.entropy_coef * ent.mean()
-                value_loss = (v - rets[sl]).pow(2).mean()
-                loss = actor_loss + tcfg.value_coef * value_loss
-                self.optimizer.zero_grad(set_to_none=True)
-                loss.backward()
-                if tcfg.max_grad_norm is not None:
-                    nn.utils.clip_grad_norm_(params, tcfg.max_grad_norm, foreach=True)
-                self.optimizer.step()
-                with torch.no_grad():
-                    sums += torch.stack([actor_loss, value_loss, ent.mean(), (lps[sl] - logp).mean(),
-                                         ((ratio - 1).abs() > tcfg.clip).float().mean()])
-                steps += 1
+            for actor, critic, params, x, critic_x, a, old_lp, adv_t, ret_t in groups:
+                perm = torch.randperm(x.shape[0], generator=generator)
+                # gather once per epoch; minibatches are then contiguous slices (views)
+                xs, cxs, as_, lps, advs, rets = (t[perm] for t in (x, critic_x, a, old_lp, adv_t, ret_t))
+                for start in range(0, x.shape[0], mb):
+                    sl = slice(start, start + mb)
+                    logp, ent = actor.log_prob(xs[sl], as_[sl])
+                    v = critic(cxs[sl])
+                    ratio = torch.exp(logp - lps[sl])
+                    s1 = ratio * advs[sl]
+                    s2 = torch.clamp(ratio, 1 - tcfg.clip, 1 + tcfg.clip) * advs[sl]
+                    actor_loss = -torch.min(s1, s2).mean() - tcfg.entropy_coef * ent.mean()
+                    value_loss = (v - rets[sl]).pow(2).mean()
+                    loss = actor_loss + tcfg.value_coef * value_loss
+                    self.optimizer.zero_grad(set_to_none=True)
+                    loss.backward()
+                    if tcfg.max_grad_norm is not None:
+                        nn.utils.clip_grad_norm_(params, tcfg.max_grad_norm, foreach=True)
+                    self.optimizer.step()  # parameters without a gradient (other learners) are skipped
+                    with torch.no_grad():
+                        sums += torch.stack([actor_loss, value_loss, ent.mean(), (lps[sl] - logp).mean(),
+                                             ((ratio - 1).abs() > tcfg.clip).float().mean()])
+                    steps += 1
         stats = dict(zip(("actor_loss", "value_loss", "entropy", "approx_kl", "clip_frac"),
                          (sums / max(steps, 1)).tolist()))
         self.updates += 1
         self.episodes += N
         stats["gradient_steps"] = steps
         return stats
-
-    def _ippo_forward(self, x, a, cx, who):
-        """Route each sample to its jammer's actor and critic; results in the samples' order."""
-        parts_lp, parts_ent, parts_v, order = [], [], [], []
-        for w, (actor, critic) in enumerate(zip(self.actors, self.critics)):
-            sel = (who == w).nonzero(as_tuple=True)[0]
-            if len(sel) == 0:
-                continue
-            lp_w, ent_w = actor.log_prob(x[sel], a[sel])
-            parts_lp.append(lp_w)
-            parts_ent.append(ent_w)
-            parts_v.append(critic(cx[sel]))
-            order.append(sel)
-        order_t = torch.cat(order)
-        inv = torch.empty_like(order_t)
-        inv[order_t] = torch.arange(len(order_t))
-        return torch.cat(parts_lp)[inv], torch.cat(parts_ent)[inv], torch.cat(parts_v)[inv]
 
     # -- checkpoint state ----------------------------------------------------------------------
     def state_tensors(self) -> dict[str, torch.Tensor]:
