@@ -18,7 +18,7 @@ def live_system(tmp_path: Path, scenario="paper_2v2", overrides=(), seed=0, epis
     """Yields (system, env); every process is stopped on exit."""
     pytest.importorskip("rclpy")
     from jam_sim.config import load_scenario
-    from jam_sim.simulator_node import parse_overrides
+    from jam_sim.config import parse_overrides
     from jam_training.launcher import System, system_plan
 
     cfg = load_scenario(scenario, parse_overrides(list(overrides)))
