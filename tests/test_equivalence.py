@@ -26,6 +26,9 @@ def recorded(tmp_path_factory):
                      policy=str(policy)) as (system, env, plan):
         sim = start_simulator(system, plan)
         assert sim.wait(120) == 0
+    import json
+    summary = json.loads((tmp / "simulator.json").read_text())
+    assert summary["missed_commands"] == [0, 0], summary  # every beam came from the agents' decisions
     return cfg, load_policy(policy, cfg).actor, bag
 
 

@@ -92,6 +92,13 @@ class AgentCore:
         beam = float(np.clip(obs.beam_angle + np.clip(delta, -slew, slew), -np.pi / 2, np.pi / 2))
         return delta, beam, d
 
+    def warm_up(self) -> None:
+        """Compile the numba kernels before the first real bearings arrive (a fresh cache takes
+        seconds, longer than a lockstep command timeout); leaves no trace in the streams."""
+        scratch = JammerTeam(self.cfg, self.actor, 1, jammer_ids=[self.jammer])
+        scratch.reset([0])
+        scratch.decide(np.zeros((1, 1, self.cfg.num_adversaries)), np.zeros((1, 1)))
+
     def stats(self) -> dict:
         lat = np.array(self.latencies_ns, dtype=np.float64) / 1e6
         return {"agent": self.name, "policy_version": self.version, **self.counters, "rejected": dict(self.rejected),
@@ -135,6 +142,7 @@ def main(argv=None) -> int:
             ov["filter.num_particles"] = particles
         cfg = load_scenario(scenario, ov)
         core = AgentCore(cfg, jammer, seed, deterministic)
+        core.warm_up()
         from .policies import default_policy_path
 
         shipped = default_policy_path()
