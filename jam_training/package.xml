@@ -8,6 +8,7 @@
   <license>Apache-2.0</license>
 
   <exec_depend>rclpy</exec_depend>
+  <exec_depend>std_srvs</exec_depend>
   <exec_depend>jam_interfaces</exec_depend>
   <exec_depend>jam_sim</exec_depend>
   <exec_depend>jam_agent</exec_depend>

@@ -37,8 +37,11 @@ def _write(bag, episodes):
                     put(topics.jammer_topic(j, topics.DECISION), "jam_interfaces/msg/DecisionRecord",
                         codecs.decision_to_msg(d, j))
                 if ("status", step) not in omit:
+                    # jammer 1 turns its beam by its action 0.1 every step - unless its command timed out
+                    held = any(o[0] == "held" and o[1] <= step for o in omit if isinstance(o, tuple))
+                    beams = np.array([0.0, 0.1 * (step + 1) if not held else 0.0])
                     s = rec.JamStatus(ep, step, step, np.array([True, False]), np.array([1, 0]),
-                                      np.array([1.0, -2.0]), np.zeros(2))
+                                      np.array([1.0, -2.0]), beams)
                     put(topics.JAM_STATUS, "jam_interfaces/msg/JamStatus", codecs.jam_status_to_msg(s))
             end = rec.EPISODE_ABORT if "abort" in omit else rec.EPISODE_END
             if "end" not in omit:
@@ -48,17 +51,18 @@ def _write(bag, episodes):
 
 def test_incomplete_episodes_are_left_out_and_counted(tmp_path):
     bag = tmp_path / "bag"
-    _write(bag, {0: set(), 1: {("decision", 3, 1)}, 2: {"abort"}, 3: {("status", 0)}, 4: {"end"}, 5: set()})
+    _write(bag, {0: set(), 1: {("decision", 3, 1)}, 2: {"abort"}, 3: {("status", 0)}, 4: {"end"}, 5: set(),
+                 6: {("held", 2)}})
     batch, report = read_rollouts([bag], CFG, D)
-    assert report.episodes_seen == 6 and report.episodes_used == 2
+    assert report.episodes_seen == 7 and report.episodes_used == 2
     assert report.left_out == {"missing decision records": 1, "aborted": 1, "missing jam status": 1,
-                               "without an END event": 1}
+                               "without an END event": 1, "with commands not applied (timeouts)": 1}
     assert list(batch.episodes) == [0, 5]
     assert batch.inputs.shape == (2, T, 2, D)
     np.testing.assert_array_equal(batch.rewards[0, :, 0], np.ones(T))
     np.testing.assert_allclose(batch.inputs[1, 2, 0], np.full(D, 5.2, np.float32))
     assert batch.actions[0, 0, 1] == pytest.approx(0.1)
-    assert "2 of 6 episodes complete and used" in report.line()
+    assert "2 of 7 episodes complete and used" in report.line()
 
 
 def test_truncated_bag_keeps_complete_episodes(tmp_path):

@@ -172,9 +172,11 @@ def test_train_run_resumes_where_it_stopped(tmp_path):
     full = train_run(cfg, "mappo", 5, tmp_path / "full", episodes=6, progress=False)
     part = train_run(cfg, "mappo", 5, tmp_path / "part", episodes=4, progress=False)
     assert part["episodes"] == 4
+    with (tmp_path / "part" / "curve.csv").open("a") as f:  # a row written after the last checkpoint
+        f.write("3,6,0,0,0,0,0,0,0,0,0,99\n")
     resumed = train_run(cfg, "mappo", 5, tmp_path / "part", episodes=6, progress=False)
     assert resumed["episodes"] == 6
     assert resumed["policy_version"] == full["policy_version"]  # bit-identical to an uninterrupted run
     rows = (tmp_path / "part" / "curve.csv").read_text().strip().splitlines()
-    assert len(rows) == 1 + 3
+    assert [r.split(",")[0] for r in rows[1:]] == ["1", "2", "3"]  # the redone update replaced it
     assert json.loads((tmp_path / "part" / "done.json").read_text())["episodes"] == 6

@@ -134,6 +134,8 @@ def main(argv=None) -> int:
     if jammer < 0:
         jammer = topics.jammer_index_from_namespace(node.get_namespace())
     try:
+        if seed < 0:
+            raise ConfigError(f"parameter 'seed' must be >= 0, got {seed}")
         if jammer is None:
             raise ConfigError(f"cannot tell the jammer from namespace '{node.get_namespace()}': start the agent in "
                               "/jammer_<w> or set the parameter 'jammer'")

@@ -105,6 +105,8 @@ def main(argv=None) -> int:
             raise ConfigError(f"parameter 'mode' must be lockstep or realtime, got '{mode}'")
         if rate <= 0 or timeout <= 0:
             raise ConfigError("parameters 'rate' and 'command_timeout' must be > 0")
+        if seed < 0 or first_episode < 0:
+            raise ConfigError("parameters 'seed' and 'first_episode' must be >= 0")
         cfg = load_scenario(scenario, parse_overrides(overrides))
     except ConfigError as err:
         log.fatal(str(err))
@@ -135,8 +137,9 @@ def main(argv=None) -> int:
                 core.reject("stale")
                 return
             if not math.isfinite(c.delta):
+                # counted, and the beam holds at once: waiting for the timeout would stall lockstep
                 core.reject("non-finite delta")
-                return
+                c = records.BeamCommand(c.episode, c.step, c.stamp_ns, 0.0, math.nan)
             commands[w][c.step] = c
         return cb
 

@@ -45,6 +45,20 @@ class DatasetReport:
         return out
 
 
+def _commands_applied(status: dict, decisions: dict, cfg: ScenarioConfig, T: int, W: int) -> bool:
+    """Did every beam move as its decision said? A command that timed out (the beam held) leaves a
+    decision record whose action was never taken: training on it would credit the wrong action."""
+    slew = np.inf if cfg.beam.max_slew_deg is None else np.radians(cfg.beam.max_slew_deg)
+    beam = np.zeros(W)  # every episode starts with the beams straight ahead
+    for t in range(T):
+        action = np.array([decisions[(t, w)].action for w in range(W)])
+        expected = np.clip(beam + np.clip(action, -slew, slew), -np.pi / 2, np.pi / 2)
+        beam = np.asarray(status[t].beam_angles, dtype=np.float64)
+        if not np.allclose(beam, expected, rtol=0.0, atol=1e-9):
+            return False
+    return True
+
+
 def read_rollouts(bags: Iterable, cfg: ScenarioConfig, input_dim: int) -> tuple[RolloutBatch, DatasetReport]:
     """Every complete episode in ``bags`` (directories), as one RolloutBatch, and the report."""
     from rclpy.serialization import deserialize_message
@@ -92,8 +106,11 @@ def read_rollouts(bags: Iterable, cfg: ScenarioConfig, input_dim: int) -> tuple[
         if len(st) != T or set(st) != set(range(T)):
             report.leave_out("missing jam status")
             continue
-        if len(de) != T * W:
+        if set(de) != {(t, w) for t in range(T) for w in range(W)}:
             report.leave_out("missing decision records")
+            continue
+        if not _commands_applied(st, de, cfg, T, W):
+            report.leave_out("with commands not applied (timeouts)")
             continue
         rows.append((key, st, de))
     report.episodes_used = len(rows)

@@ -25,9 +25,11 @@ def evaluation_seed(seed_index: int, episode: int) -> int:
 
 
 def t975(n: int) -> float:
-    if n - 1 in _T975:
-        return _T975[n - 1]
-    return 1.96 if n > 31 else _T975[min(k for k in _T975 if k >= n - 1)]
+    """t_{0.975, n-1}; between table entries the smaller df is used (a wider, conservative interval)."""
+    df = n - 1
+    if df in _T975:
+        return _T975[df]
+    return _T975[max(k for k in _T975 if k <= df)]
 
 
 def mean_ci(values) -> dict:

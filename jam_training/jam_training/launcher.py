@@ -161,6 +161,37 @@ def wait_for_subscriptions(node_name: str, wanted: list[str], env_domain_ok: boo
         rclpy.shutdown(context=ctx)
 
 
+def wait_for_recorder_ready(wanted_publishers: list[str], timeout: float) -> bool:
+    """Until every topic in ``wanted_publishers`` has a publisher and the recorder (its ~/ready
+    service) reports each discovered publisher matched with its subscription."""
+    import rclpy
+    from rclpy.node import Node
+    from std_srvs.srv import Trigger
+
+    from jam_contract.executors import make_executor
+
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx)
+    node = Node("jam_up_ready_probe", context=ctx)
+    executor = make_executor(context=ctx)
+    executor.add_node(node)
+    client = node.create_client(Trigger, "/recorder/ready")
+    try:
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            if all(node.count_publishers(t) > 0 for t in wanted_publishers) and client.service_is_ready():
+                fut = client.call_async(Trigger.Request())
+                executor.spin_until_future_complete(fut, timeout_sec=2.0)
+                if fut.done() and fut.result() is not None and fut.result().success:
+                    return True
+            time.sleep(0.1)
+        return False
+    finally:
+        executor.shutdown()
+        node.destroy_node()
+        rclpy.shutdown(context=ctx)
+
+
 def run_up(cfg: ScenarioConfig, scenario: str, overrides: list[str], seed: int, episodes: int, policy: str,
            record: str, mode: str, rate: float, deterministic: bool, log_dir: Optional[str] = None,
            progress=None) -> dict:
@@ -188,6 +219,10 @@ def run_up(cfg: ScenarioConfig, scenario: str, overrides: list[str], seed: int, 
         for s in plan:
             if s.executable == "agent":
                 system.start(s)
+        if recorder is not None:  # the agents' decision records must not be lost either
+            decisions = [topics.jammer_topic(w, topics.DECISION) for w in range(cfg.num_jammers)]
+            if not wait_for_recorder_ready(decisions, 60.0):
+                raise RuntimeError(f"the recorder was not matched with every agent; see {run_dir / 'logs'}")
         sim = system.start(next(s for s in plan if s.executable == "simulator"))
         if progress:
             progress(f"started {len(system.procs)} processes; logs in {run_dir / 'logs'}")

@@ -85,6 +85,8 @@ def _make_node():
             self.get_logger().info(f"recording {mode} to {os.path.abspath(self.output)}")
             for topic, type_name in self.typed.items():
                 self._subscribe(topic, type_name, [])
+            from std_srvs.srv import Trigger
+            self.create_service(Trigger, "~/ready", self._on_ready)
             self._discover()
             self.create_timer(DISCOVERY_PERIOD_S, self._discover)
             if self.flush_interval > 0:
@@ -148,6 +150,14 @@ def _make_node():
             self.get_logger().info(
                 f"subscribed to {topic} [{normalize_type(type_name)}] "
                 f"({'reliable' if reliable else 'best_effort'}, {'transient_local' if transient else 'volatile'})")
+
+        def _on_ready(self, request, response):
+            """Trigger: success once every publisher the graph shows on a recorded topic is matched
+            with our subscription - from then on nothing those publishers send is lost."""
+            pending = [t for t, sub in self._subs.items() if sub.get_publisher_count() < self.count_publishers(t)]
+            response.success = not pending
+            response.message = "all matched" if not pending else "waiting for " + ", ".join(sorted(pending))
+            return response
 
         def _flush(self) -> None:
             if not self.writer.closed:

@@ -92,6 +92,17 @@ def export_policies(paths: RunPaths, learner: Learner, cfg: ScenarioConfig, obse
     return version
 
 
+def _truncate_curve(path: Path, updates: int) -> None:
+    """Keep the curve rows of the first ``updates`` updates (a resumed run repeats the rest)."""
+    if not path.exists():
+        return
+    with path.open(newline="") as f:
+        rows = list(csv.reader(f))
+    kept = [rows[0]] + [r for r in rows[1:] if r and int(r[0]) <= updates]
+    with path.open("w", newline="") as f:
+        csv.writer(f).writerows(kept)
+
+
 def train_run(cfg: ScenarioConfig, strategy: str, seed: int, out_dir, episodes: Optional[int] = None,
               progress: bool = True, tensorboard: bool = False, num_threads: int = 1) -> dict:
     """Train (or resume) one run; returns the final summary. Safe to interrupt at any point."""
@@ -109,6 +120,7 @@ def train_run(cfg: ScenarioConfig, strategy: str, seed: int, out_dir, episodes: 
             return done
     if paths.checkpoint.exists():
         learner = load_learner(paths.checkpoint, cfg, strategy, seed)
+        _truncate_curve(paths.curve, learner.updates)  # rows past the checkpoint are redone
     else:
         learner = Learner.create(mode, actor_input_dim(cfg, observation), cfg.num_jammers, cfg.policy, tcfg, seed)
         with paths.curve.open("w", newline="") as f:
