@@ -26,7 +26,9 @@ from jam_training.bag import (DEFAULT_CHUNK_SIZE, BagError, BagWriter, default_q
 
 EXCLUDED_TOPICS = ("/rosout", "/parameter_events")
 DISCOVERY_PERIOD_S = 0.5
-RELIABLE_DEPTH = 1000
+RELIABLE_DEPTH = 10000  # a recorder briefly starved of CPU must not lose samples
+DRAIN_QUIET_S = 0.3
+DRAIN_MAX_S = 3.0  # publishers that never stop (not ours: jam up stops the simulator first)
 
 
 def default_output() -> str:
@@ -206,6 +208,14 @@ def main(args=None) -> int:
         executor.add_node(node)
         while not stop.is_set() and rclpy.ok():
             executor.spin_once(timeout_sec=0.1)
+        # drain: what the publishers already sent is still queued for us; take it before finalizing
+        # (until nothing new arrives for DRAIN_QUIET_S, at most DRAIN_MAX_S)
+        deadline = time.monotonic() + DRAIN_MAX_S
+        last_count, quiet_since = node.writer.message_count, time.monotonic()
+        while rclpy.ok() and time.monotonic() < deadline and time.monotonic() - quiet_since < DRAIN_QUIET_S:
+            executor.spin_once(timeout_sec=0.02)
+            if node.writer.message_count != last_count:
+                last_count, quiet_since = node.writer.message_count, time.monotonic()
     except Exception as err:  # still finalize what was recorded
         print(f"recorder: error: {type(err).__name__}: {err}", file=sys.stderr)
         code = 1
