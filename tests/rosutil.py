@@ -55,20 +55,10 @@ def start(cmd: list[str], env: dict, log: Path | None = None, **kw) -> subproces
 
 
 def stop(p: subprocess.Popen, sig=signal.SIGINT, timeout: float = 10.0) -> int:
-    """Signal the process group, wait, then SIGKILL whatever is left."""
-    if p.poll() is None:
-        with contextlib.suppress(ProcessLookupError):
-            os.killpg(p.pid, sig)
-        try:
-            p.wait(timeout)
-        except subprocess.TimeoutExpired:
-            with contextlib.suppress(ProcessLookupError):
-                os.killpg(p.pid, signal.SIGKILL)
-            p.wait(5)
-    # children of the group (e.g. after the bootstrapper's re-exec) must not outlive the test
-    with contextlib.suppress(ProcessLookupError, PermissionError):
-        os.killpg(p.pid, signal.SIGKILL)
-    return p.returncode
+    """Signal the process group, wait, then SIGKILL whatever is left (the launcher's own routine)."""
+    from jam_training.launcher import stop_group
+
+    return stop_group(p, sig, timeout)
 
 
 def wait_for(predicate, timeout: float, interval: float = 0.05, what: str = "condition"):

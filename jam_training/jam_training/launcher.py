@@ -97,6 +97,23 @@ def _die_with_parent():
         ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
 
 
+def stop_group(p: subprocess.Popen, sig=signal.SIGINT, timeout: float = 15.0) -> int:
+    """Signal a child's process group, wait, then SIGKILL whatever is left of the group."""
+    if p.poll() is None:
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(p.pid, sig)
+        try:
+            p.wait(timeout)
+        except subprocess.TimeoutExpired:
+            with contextlib.suppress(ProcessLookupError):
+                os.killpg(p.pid, signal.SIGKILL)
+            p.wait(5)
+    # children of the group (e.g. after the bootstrapper's re-exec) must not outlive it
+    with contextlib.suppress(ProcessLookupError, PermissionError):
+        os.killpg(p.pid, signal.SIGKILL)
+    return p.returncode
+
+
 class System:
     """Starts a plan's processes, waits for them, and stops them in order (finalizing the bag)."""
 
@@ -117,20 +134,7 @@ class System:
 
     def stop(self, key: str, sig=signal.SIGINT, timeout: float = 15.0) -> Optional[int]:
         p = self.procs.get(key)
-        if p is None:
-            return None
-        if p.poll() is None:
-            with contextlib.suppress(ProcessLookupError):
-                os.killpg(p.pid, sig)
-            try:
-                p.wait(timeout)
-            except subprocess.TimeoutExpired:
-                with contextlib.suppress(ProcessLookupError):
-                    os.killpg(p.pid, signal.SIGKILL)
-                p.wait(5)
-        with contextlib.suppress(ProcessLookupError, PermissionError):
-            os.killpg(p.pid, signal.SIGKILL)
-        return p.returncode
+        return None if p is None else stop_group(p, sig, timeout)
 
     def stop_all(self) -> None:
         # simulator first (ends the episode, writes its summary), then agents, recorder last
