@@ -3,8 +3,8 @@ node in the test process that listens on the system's topics."""
 from __future__ import annotations
 
 import contextlib
+import os
 import threading
-import time
 from pathlib import Path
 
 import pytest
@@ -26,18 +26,17 @@ def live_system(tmp_path: Path, scenario="paper_2v2", overrides=(), seed=0, epis
                        command_timeout=command_timeout, run_dir=str(tmp_path))
     env = ros_env()
     system = System(plan, tmp_path / "logs", env)
+    saved = os.environ.get("ROS_DOMAIN_ID")
+    os.environ["ROS_DOMAIN_ID"] = env["ROS_DOMAIN_ID"]  # the launcher's graph probes use the test's domain
     try:
-        for spec in plan:
-            if spec.executable == "recorder":
-                system.start(spec)
-        if record:
-            time.sleep(1.0)
-        for spec in plan:
-            if spec.executable == "agent":
-                system.start(spec)
+        system.start_before_simulator(cfg.num_jammers)  # exactly what jam up does
         yield system, env, plan
     finally:
         system.stop_all()
+        if saved is None:
+            os.environ.pop("ROS_DOMAIN_ID", None)
+        else:
+            os.environ["ROS_DOMAIN_ID"] = saved
 
 
 def start_simulator(system, plan):

@@ -136,6 +136,23 @@ class System:
         p = self.procs.get(key)
         return None if p is None else stop_group(p, sig, timeout)
 
+    def start_before_simulator(self, num_jammers: int, timeout: float = 60.0) -> None:
+        """Recorder (if planned) until it subscribes to every topic, the agents, then - when
+        recording - until the recorder is matched with every agent: only then may a simulator start."""
+        recorder = next((s for s in self.plan if s.executable == "recorder"), None)
+        if recorder is not None:
+            self.start(recorder)
+            wanted = [t.split(":", 1)[0] for t in recorder.parameters["topics"]]
+            if not wait_for_subscriptions("recorder", wanted, True, timeout):
+                raise RuntimeError(f"the recorder did not subscribe to every topic; see {self.log_dir}")
+        for s in self.plan:
+            if s.executable == "agent":
+                self.start(s)
+        if recorder is not None:  # the agents' decision records must not be lost either
+            decisions = [topics.jammer_topic(w, topics.DECISION) for w in range(num_jammers)]
+            if not wait_for_recorder_ready(decisions, timeout):
+                raise RuntimeError(f"the recorder was not matched with every agent; see {self.log_dir}")
+
     def stop_all(self) -> None:
         # simulator first (ends the episode, writes its summary), then agents, recorder last
         order = sorted(self.procs, key=lambda k: (0 if "simulator" in k else 2 if "recorder" in k else 1))
@@ -213,20 +230,7 @@ def run_up(cfg: ScenarioConfig, scenario: str, overrides: list[str], seed: int, 
     old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
     result: dict = {}
     try:
-        specs = {s.name + s.namespace: s for s in plan}
-        recorder = next((s for s in plan if s.executable == "recorder"), None)
-        if recorder is not None:
-            system.start(recorder)
-            wanted = [t.split(":", 1)[0] for t in recorder.parameters["topics"]]
-            if not wait_for_subscriptions("recorder", wanted, True, 30.0):
-                raise RuntimeError(f"the recorder did not subscribe to every topic; see {run_dir / 'logs'}")
-        for s in plan:
-            if s.executable == "agent":
-                system.start(s)
-        if recorder is not None:  # the agents' decision records must not be lost either
-            decisions = [topics.jammer_topic(w, topics.DECISION) for w in range(cfg.num_jammers)]
-            if not wait_for_recorder_ready(decisions, 60.0):
-                raise RuntimeError(f"the recorder was not matched with every agent; see {run_dir / 'logs'}")
+        system.start_before_simulator(cfg.num_jammers)
         sim = system.start(next(s for s in plan if s.executable == "simulator"))
         if progress:
             progress(f"started {len(system.procs)} processes; logs in {run_dir / 'logs'}")
@@ -237,7 +241,6 @@ def run_up(cfg: ScenarioConfig, scenario: str, overrides: list[str], seed: int, 
             if dead:
                 raise RuntimeError(f"{', '.join(dead)} exited early; see {run_dir / 'logs'}")
             time.sleep(0.1)
-        del specs
     finally:
         system.stop_all()
         for s, h in old.items():
