@@ -147,8 +147,10 @@ def write_report(root: Path = Path("results/runs"), docs: Path = Path("docs")) -
             ax.set_ylabel(ylabel)
             ax.set_title(f"{title}: {ylabel} against p_m")
             ax.legend(fontsize=7)
-            fig.text(0.01, 0.01, "scale: " + "; ".join(scales), fontsize=6)
-            fig.tight_layout(rect=(0, 0.04, 1, 1))
+            import textwrap
+            note = textwrap.fill("scale (points differ, see the table): " + "; ".join(scales), 140)
+            fig.text(0.01, 0.01, note, fontsize=6, va="bottom")
+            fig.tight_layout(rect=(0, 0.03 * (note.count("\n") + 2), 1, 1))
             fig.savefig(figs / f"{fig_name}.png", dpi=120)
             lines += [f"## {title}: {ylabel} against p_m", "", f"![{title}](figures/{fig_name}.png)", "",
                       "| strategy | " + " | ".join(f"p_m = {p:g}" for p, _ in rows[0][1]) + " |",
