@@ -16,9 +16,7 @@ from jam_agent.team import actor_input_dim
 from jam_sim.config import ScenarioConfig
 
 from .dataset import read_rollouts
-from jam_contract import topics
-
-from .launcher import System, system_plan, wait_for_recorder_ready, wait_for_subscriptions
+from .launcher import System, system_plan
 from .mappo import Learner
 from .swap import swap_policy
 from .train import load_learner, save_learner, train_on_batch
@@ -60,14 +58,7 @@ def run_loop(cfg: ScenarioConfig, scenario: str, overrides: list[str], seed: int
                                run_dir=str(it_dir), first_episode=k * episodes_per_iteration)
             run = System([s for s in plan if s.executable != "agent"], it_dir / "logs", env)
             try:
-                rec = next(s for s in plan if s.executable == "recorder")
-                run.start(rec)
-                if not wait_for_subscriptions("recorder", [t.split(":", 1)[0] for t in rec.parameters["topics"]],
-                                              True, 30.0):
-                    raise RuntimeError(f"the recorder did not subscribe in time; see {it_dir / 'logs'}")
-                decisions = [topics.jammer_topic(w, topics.DECISION) for w in range(cfg.num_jammers)]
-                if not wait_for_recorder_ready(decisions, 30.0):
-                    raise RuntimeError(f"the recorder was not matched with every agent; see {it_dir / 'logs'}")
+                run.start_before_simulator(cfg.num_jammers)  # the recorder, matched with the running agents
                 sim = run.start(next(s for s in plan if s.executable == "simulator"))
                 while sim.poll() is None:
                     dead = [key for key, p in system.procs.items() if p.poll() is not None]
