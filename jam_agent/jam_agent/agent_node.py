@@ -20,6 +20,7 @@ import numpy as np
 
 from jam_sim.config import ConfigError, ScenarioConfig, load_scenario, parse_overrides
 
+from .actor import apply_action
 from .checkpoint import CheckpointError, load_policy, untrained_version
 from .team import JammerTeam, make_actor
 
@@ -87,9 +88,7 @@ class AgentCore:
         d = self.team.decide(obs.bearings.reshape(1, 1, -1), np.array([[obs.beam_angle]]))
         self.counters["decisions"] += 1
         delta = float(d.actions[0, 0])
-        cfgb = self.cfg.beam
-        slew = np.inf if cfgb.max_slew_deg is None else np.radians(cfgb.max_slew_deg)
-        beam = float(np.clip(obs.beam_angle + np.clip(delta, -slew, slew), -np.pi / 2, np.pi / 2))
+        beam = float(apply_action(obs.beam_angle, delta, self.cfg.beam.max_slew))  # what the simulator will do
         return delta, beam, d
 
     def warm_up(self) -> None:

@@ -75,6 +75,11 @@ class BeamConfig(_Strict):
     def half_width(self) -> float:
         return math.radians(self.beamwidth_deg) / 2.0
 
+    @property
+    def max_slew(self) -> float:
+        """The per-step limit on |delta| in radians (inf when there is none)."""
+        return math.inf if self.max_slew_deg is None else math.radians(self.max_slew_deg)
+
 
 class SensingConfig(_Strict):
     bearing_noise_std: float = Field(0.1, ge=0, description="p_m, rad (a standard deviation)")

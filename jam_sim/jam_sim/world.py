@@ -234,10 +234,9 @@ class BatchedWorld:
             jammed_any=np.empty((E, M), dtype=np.bool_), beams=self.beams, done=np.empty(E, dtype=np.bool_),
             adversary_actions=np.empty((E, M), dtype=np.int8), decision_kinds=np.empty((E, M), dtype=np.int8),
         )
-        max_slew = math.inf if cfg.beam.max_slew_deg is None else math.radians(cfg.beam.max_slew_deg)
         _step_kernel(
             self.pos, self.heading, self.prev_action, self.beams, deltas, self.world_rng, self.sense_rng,
-            g.positions, g.facings, g.signs, cfg.beam.half_width, max_slew, math.radians(cfg.world.turn_angle_deg),
+            g.positions, g.facings, g.signs, cfg.beam.half_width, cfg.beam.max_slew, math.radians(cfg.world.turn_angle_deg),
             cfg.world.repeat_prob, cfg.world.follower_aim_prob, cfg.world.follow_distance, cfg.world.region_size,
             cfg.world.step_length, cfg.sensing.bearing_noise_std, cfg.reward.mode == "team",
             out.bearings, out.rewards, out.jammed, out.jammed_any, out.adversary_actions, out.decision_kinds,

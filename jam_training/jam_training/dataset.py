@@ -14,6 +14,7 @@ from typing import Iterable
 
 import numpy as np
 
+from jam_agent.actor import apply_action
 from jam_contract import records as rec
 from jam_contract import topics
 from jam_sim.config import ScenarioConfig
@@ -48,11 +49,10 @@ class DatasetReport:
 def _commands_applied(status: dict, decisions: dict, cfg: ScenarioConfig, T: int, W: int) -> bool:
     """Did every beam move as its decision said? A command that timed out (the beam held) leaves a
     decision record whose action was never taken: training on it would credit the wrong action."""
-    slew = np.inf if cfg.beam.max_slew_deg is None else np.radians(cfg.beam.max_slew_deg)
     beam = np.zeros(W)  # every episode starts with the beams straight ahead
     for t in range(T):
         action = np.array([decisions[(t, w)].action for w in range(W)])
-        expected = np.clip(beam + np.clip(action, -slew, slew), -np.pi / 2, np.pi / 2)
+        expected = apply_action(beam, action, cfg.beam.max_slew)
         beam = np.asarray(status[t].beam_angles, dtype=np.float64)
         if not np.allclose(beam, expected, rtol=0.0, atol=1e-9):
             return False

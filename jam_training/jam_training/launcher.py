@@ -143,7 +143,7 @@ class System:
         if recorder is not None:
             self.start(recorder)
             wanted = [t.split(":", 1)[0] for t in recorder.parameters["topics"]]
-            if not wait_for_subscriptions("recorder", wanted, True, timeout):
+            if not wait_for_subscriptions("recorder", wanted, timeout):
                 raise RuntimeError(f"the recorder did not subscribe to every topic; see {self.log_dir}")
         for s in self.plan:
             if s.executable == "agent":
@@ -160,7 +160,7 @@ class System:
             self.stop(key)
 
 
-def wait_for_subscriptions(node_name: str, wanted: list[str], env_domain_ok: bool, timeout: float) -> bool:
+def wait_for_subscriptions(node_name: str, wanted: list[str], timeout: float) -> bool:
     """Until the node ``node_name`` (root namespace) subscribes to every topic in ``wanted``."""
     import rclpy
     from rclpy.node import Node
