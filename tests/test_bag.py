@@ -552,7 +552,11 @@ def test_player_rate_order_topics_clock_and_pause(tmp_path):
                      5, what="both topics")
             order = [(t, m.step if t == BEARINGS_TOPIC else int(m.data[1:]))
                      for t, m, _ in listener.messages() if t != "/clock"]
-            assert order == [x for i in range(20) for x in ((BEARINGS_TOPIC, i), ("/other", i))]
+            # DDS orders messages per topic; two topics published 1 ns apart may arrive either way round
+            for topic in (BEARINGS_TOPIC, "/other"):
+                assert [i for t, i in order if t == topic] == list(range(20)), order
+            pos = {x: k for k, x in enumerate(order)}
+            assert all(abs(pos[(BEARINGS_TOPIC, i)] - pos[("/other", i)]) <= 2 for i in range(20)), order
             clock = [m.clock.sec * 1_000_000_000 + m.clock.nanosec for _, m, _ in listener.messages("/clock")]
             assert clock == sorted(clock) and clock[0] >= T0 and clock[-1] == T0 + 19 * spacing + 1
             for i in range(20):
