@@ -18,6 +18,7 @@ data_files = [
     ('share/' + package_name, ['package.xml']),
     # YAML presets: also under share/ so tools can find them via ament_index.
     ('share/' + package_name + '/presets', _files('jam_sim/presets/*.yaml')),
+    ('share/' + package_name + '/presets/recipes', _files('jam_sim/presets/recipes/*.yaml')),
 ]
 if _files('launch/*'):
     data_files.append(('share/' + package_name + '/launch', _files('launch/*')))
@@ -26,7 +27,7 @@ setup(
     name=package_name,
     version='0.1.0',
     packages=find_packages(exclude=['test', 'test.*']),
-    package_data={package_name: ['presets/*.yaml']},
+    package_data={package_name: ['presets/*.yaml', 'presets/recipes/*.yaml']},
     data_files=data_files,
     zip_safe=False,
     maintainer='Jammer Project',

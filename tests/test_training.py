@@ -123,14 +123,31 @@ def test_mismatched_checkpoints_are_refused(tmp_path):
     save_policy(tmp_path / "m3.safetensors", make_actor(cfg3, 0), cfg3)
     with pytest.raises(CheckpointError, match="3 adversaries"):
         load_policy(tmp_path / "m3.safetensors", load_scenario())
-    cos = load_scenario("paper_2v2", {"filter.encoding": "cossin"})
-    save_policy(tmp_path / "cos.safetensors", make_actor(cos, 0), cos)
-    with pytest.raises(CheckpointError, match="encoding"):
-        load_policy(tmp_path / "cos.safetensors", load_scenario())
+    two = load_scenario("paper_2v2", {"policy.jammer_index": True})
+    three = two.with_overrides({"world.jammers": [{"position": [0, 50], "facing": 0.0}] * 3})
+    save_policy(tmp_path / "idx.safetensors", make_actor(three, 0), three)
+    with pytest.raises(CheckpointError, match="index of 3 jammers"):
+        load_policy(tmp_path / "idx.safetensors", two)
     raw = load_scenario()
     save_policy(tmp_path / "raw.safetensors", make_actor(raw, 0, observation="raw"), raw, observation="raw")
     with pytest.raises(CheckpointError, match="observation"):
         load_policy(tmp_path / "raw.safetensors", raw)
+
+
+def test_a_policy_brings_its_own_input_format(tmp_path):
+    """Encoding and jammer index are the policy's: a team acting with it builds exactly its input,
+    whatever the scenario's default encoding (an agent needs no recipe to run a best-recipe file)."""
+    cos = load_scenario("paper_2v2", {"filter.encoding": "cossin", "policy.jammer_index": True})
+    save_policy(tmp_path / "cos.safetensors", make_actor(cos, 0), cos)
+    ckpt = load_policy(tmp_path / "cos.safetensors", load_scenario())
+    assert (ckpt.actor.encoding, ckpt.actor.index_size, ckpt.actor.input_dim) == ("cossin", 2, 1 + 3 * 2 + 2)
+    team = JammerTeam(load_scenario(), ckpt.actor, 3)
+    bearings = np.zeros((3, 2, 2))
+    x = team.inputs(bearings, np.zeros((3, 2)))
+    assert x.shape == (3, 2, 9)
+    np.testing.assert_array_equal(x[:, :, -2:], np.broadcast_to(np.eye(2, dtype=np.float32), (3, 2, 2)))
+    only_1 = JammerTeam(load_scenario(), ckpt.actor, 1, jammer_ids=[1])  # a live agent: its own index only
+    assert only_1.inputs(bearings[:1, 1:], np.zeros((1, 1)))[0, 0, -2:].tolist() == [0.0, 1.0]
 
 
 class _Evil:

@@ -31,24 +31,61 @@ def mlp(in_dim: int, hidden: tuple[int, ...], out_dim: int, activation=nn.Tanh) 
     return nn.Sequential(*layers)
 
 
-class Actor(nn.Module):
-    """Belief input (..., input_dim) -> (mean, std) of the beam action, one per jammer."""
+def orthogonal_init(body: nn.Sequential, output_gain: float) -> None:
+    """Orthogonal weights and zero biases (the PPO implementation detail of Engstrom et al. 2020 and
+    on-policy MAPPO): gain sqrt(2) for hidden layers, ``output_gain`` for the last."""
+    linears = [m for m in body if isinstance(m, nn.Linear)]
+    for i, m in enumerate(linears):
+        nn.init.orthogonal_(m.weight, gain=output_gain if i == len(linears) - 1 else math.sqrt(2.0))
+        nn.init.zeros_(m.bias)
 
-    def __init__(self, input_dim: int, cfg: PolicyConfig = PolicyConfig()):
+
+class InputNormalization(nn.Module):
+    """(x - mean) / std with statistics kept as buffers: frozen into the policy file, set by the trainer."""
+
+    def __init__(self, dim: int):
+        super().__init__()
+        self.register_buffer("mean", torch.zeros(dim))
+        self.register_buffer("std", torch.ones(dim))
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return (x - self.mean) / self.std
+
+
+class Actor(nn.Module):
+    """Actor input (..., input_dim) -> (mean, std) of the beam action, one per jammer.
+
+    The input is [phi, belief of each adversary in ``encoding``] (or raw bearings), then, with
+    ``cfg.jammer_index``, the one-hot index of the jammer among ``index_size``. The policy file
+    records encoding and index size, so an agent builds exactly the input the policy was trained on.
+    """
+
+    def __init__(self, input_dim: int, cfg: PolicyConfig = PolicyConfig(), encoding: str = "paper",
+                 index_size: int = 0):
         super().__init__()
         self.input_dim = int(input_dim)
         self.cfg = cfg
-        self.body = mlp(self.input_dim, tuple(cfg.actor_hidden), 2)
+        self.encoding = encoding
+        self.index_size = int(index_size) if cfg.jammer_index else 0
+        state_std = cfg.log_std_mode == "state"
+        self.norm = InputNormalization(self.input_dim) if cfg.input_normalization else None
+        self.body = mlp(self.input_dim, tuple(cfg.actor_hidden), 2 if state_std else 1)
+        if cfg.init == "orthogonal":
+            orthogonal_init(self.body, output_gain=0.01)
         with torch.no_grad():  # small initial means, std = exp(log_std_init)
             last = self.body[-1]
-            last.weight.mul_(0.01)
+            if cfg.init == "default":
+                last.weight.mul_(0.01)
             last.bias.zero_()
-            last.bias[1] = cfg.log_std_init
+            if state_std:
+                last.bias[1] = cfg.log_std_init
+        self.log_std = None if state_std else nn.Parameter(torch.full((1,), float(cfg.log_std_init)))
 
     def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        out = self.body(x)
+        out = self.body(x if self.norm is None else self.norm(x))
         mean = out[..., 0]
-        log_std = out[..., 1].clamp(self.cfg.log_std_min, self.cfg.log_std_max)
+        log_std = out[..., 1] if self.log_std is None else self.log_std.expand_as(mean)
+        log_std = log_std.clamp(self.cfg.log_std_min, self.cfg.log_std_max)
         return mean, log_std.exp()
 
     def log_prob(self, x: torch.Tensor, action: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -129,6 +166,9 @@ class PolicyRunner:
                 bs.append(np.ascontiguousarray(m.bias.detach().double().numpy()))
         self._weights, self._biases = ws, bs
         self._log_std_bounds = (actor.cfg.log_std_min, actor.cfg.log_std_max)
+        self._fixed_log_std = None if actor.log_std is None else float(actor.log_std.detach().double()[0])
+        self._norm = None if actor.norm is None else (actor.norm.mean.detach().double().numpy().copy(),
+                                                     actor.norm.std.detach().double().numpy().copy())
 
     def reset(self, streams) -> None:
         self.rng[:] = np.asarray(streams, dtype=np.uint64).reshape(-1)
@@ -136,10 +176,12 @@ class PolicyRunner:
     def forward(self, inputs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(mean, std) of the frozen actor for inputs (B, D); batch-size independent to the bit."""
         x = np.ascontiguousarray(inputs, dtype=np.float64)
-        out = np.empty((x.shape[0], 2))
+        if self._norm is not None:
+            x = np.ascontiguousarray((x - self._norm[0]) / self._norm[1])
+        out = np.empty((x.shape[0], 2 if self._fixed_log_std is None else 1))
         _mlp_forward(x, self._weights, self._biases, out)
-        log_std = np.clip(out[:, 1], *self._log_std_bounds)
-        return out[:, 0], np.exp(log_std)
+        log_std = out[:, 1] if self._fixed_log_std is None else np.full(x.shape[0], self._fixed_log_std)
+        return out[:, 0], np.exp(np.clip(log_std, *self._log_std_bounds))
 
     def act(self, inputs: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """inputs (B, D) -> (action, log_prob, mean, std), each (B,) float64.

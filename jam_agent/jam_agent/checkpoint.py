@@ -16,10 +16,11 @@ import torch
 from safetensors import SafetensorError, safe_open
 from safetensors.torch import save_file
 
-from jam_sim.config import PolicyConfig, ScenarioConfig
+from pydantic import ValidationError
+
+from jam_sim.config import ConfigError, PolicyConfig, ScenarioConfig
 
 from .actor import Actor
-from .encoding import input_dim
 
 FORMAT = "jam-policy"
 FORMAT_VERSION = "1"
@@ -61,11 +62,14 @@ def save_policy(path, actor: Actor, cfg: ScenarioConfig, training_episodes: int 
     version = weights_version(actor_state)
     meta = {
         "format": FORMAT, "format_version": FORMAT_VERSION, "scenario": cfg.name,
-        "encoding": cfg.filter.encoding, "observation": observation,
+        "encoding": actor.encoding, "observation": observation,
         "num_adversaries": str(cfg.num_adversaries), "input_dim": str(actor.input_dim),
         "actor_hidden": json.dumps(list(actor.cfg.actor_hidden)),
         "log_std_min": repr(actor.cfg.log_std_min), "log_std_max": repr(actor.cfg.log_std_max),
         "log_std_init": repr(actor.cfg.log_std_init),
+        # the actor's own architecture and input format: older files lack these (the paper defaults)
+        "log_std_mode": actor.cfg.log_std_mode, "input_normalization": json.dumps(actor.cfg.input_normalization),
+        "jammer_index_size": str(actor.index_size),
         "training_episodes": str(int(training_episodes)), "version": version,
         **{k: str(v) for k, v in (extra_metadata or {}).items()},
     }
@@ -100,18 +104,28 @@ def read_metadata(path) -> dict[str, str]:
 
 
 def check_compatible(meta: dict[str, str], cfg: ScenarioConfig, observation: str = "belief", source: str = "") -> None:
-    """Refuse a policy whose inputs do not fit this scenario (adversaries, encoding, observation)."""
+    """Refuse a policy whose inputs do not fit this scenario (adversaries, jammers, observation).
+
+    The belief encoding and the jammer index are the policy's own (recorded in the file): the team
+    encodes its filters' beliefs the way the policy was trained, whatever the scenario's default.
+    """
+    from .encoding import ENCODINGS
+    from .team import observation_dim
+
     problems = []
     if int(meta["num_adversaries"]) != cfg.num_adversaries:
         problems.append(f"trained for {meta['num_adversaries']} adversaries, scenario has {cfg.num_adversaries}")
     if meta["observation"] != observation:
         problems.append(f"observation '{meta['observation']}', agent uses '{observation}'")
-    if observation == "belief" and meta["encoding"] != cfg.filter.encoding:
-        problems.append(f"belief encoding '{meta['encoding']}', scenario uses '{cfg.filter.encoding}'")
-    expected_dim = input_dim(cfg.filter.encoding, cfg.num_adversaries) if observation == "belief" \
-        else 1 + cfg.num_adversaries
-    if int(meta["input_dim"]) != expected_dim:
-        problems.append(f"input_dim {meta['input_dim']}, scenario needs {expected_dim}")
+    if meta["encoding"] not in ENCODINGS:
+        problems.append(f"unknown belief encoding '{meta['encoding']}'")
+    index_size = int(meta.get("jammer_index_size", "0"))
+    if index_size and index_size != cfg.num_jammers:
+        problems.append(f"trained with the index of {index_size} jammers, scenario has {cfg.num_jammers}")
+    if not problems:
+        expected_dim = observation_dim(meta["encoding"], cfg.num_adversaries, observation, index_size)
+        if int(meta["input_dim"]) != expected_dim:
+            problems.append(f"input_dim {meta['input_dim']}, scenario needs {expected_dim}")
     if problems:
         raise CheckpointError(f"{source or 'checkpoint'} does not fit scenario '{cfg.name}': " + "; ".join(problems))
 
@@ -123,11 +137,15 @@ def load_policy(path, cfg: Optional[ScenarioConfig] = None, observation: str = "
         check_compatible(meta, cfg, observation, source=str(path))
     try:
         hidden = tuple(int(h) for h in json.loads(meta["actor_hidden"]))
+        index_size = int(meta.get("jammer_index_size", "0"))
         pcfg = PolicyConfig(actor_hidden=hidden, log_std_min=float(meta["log_std_min"]),
                             log_std_max=float(meta["log_std_max"]),
-                            log_std_init=float(meta.get("log_std_init", "-1.0")))
-        actor = Actor(int(meta["input_dim"]), pcfg)
-    except (ValueError, TypeError) as err:
+                            log_std_init=float(meta.get("log_std_init", "-1.0")),
+                            log_std_mode=meta.get("log_std_mode", "state"),
+                            input_normalization=bool(json.loads(meta.get("input_normalization", "false"))),
+                            jammer_index=index_size > 0)
+        actor = Actor(int(meta["input_dim"]), pcfg, meta["encoding"], index_size)
+    except (ValueError, TypeError, ConfigError, ValidationError) as err:
         raise CheckpointError(f"{path}: bad policy metadata ({err})") from None
     tensors: dict[str, torch.Tensor] = {}
     with safe_open(str(path), framework="pt") as f:

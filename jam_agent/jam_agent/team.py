@@ -30,16 +30,30 @@ class Decision:
     stds: np.ndarray  # (E, W)
 
 
+def observation_dim(encoding: str, num_adversaries: int, observation: Observation = "belief",
+                    index_size: int = 0) -> int:
+    """belief: [phi, encoded belief per adversary]; raw (no particle filter): [phi, bearings];
+    then the one-hot jammer index (index_size entries, 0 = none)."""
+    base = input_dim(encoding, num_adversaries) if observation == "belief" else 1 + num_adversaries
+    return base + int(index_size)
+
+
 def actor_input_dim(cfg: ScenarioConfig, observation: Observation = "belief") -> int:
-    """belief: [phi, encoded belief per adversary]; raw (no particle filter): [phi, bearings]."""
-    return input_dim(cfg.filter.encoding, cfg.num_adversaries) if observation == "belief" else 1 + cfg.num_adversaries
+    """The input size of an actor trained on ``cfg`` (its encoding, and the index if the policy sees it)."""
+    return observation_dim(cfg.filter.encoding, cfg.num_adversaries, observation,
+                           cfg.num_jammers if cfg.policy.jammer_index else 0)
+
+
+def new_actor(cfg: ScenarioConfig, observation: Observation = "belief") -> Actor:
+    """An actor for ``cfg`` (draws from torch's global generator: seed it, or use make_actor)."""
+    return Actor(actor_input_dim(cfg, observation), cfg.policy, cfg.filter.encoding, cfg.num_jammers)
 
 
 def make_actor(cfg: ScenarioConfig, seed: int = 0, observation: Observation = "belief") -> Actor:
     """A freshly initialised actor; the same seed gives the same weights (torch's global RNG untouched)."""
     with torch.random.fork_rng(devices=[]):
         torch.manual_seed(int(seed))
-        return Actor(actor_input_dim(cfg, observation), cfg.policy)
+        return new_actor(cfg, observation)
 
 
 class JammerTeam:
@@ -66,12 +80,20 @@ class JammerTeam:
         actors = list(actor) if isinstance(actor, (list, tuple)) else [actor]
         if len(actors) not in (1, self.W):
             raise ValueError(f"give one shared actor or one per jammer ({self.W}), got {len(actors)}")
-        expected = actor_input_dim(self.cfg, self.observation)
+        # the input follows the policy (its encoding and index), not the scenario's default encoding
+        specs = {(a.encoding, a.index_size) for a in actors}
+        if len(specs) != 1:
+            raise ValueError(f"the actors of one team must share one input format, got {sorted(specs)}")
+        self.encoding, self.index_size = specs.pop()
+        expected = observation_dim(self.encoding, self.M, self.observation, self.index_size)
         for a in actors:
             if a.input_dim != expected:
                 raise ValueError(f"actor takes {a.input_dim} inputs; scenario '{self.cfg.name}' with "
-                                 f"{self.observation} observations (encoding '{self.cfg.filter.encoding}') "
-                                 f"needs {expected}")
+                                 f"{self.observation} observations (encoding '{self.encoding}', index of "
+                                 f"{self.index_size}) needs {expected}")
+        if self.index_size and max(self.jammer_ids) >= self.index_size:
+            raise ValueError(f"the actor knows {self.index_size} jammer indices; jammer {max(self.jammer_ids)} "
+                             "is beyond them")
         streams = self._get_streams() if hasattr(self, "runners") else None
         if len(actors) == 1:  # one runner over every owner, in owner order (e, w)
             self.runners = [PolicyRunner(actors[0], self.E * self.W, self.deterministic)]
@@ -107,10 +129,15 @@ class JammerTeam:
         if self.observation == "raw":
             # the no-particle-filter baseline still runs no filter: NaN (missing) bearings become 0
             b = np.nan_to_num(np.asarray(bearings, dtype=np.float64).reshape(E, W, M))
-            return np.concatenate([np.asarray(beams).reshape(E, W, 1), b], axis=-1).astype(np.float32)
-        mean, var = self.filters.step(np.asarray(bearings).reshape(E * W, M))
-        x = encode(np.asarray(beams).reshape(E * W), mean, var, self.cfg.filter.encoding)
-        return x.reshape(E, W, -1)
+            x = np.concatenate([np.asarray(beams).reshape(E, W, 1), b], axis=-1).astype(np.float32)
+        else:
+            mean, var = self.filters.step(np.asarray(bearings).reshape(E * W, M))
+            x = encode(np.asarray(beams).reshape(E * W), mean, var, self.encoding).reshape(E, W, -1)
+        if self.index_size:
+            onehot = np.zeros((E, W, self.index_size), np.float32)
+            onehot[:, np.arange(W), self.jammer_ids] = 1.0
+            x = np.concatenate([x, onehot], axis=-1)
+        return x
 
     def decide(self, bearings: np.ndarray, beams: np.ndarray, world=None) -> Decision:
         """bearings (E, W, M) and own beam angles (E, W) -> each jammer's action. ``world`` is unused

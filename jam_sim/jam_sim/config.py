@@ -14,6 +14,7 @@ import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
 PRESET_DIR = Path(__file__).parent / "presets"
+RECIPE_DIR = PRESET_DIR / "recipes"
 
 
 class ConfigError(ValueError):
@@ -102,11 +103,24 @@ class FilterConfig(_Strict):
 
 
 class PolicyConfig(_Strict):
+    """Actor and critic networks. The defaults are the paper's (Table II); the rest are options of
+    the training recipes (jam_sim/presets/recipes/)."""
+
     actor_hidden: Sizes = (128, 128)
     critic_hidden: Sizes = (256, 256)
     log_std_init: float = -1.0
     log_std_min: float = -5.0
     log_std_max: float = 1.0
+    log_std_mode: Literal["state", "parameter"] = Field(
+        "state", description="state: the actor's second output (paper); parameter: one learned, state-independent log-std")
+    init: Literal["default", "orthogonal"] = Field(
+        "default", description="default: torch's Linear init; orthogonal: gain sqrt(2) hidden, 0.01 actor / 1 critic output")
+    input_normalization: bool = Field(
+        False, description="actor and critic inputs standardised by running mean/std (frozen into the policy file)")
+    jammer_index: bool = Field(False, description="the actor also sees its own jammer's one-hot index")
+    critic_input: Literal["beliefs", "global_state", "both"] = Field(
+        "beliefs", description="beliefs: all jammers' actor inputs (paper); global_state: true positions, all beams "
+                               "and the time; both: the two concatenated (training only: CTDE)")
 
     @field_validator("actor_hidden", "critic_hidden")
     @classmethod
@@ -117,7 +131,12 @@ class PolicyConfig(_Strict):
 
 
 class TrainingConfig(_Strict):
-    """PPO hyperparameters (paper Table II); GAE lambda is not in the paper (SPEC default 0.95)."""
+    """PPO hyperparameters (paper Table II); GAE lambda is not in the paper (SPEC default 0.95).
+
+    The defaults are the ``paper`` recipe; every other option below is off there.
+    """
+
+    recipe: str = Field("paper", description="name of the training recipe applied (jam_sim/presets/recipes/)")
 
     discount: float = Field(0.99, ge=0, le=1)
     gae_lambda: float = Field(0.95, ge=0, le=1)
@@ -133,6 +152,21 @@ class TrainingConfig(_Strict):
     max_grad_norm: Optional[float] = Field(0.5, gt=0, description="gradient clipping; None = off (not in the paper)")
     normalize_advantages: bool = True
     checkpoint_every: int = Field(50, ge=1, description="updates between resumable checkpoints")
+    num_minibatches: Optional[int] = Field(
+        None, ge=1, description="split each epoch's samples into this many minibatches (overrides minibatch_size)")
+    separate_optimizers: bool = Field(
+        False, description="actor and critic each with their own Adam and gradient clip (else one joint clip)")
+    actor_max_grad_norm: Optional[float] = Field(0.5, gt=0, description="actor clip with separate_optimizers")
+    critic_max_grad_norm: Optional[float] = Field(0.5, gt=0, description="critic clip with separate_optimizers")
+    value_normalization: bool = Field(False, description="critic learns returns standardised by running mean/std")
+    value_loss: Literal["mse", "huber"] = "mse"
+    huber_delta: float = Field(10.0, gt=0, description="Huber threshold, in the (normalised) value's units")
+    lr_annealing: bool = Field(False, description="learning rates fall linearly to 0 over the training episodes")
+    entropy_coef_final: Optional[float] = Field(
+        None, ge=0, description="entropy coefficient reached linearly at the end of training; None = constant")
+    train_reward: Literal["scenario", "team"] = Field(
+        "scenario", description="reward the learner optimises: the scenario's reward.mode, or team (k jammed by "
+                                "any jammer, else -M; same for all jammers). Reported metrics are unchanged")
 
 
 class ScenarioConfig(_Strict):
@@ -219,8 +253,38 @@ def preset_names() -> list[str]:
     return sorted(p.stem for p in PRESET_DIR.glob("*.yaml"))
 
 
-def load_scenario(name_or_path: str | Path = "paper_2v2", overrides: Optional[dict[str, Any]] = None) -> ScenarioConfig:
-    """A preset by name (``paper_2v2``) or a YAML file by path, plus optional dotted overrides."""
+def recipe_names() -> list[str]:
+    return sorted(p.stem for p in RECIPE_DIR.glob("*.yaml"))
+
+
+def load_recipe(name: str) -> dict[str, Any]:
+    """A training recipe: nested field values (training, policy, filter) layered over a scenario."""
+    path = RECIPE_DIR / f"{name}.yaml"
+    if not path.exists():
+        raise ConfigError(f"unknown training recipe '{name}'; recipes: {', '.join(recipe_names())}")
+    data = yaml.safe_load(path.read_text()) or {}
+    if not isinstance(data, dict):
+        raise ConfigError(f"recipe file {path} must hold a mapping")
+    return data
+
+
+def apply_recipe(data: dict[str, Any], recipe: Optional[str], overrides: Optional[dict[str, Any]] = None) -> dict:
+    """Layer scenario < recipe < overrides. The recipe is ``recipe``, else the one the overrides or
+    the scenario name (training.recipe); the paper recipe is the schema's defaults."""
+    over = _expand_dotted(overrides or {})
+    name = recipe or over.get("training", {}).get("recipe") or (data.get("training") or {}).get("recipe") or "paper"
+    if not isinstance(name, str):
+        raise ConfigError(f"field 'training.recipe': expected a recipe name, got {name!r}")
+    merged = _deep_merge(_deep_merge(data, load_recipe(name)), over)
+    merged.setdefault("training", {})
+    merged["training"] = {**merged["training"], "recipe": name}
+    return merged
+
+
+def load_scenario(name_or_path: str | Path = "paper_2v2", overrides: Optional[dict[str, Any]] = None,
+                  recipe: Optional[str] = None) -> ScenarioConfig:
+    """A preset by name (``paper_2v2``) or a YAML file by path, then a training recipe (``recipe``, or
+    the one the file or the overrides name in training.recipe; default paper), then dotted overrides."""
     path = Path(name_or_path)
     if not path.suffix:
         path = PRESET_DIR / f"{name_or_path}.yaml"
@@ -238,6 +302,6 @@ def load_scenario(name_or_path: str | Path = "paper_2v2", overrides: Optional[di
         data = {}
     if isinstance(data, dict):
         data.setdefault("name", path.stem)
-        if overrides:
-            data = _deep_merge(data, _expand_dotted(overrides))
+        if isinstance(data.get("training", {}), dict):
+            data = apply_recipe(data, recipe, overrides)
     return from_dict(data, source=str(path))

@@ -255,3 +255,32 @@ def _initial_headings(world_rng, M):
         for i in range(M):
             out[e, i] = wrap_scalar(2.0 * math.pi * uniform(world_rng[e], 0))
     return out
+
+
+def global_state(cfg: ScenarioConfig, positions: np.ndarray, beams: np.ndarray, step: int) -> np.ndarray:
+    """The true state a centralized critic may see at the decision of step ``step`` (training only).
+
+    positions (..., M, 2) before the step, beams (..., W) before the action -> (..., 2M + W + 1)
+    float32: positions scaled to [-1, 1], beams divided by pi/2, and the fraction of the episode
+    gone (a time-limited episode's value depends on the steps left).
+    """
+    size = cfg.world.region_size
+    pos = np.asarray(positions, dtype=np.float64)
+    lead = pos.shape[:-2]
+    parts = [(2.0 * pos / size - 1.0).reshape(*lead, -1), np.asarray(beams, dtype=np.float64) / BEAM_LIMIT,
+             np.full((*lead, 1), step / cfg.world.episode_steps)]
+    return np.concatenate(parts, axis=-1).astype(np.float32)
+
+
+def global_state_dim(cfg: ScenarioConfig) -> int:
+    return 2 * cfg.num_adversaries + cfg.num_jammers + 1
+
+
+def team_rewards(jammed_any: np.ndarray, num_jammers: int) -> np.ndarray:
+    """The team reward of SPEC.md section 3 from jam flags (..., M) by any jammer: k jammed (k >= 1)
+    else -M, the same for every jammer -> (..., W)."""
+    jammed_any = np.asarray(jammed_any, dtype=bool)
+    M = jammed_any.shape[-1]
+    k = jammed_any.sum(axis=-1).astype(np.float64)
+    r = np.where(k >= 1, k, -float(M))
+    return np.repeat(r[..., None], num_jammers, axis=-1)

@@ -12,15 +12,17 @@ import tempfile
 from typing import Optional, Sequence
 
 
-from jam_sim.config import ConfigError, ScenarioConfig, load_scenario, parse_overrides, preset_names
+from jam_sim.config import ConfigError, ScenarioConfig, load_scenario, parse_overrides, preset_names, recipe_names
 
 
 def _scenario(args) -> ScenarioConfig:
-    return load_scenario(args.scenario, parse_overrides(args.set))
+    return load_scenario(args.scenario, parse_overrides(args.set), recipe=args.recipe)
 
 
 def _add_scenario_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--scenario", default="paper_2v2", help="preset name or YAML file (default: paper_2v2)")
+    p.add_argument("--recipe", default=None, help=f"training recipe: {' | '.join(recipe_names())} (default: the "
+                                                  "scenario's training.recipe, else paper)")
     p.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
                    help="override one configuration field, e.g. --set sensing.bearing_noise_std=0.2")
 
@@ -184,7 +186,7 @@ def cmd_eval(args) -> int:
     overrides = parse_overrides(args.set)
     if args.noise is not None:
         overrides["sensing.bearing_noise_std"] = args.noise
-    cfg = load_scenario(args.scenario, overrides)
+    cfg = load_scenario(args.scenario, overrides, recipe=args.recipe)
     try:
         result = evaluate(cfg, args.strategy, args.episodes, args.seeds, args.policy, progress=not args.json)
     except FileNotFoundError as err:
@@ -255,9 +257,9 @@ def cmd_sweep(args) -> int:
     if unknown:
         raise ConfigError(f"unknown strategies {unknown}; choose from {', '.join(ALL_STRATEGIES)}")
     for sc in args.scenarios.split(","):
-        load_scenario(sc)  # an unknown preset is an error before anything starts
+        load_scenario(sc, recipe=args.recipe)  # an unknown preset or recipe is an error before anything starts
     results = run_sweep(args.scenarios.split(","), noises, strategies, seeds, args.episodes, args.eval_episodes,
-                        args.jobs, root=Path(args.results))
+                        args.jobs, root=Path(args.results), recipe=args.recipe or "paper")
     if args.json:
         print(json.dumps(_json_safe(results)))
     else:
@@ -361,6 +363,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--episodes", type=int, default=5000, help="training episodes per run")
     p.add_argument("--eval-episodes", type=int, default=100)
     p.add_argument("--jobs", type=int, default=2, help="training runs in parallel")
+    p.add_argument("--recipe", default=None, help=f"training recipe: {' | '.join(recipe_names())} (default paper)")
     p.add_argument("--results", default="results/runs", help="where runs are saved")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_sweep)

@@ -18,6 +18,7 @@ from jam_agent.actor import apply_action
 from jam_contract import records as rec
 from jam_contract import topics
 from jam_sim.config import ScenarioConfig
+from jam_sim.world import BatchedWorld, global_state, global_state_dim
 
 from .bag import iter_messages
 from .rollouts import RolloutBatch
@@ -59,21 +60,40 @@ def _commands_applied(status: dict, decisions: dict, cfg: ScenarioConfig, T: int
     return True
 
 
-def read_rollouts(bags: Iterable, cfg: ScenarioConfig, input_dim: int) -> tuple[RolloutBatch, DatasetReport]:
-    """Every complete episode in ``bags`` (directories), as one RolloutBatch, and the report."""
+def _states(cfg: ScenarioConfig, status: dict, truth: dict, T: int) -> np.ndarray:
+    """(T, S) global state at each decision: positions after the previous step (the configured starts
+    at step 0) and the beams after the previous step (straight ahead at step 0)."""
+    pos = BatchedWorld(cfg, 1).initial_positions()
+    beams = np.zeros(cfg.num_jammers)
+    out = []
+    for t in range(T):
+        out.append(global_state(cfg, pos, beams, t))
+        pos = np.asarray(truth[t].positions, dtype=np.float64)
+        beams = np.asarray(status[t].beam_angles, dtype=np.float64)
+    return np.stack(out)
+
+
+def read_rollouts(bags: Iterable, cfg: ScenarioConfig, input_dim: int,
+                  states: bool = False) -> tuple[RolloutBatch, DatasetReport]:
+    """Every complete episode in ``bags`` (directories), as one RolloutBatch, and the report.
+
+    With ``states``, the batch also holds the global state (from /world/ground_truth) for a
+    centralized critic on the true state; an episode without every ground-truth step is left out.
+    """
     from rclpy.serialization import deserialize_message
 
     from jam_contract import codecs
-    from jam_interfaces.msg import DecisionRecord, EpisodeEvent, JamStatus
+    from jam_interfaces.msg import DecisionRecord, EpisodeEvent, GroundTruth, JamStatus
 
     W, M, T = cfg.num_jammers, cfg.num_adversaries, cfg.world.episode_steps
     decision_topics = {topics.jammer_topic(w, topics.DECISION): w for w in range(W)}
-    wanted = list(decision_topics) + [topics.JAM_STATUS, topics.EPISODE]
+    wanted = list(decision_topics) + [topics.JAM_STATUS, topics.EPISODE] + ([topics.GROUND_TRUTH] if states else [])
     report = DatasetReport()
     # keyed by (bag index, episode): a bag restarts episode numbering only if a run is repeated
     decisions: dict = defaultdict(dict)
     status: dict = defaultdict(dict)
     events: dict = defaultdict(dict)
+    truth: dict = defaultdict(dict)
     for b, bag in enumerate(bags):
         report.bags.append(str(bag))
         it = iter_messages(Path(bag), wanted)
@@ -85,6 +105,9 @@ def read_rollouts(bags: Iterable, cfg: ScenarioConfig, input_dim: int) -> tuple[
                 elif topic == topics.JAM_STATUS:
                     s = codecs.msg_to_jam_status(deserialize_message(data, JamStatus), W, M)
                     status[(b, s.episode)][s.step] = s
+                elif topic == topics.GROUND_TRUTH:
+                    g = codecs.msg_to_ground_truth(deserialize_message(data, GroundTruth), M)
+                    truth[(b, g.episode)][g.step] = g
                 else:
                     e = codecs.msg_to_episode_event(deserialize_message(data, EpisodeEvent))
                     events[(b, e.episode)][e.event] = e
@@ -112,6 +135,9 @@ def read_rollouts(bags: Iterable, cfg: ScenarioConfig, input_dim: int) -> tuple[
         if not _commands_applied(st, de, cfg, T, W):
             report.leave_out("with commands not applied (timeouts)")
             continue
+        if states and set(truth.get(key, {})) != set(range(T)):
+            report.leave_out("missing ground truth")
+            continue
         rows.append((key, st, de))
     report.episodes_used = len(rows)
     N = len(rows)
@@ -119,6 +145,9 @@ def read_rollouts(bags: Iterable, cfg: ScenarioConfig, input_dim: int) -> tuple[
     batch = RolloutBatch(
         inputs=np.zeros((N, T, W, D), np.float32), actions=np.zeros((N, T, W)), log_probs=np.zeros((N, T, W)),
         rewards=np.zeros((N, T, W)), jammed=np.zeros((N, T, M), bool), episodes=np.zeros(N, np.int64), versions=[])
+    if states:
+        batch.states = np.stack([_states(cfg, st, truth[key], T) for key, st, _ in rows]) if rows else \
+            np.zeros((0, T, global_state_dim(cfg)), np.float32)
     for n, ((_, ep), st, de) in enumerate(rows):
         batch.episodes[n] = ep
         for t in range(T):

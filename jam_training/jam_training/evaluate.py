@@ -45,7 +45,8 @@ def evaluate(cfg: ScenarioConfig, strategy: str, episodes: int, seeds: int, poli
     """Per seed: a trained strategy's policy of that training seed (baselines: a fresh seed set)."""
     from tqdm import tqdm
 
-    files = policy_files(policy, strategy, cfg.name, seeds) if strategy in TRAINED else [None] * seeds
+    recipe = cfg.training.recipe
+    files = policy_files(policy, strategy, cfg.name, seeds, recipe) if strategy in TRAINED else [None] * seeds
     per_seed = []
     bar = tqdm(total=episodes * seeds, desc=f"eval {strategy}", unit="ep", disable=not progress, file=sys.stderr)
     for j in range(seeds):
@@ -68,4 +69,5 @@ def evaluate(cfg: ScenarioConfig, strategy: str, episodes: int, seeds: int, poli
     out["per_seed"] = [{k: s[k] for k in METRICS} for s in per_seed]
     if strategy in TRAINED:
         out["policies"] = [[str(f) for f in fs] for fs in files]
+        out["recipe"] = recipe
     return out

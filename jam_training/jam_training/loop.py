@@ -11,28 +11,34 @@ import time
 from pathlib import Path
 from typing import Callable, Optional
 
-from jam_agent.checkpoint import load_policy
-from jam_agent.team import actor_input_dim
+from jam_agent.checkpoint import CheckpointError, load_policy
 from jam_sim.config import ScenarioConfig
 
 from .dataset import read_rollouts
 from .launcher import System, system_plan
 from .mappo import Learner
 from .swap import swap_policy
-from .train import load_learner, save_learner, train_on_batch
+from .train import load_learner, new_learner, save_learner, train_on_batch
 
 
 def initial_learner(cfg: ScenarioConfig, policy: Optional[str], seed: int) -> Learner:
     """From a training checkpoint (critic + optimizer too), a bare policy, or a fresh actor."""
+    learner = new_learner(cfg, "mappo", seed)
     if policy:
         ckpt = load_policy(policy, cfg)
         if ckpt.extra and ckpt.metadata.get("strategy", "mappo") == "mappo":
             return load_learner(Path(policy), cfg, "mappo", seed)
-        learner = Learner.create("mappo", actor_input_dim(cfg), cfg.num_jammers, cfg.policy, cfg.training, seed)
-        learner.actors[0].load_state_dict(ckpt.actor.state_dict())
+        try:
+            learner.actors[0].load_state_dict(ckpt.actor.state_dict())
+        except RuntimeError:
+            raise CheckpointError(f"{policy} has another actor architecture than recipe '{cfg.training.recipe}' "
+                                  f"(it was trained with recipe '{ckpt.metadata.get('recipe', 'paper')}': pass "
+                                  "--recipe accordingly)") from None
+        if (ckpt.actor.encoding, ckpt.actor.index_size) != (learner.actors[0].encoding, learner.actors[0].index_size):
+            raise CheckpointError(f"{policy} uses belief encoding '{ckpt.actor.encoding}' and a jammer index of "
+                                  f"{ckpt.actor.index_size}; recipe '{cfg.training.recipe}' trains another input")
         learner.episodes = int(ckpt.metadata.get("training_episodes", "0"))
-        return learner
-    return Learner.create("mappo", actor_input_dim(cfg), cfg.num_jammers, cfg.policy, cfg.training, seed)
+    return learner
 
 
 def run_loop(cfg: ScenarioConfig, scenario: str, overrides: list[str], seed: int, iterations: int,
@@ -69,7 +75,8 @@ def run_loop(cfg: ScenarioConfig, scenario: str, overrides: list[str], seed: int
                 run.stop_all()  # simulator (done), then the recorder finalizes the bag
             t_live = time.perf_counter() - t0
             sim_summary = json.loads((it_dir / "simulator.json").read_text())
-            batch, rep = read_rollouts([bag], cfg, actor_input_dim(cfg))
+            batch, rep = read_rollouts([bag], cfg, learner.actors[0].input_dim,
+                                       states=learner.critic_kind != "beliefs")
             if batch.num_episodes == 0:
                 raise RuntimeError(f"iteration {k + 1}: no complete episode in {bag} ({rep.line()})")
             stats = train_on_batch(learner, batch, cfg, seed)

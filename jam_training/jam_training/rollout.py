@@ -8,7 +8,7 @@ import numpy as np
 
 from jam_sim.config import ScenarioConfig
 from jam_sim.metrics import JamMetrics
-from jam_sim.world import BatchedWorld
+from jam_sim.world import BatchedWorld, global_state
 
 
 @dataclass
@@ -23,6 +23,7 @@ class Trajectory:
     inputs: list = field(default_factory=list)  # (E, W, D)
     rewards: list = field(default_factory=list)  # (E, W)
     jammed_any: list = field(default_factory=list)  # (E, M)
+    states: list = field(default_factory=list)  # (E, S) global state at the decision (critic, training only)
 
     def stacked(self) -> dict[str, np.ndarray]:
         return {k: np.stack(v) for k, v in self.__dict__.items() if v}
@@ -44,6 +45,8 @@ def run_episode_batch(cfg: ScenarioConfig, team, seeds, record: bool = False,
     ep_reward = np.zeros(len(seeds))
     for t in range(cfg.world.episode_steps):
         beams_before = world.beams.copy()
+        if traj is not None:
+            traj.states.append(global_state(cfg, world.pos, beams_before, t))
         d = team.decide(bearings, beams_before, world)
         res = world.step(d.actions)
         metrics.add_step(res.jammed_any, res.rewards)

@@ -6,6 +6,7 @@ Shapes: N episodes, T steps, W jammers, M adversaries, D actor inputs.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Optional
 
 import numpy as np
 
@@ -25,6 +26,7 @@ class RolloutBatch:
     jammed: np.ndarray  # (N, T, M) bool, by any jammer
     episodes: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))  # (N,) episode ids
     versions: list = field(default_factory=list)  # (N,) policy version that acted
+    states: Optional[np.ndarray] = None  # (N, T, S) float32 global state at each decision, if known
 
     @property
     def num_episodes(self) -> int:
@@ -48,9 +50,10 @@ class RolloutBatch:
 
     @staticmethod
     def concat(batches: list["RolloutBatch"]) -> "RolloutBatch":
+        states = None if any(b.states is None for b in batches) else np.concatenate([b.states for b in batches])
         return RolloutBatch(*(np.concatenate([getattr(b, k) for b in batches]) for k in
                               ("inputs", "actions", "log_probs", "rewards", "jammed", "episodes")),
-                            versions=sum((b.versions for b in batches), []))
+                            versions=sum((b.versions for b in batches), []), states=states)
 
 
 def collect(cfg: ScenarioConfig, team: JammerTeam, seeds, episode_ids=None, version: str = "") -> RolloutBatch:
@@ -66,4 +69,5 @@ def collect(cfg: ScenarioConfig, team: JammerTeam, seeds, episode_ids=None, vers
         jammed=np.ascontiguousarray(s["jammed_any"].swapaxes(0, 1)),
         episodes=np.asarray(episode_ids if episode_ids is not None else seeds, dtype=np.int64),
         versions=[version] * len(seeds),
+        states=np.ascontiguousarray(s["states"].swapaxes(0, 1)),
     )

@@ -31,6 +31,12 @@ LABELS = {"mappo": "MAPPO (stochastic)", "mappo_det": "MAPPO (deterministic)", "
           "heuristic": "decentralized heuristic", "oracle": "centralized oracle (not decentralized)"}
 
 
+def trained_dir_name(strategy: str, recipe: str = "paper") -> str:
+    """results/runs/<key>/<this>/: the trained strategy, suffixed by its recipe unless it is the paper's."""
+    trained = TRAINED[strategy][0]
+    return trained if recipe == "paper" else f"{trained}_{recipe}"
+
+
 @dataclass
 class Actions:
     actions: np.ndarray  # (E, W)
@@ -133,14 +139,15 @@ class Oracle:
         return _to_beam(target, beams)
 
 
-def policy_files(policy: Optional[str], strategy: str, scenario: str, seeds: int) -> list[list[Path]]:
+def policy_files(policy: Optional[str], strategy: str, scenario: str, seeds: int,
+                 recipe: str = "paper") -> list[list[Path]]:
     """Per training seed, the checkpoint(s) to act with: one shared file, or one per jammer (IPPO).
 
     ``policy`` is a file (used for every seed), a run directory (policy.safetensors), or a root
-    holding seed*/ run directories; default: results/runs/<scenario>/<trained strategy>/.
+    holding seed*/ run directories; default: results/runs/<scenario>/<trained strategy>[_<recipe>]/.
     """
     trained = TRAINED[strategy][0]
-    root = Path(policy) if policy else Path("results/runs") / scenario / trained
+    root = Path(policy) if policy else Path("results/runs") / scenario / trained_dir_name(strategy, recipe)
     if root.is_file():
         return [[root]] * seeds
     runs = [root] if (root / "policy.safetensors").exists() else sorted(

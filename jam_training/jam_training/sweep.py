@@ -20,7 +20,7 @@ from typing import Optional
 from jam_sim.config import load_scenario
 
 from .evaluate import evaluate
-from .strategies import TRAINED
+from .strategies import TRAINED, trained_dir_name
 
 RESULTS = Path("results/runs")
 
@@ -30,6 +30,7 @@ class Cell:
     scenario: str
     noise: Optional[float]  # None = the scenario's own p_m
     strategy: str
+    recipe: str = "paper"
 
     @property
     def key(self) -> str:
@@ -40,12 +41,12 @@ class Cell:
 
 
 def run_dir(cell: Cell, seed: int, root: Path = RESULTS) -> Path:
-    trained = TRAINED[cell.strategy][0] if cell.strategy in TRAINED else cell.strategy
+    trained = trained_dir_name(cell.strategy, cell.recipe) if cell.strategy in TRAINED else cell.strategy
     return root / cell.key / trained / f"seed{seed}"
 
 
 def _train_cmd(cell: Cell, seed: int, episodes: int, root: Path) -> list[str]:
-    cmd = [sys.executable, "-m", "jam_training.cli", "train", "--scenario", cell.scenario,
+    cmd = [sys.executable, "-m", "jam_training.cli", "train", "--scenario", cell.scenario, "--recipe", cell.recipe,
            "--strategy", TRAINED[cell.strategy][0], "--seed", str(seed), "--episodes", str(episodes),
            "--out", str(run_dir(cell, seed, root)), "--no-progress", "--json"]
     for k, v in cell.overrides().items():
@@ -55,9 +56,10 @@ def _train_cmd(cell: Cell, seed: int, episodes: int, root: Path) -> list[str]:
 
 def run_sweep(scenarios: list[str], noises: list[Optional[float]], strategies: list[str], seeds: list[int],
               episodes: int, eval_episodes: int = 100, jobs: int = 2, root: Path = RESULTS,
-              log=lambda s: print(s, file=sys.stderr, flush=True)) -> list[dict]:
-    """Train every (cell, seed) not finished yet (``jobs`` in parallel), then evaluate each cell."""
-    cells = [Cell(sc, nz, st) for sc, nz, st in itertools.product(scenarios, noises, strategies)]
+              log=lambda s: print(s, file=sys.stderr, flush=True), recipe: str = "paper") -> list[dict]:
+    """Train every (cell, seed) not finished yet (``jobs`` in parallel), then evaluate each cell.
+    Baselines do not depend on the recipe: a recipe sweep evaluates only what it trains anew."""
+    cells = [Cell(sc, nz, st, recipe) for sc, nz, st in itertools.product(scenarios, noises, strategies)]
     # 1. training, resumable: train_run resumes from a checkpoint and skips finished runs
     todo = []
     for cell in cells:
@@ -90,7 +92,7 @@ def run_sweep(scenarios: list[str], noises: list[Optional[float]], strategies: l
     # 2. evaluation of each cell: per seed for trained strategies, K seed sets for baselines
     results = []
     for cell in cells:
-        cfg = load_scenario(cell.scenario, cell.overrides())
+        cfg = load_scenario(cell.scenario, cell.overrides(), recipe=cell.recipe)
         if cell.strategy in TRAINED:
             runs = [run_dir(cell, s, root) for s in seeds]
             if not all((r / "policy.safetensors").exists() for r in runs):
@@ -110,6 +112,7 @@ def run_sweep(scenarios: list[str], noises: list[Optional[float]], strategies: l
         r = evaluate(cfg, cell.strategy, eval_episodes, len(seeds), policy, progress=False)
         r["training_episodes"] = episodes if cell.strategy in TRAINED else 0
         r["key"] = cell.key
+        r["recipe"] = cell.recipe if cell.strategy in TRAINED else None
         target.parent.mkdir(parents=True, exist_ok=True)
         target.write_text(json.dumps(r, indent=1))
         log(f"  evaluated {cell.key} {cell.strategy}: all jammed {r['all_jammed_pct']['mean']:.1f} %")

@@ -22,14 +22,17 @@ import torch
 from jam_agent.checkpoint import CheckpointError, load_policy, save_policy
 from jam_agent.team import JammerTeam, actor_input_dim
 from jam_sim.config import ScenarioConfig
+from jam_sim.world import global_state_dim
 
 from .mappo import Learner
 from .rollouts import RolloutBatch, collect
 
 # strategy -> (learner mode, observation)
 TRAINED_STRATEGIES = {"mappo": ("mappo", "belief"), "ippo": ("ippo", "belief"), "nopf": ("mappo", "raw")}
-CURVE_FIELDS = ["update", "episodes", "leader_jammed_pct", "follower_jammed_pct", "all_jammed_pct",
-                "mean_episode_reward", "actor_loss", "value_loss", "entropy", "approx_kl", "clip_frac", "seconds"]
+METRIC_FIELDS = ["leader_jammed_pct", "follower_jammed_pct", "all_jammed_pct", "mean_episode_reward"]
+STAT_FIELDS = ["actor_loss", "value_loss", "entropy", "approx_kl", "clip_frac", "explained_variance",
+               "actor_grad_norm", "critic_grad_norm", "policy_std"]
+CURVE_FIELDS = ["update", "episodes", *METRIC_FIELDS, *STAT_FIELDS, "seconds"]
 
 
 def training_seed(run_seed: int, episode: int) -> int:
@@ -61,23 +64,40 @@ class RunPaths:
         return self.root / "done.json"
 
 
+def new_learner(cfg: ScenarioConfig, strategy: str, seed: int) -> Learner:
+    mode, observation = TRAINED_STRATEGIES[strategy]
+    return Learner.create(mode, actor_input_dim(cfg, observation), cfg.num_jammers, cfg.policy, cfg.training, seed,
+                          encoding=cfg.filter.encoding, state_dim=global_state_dim(cfg))
+
+
 def save_learner(path: Path, learner: Learner, cfg: ScenarioConfig, strategy: str, observation: str,
                  seed: int) -> str:
+    tensors, state_meta = learner.state_tensors()
     return save_policy(path, learner.actors[0], cfg, training_episodes=learner.episodes, observation=observation,
-                       extra=learner.state_tensors(),
+                       extra=tensors,
                        extra_metadata={"strategy": strategy, "updates": learner.updates, "seed": seed,
-                                       "learner_mode": learner.mode, "num_jammers": len(cfg.world.jammers)})
+                                       "learner_mode": learner.mode, "num_jammers": len(cfg.world.jammers),
+                                       "recipe": cfg.training.recipe, "config": cfg.model_dump_json(),
+                                       **state_meta})
 
 
 def load_learner(path: Path, cfg: ScenarioConfig, strategy: str, seed: int) -> Learner:
-    mode, observation = TRAINED_STRATEGIES[strategy]
+    """Resume state; refused when the checkpoint was made with another configuration."""
+    _, observation = TRAINED_STRATEGIES[strategy]
     ckpt = load_policy(path, cfg, observation)
     if ckpt.metadata.get("strategy", strategy) != strategy:
         raise CheckpointError(f"{path} is a '{ckpt.metadata['strategy']}' run, not '{strategy}'")
-    learner = Learner.create(mode, actor_input_dim(cfg, observation), cfg.num_jammers, cfg.policy, cfg.training, seed)
+    saved = ckpt.metadata.get("config")
+    if saved is not None and saved != cfg.model_dump_json():
+        raise CheckpointError(f"{path} was trained with another configuration (recipe "
+                              f"'{ckpt.metadata.get('recipe', 'paper')}'); resume it with that one or use a new --out")
+    learner = new_learner(cfg, strategy, seed)
     learner.actors[0].load_state_dict(ckpt.actor.state_dict())
     if ckpt.extra:
-        learner.load_state_tensors(ckpt.extra)
+        try:
+            learner.load_state_tensors(ckpt.extra, ckpt.metadata)
+        except (KeyError, ValueError, RuntimeError) as err:
+            raise CheckpointError(f"{path}: resume state does not fit this learner ({err})") from None
     learner.episodes = int(ckpt.metadata["training_episodes"])
     learner.updates = int(ckpt.metadata.get("updates", "0"))
     return learner
@@ -122,7 +142,7 @@ def train_run(cfg: ScenarioConfig, strategy: str, seed: int, out_dir, episodes: 
         learner = load_learner(paths.checkpoint, cfg, strategy, seed)
         _truncate_curve(paths.curve, learner.updates)  # rows past the checkpoint are redone
     else:
-        learner = Learner.create(mode, actor_input_dim(cfg, observation), cfg.num_jammers, cfg.policy, tcfg, seed)
+        learner = new_learner(cfg, strategy, seed)
         with paths.curve.open("w", newline="") as f:
             csv.writer(f).writerow(CURVE_FIELDS)
     writer = None
@@ -140,10 +160,10 @@ def train_run(cfg: ScenarioConfig, strategy: str, seed: int, out_dir, episodes: 
         team = JammerTeam(cfg, learner.acting(), n, observation=observation)
         batch = collect(cfg, team, [training_seed(seed, int(k)) for k in ids], episode_ids=ids)
         gen = torch.Generator().manual_seed(int(seed) * 100_003 + learner.updates)
-        stats = learner.update(batch, tcfg, gen)
+        stats = learner.update(batch, tcfg, gen, progress=learner.episodes / total)
         metrics = batch.metrics()
-        row = {"update": learner.updates, "episodes": learner.episodes, **{k: metrics[k] for k in CURVE_FIELDS[2:6]},
-               **{k: stats[k] for k in CURVE_FIELDS[6:11]}, "seconds": round(time.perf_counter() - t_start, 3)}
+        row = {"update": learner.updates, "episodes": learner.episodes, **{k: metrics[k] for k in METRIC_FIELDS},
+               **{k: stats[k] for k in STAT_FIELDS}, "seconds": round(time.perf_counter() - t_start, 3)}
         with paths.curve.open("a", newline="") as f:
             csv.DictWriter(f, CURVE_FIELDS).writerow(row)
         if writer is not None:
@@ -168,4 +188,4 @@ def train_run(cfg: ScenarioConfig, strategy: str, seed: int, out_dir, episodes: 
 def train_on_batch(learner: Learner, batch: RolloutBatch, cfg: ScenarioConfig, seed: int = 0) -> dict:
     """One PPO update on a given batch (e.g. read from a bag)."""
     gen = torch.Generator().manual_seed(int(seed) * 100_003 + learner.updates)
-    return learner.update(batch, cfg.training, gen)
+    return learner.update(batch, cfg.training, gen, progress=min(learner.episodes / cfg.training.episodes, 1.0))
