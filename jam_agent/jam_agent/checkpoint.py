@@ -69,7 +69,7 @@ def save_policy(path, actor: Actor, cfg: ScenarioConfig, training_episodes: int 
         "log_std_init": repr(actor.cfg.log_std_init),
         # the actor's own architecture and input format: older files lack these (the paper defaults)
         "log_std_mode": actor.cfg.log_std_mode, "input_normalization": json.dumps(actor.cfg.input_normalization),
-        "jammer_index_size": str(actor.index_size),
+        "jammer_index_size": str(actor.index_size), "adversary_order": actor.adversary_order,
         "training_episodes": str(int(training_episodes)), "version": version,
         **{k: str(v) for k, v in (extra_metadata or {}).items()},
     }
@@ -143,7 +143,7 @@ def load_policy(path, cfg: Optional[ScenarioConfig] = None, observation: str = "
                             log_std_init=float(meta.get("log_std_init", "-1.0")),
                             log_std_mode=meta.get("log_std_mode", "state"),
                             input_normalization=bool(json.loads(meta.get("input_normalization", "false"))),
-                            jammer_index=index_size > 0)
+                            jammer_index=index_size > 0, adversary_order=meta.get("adversary_order", "fixed"))
         actor = Actor(int(meta["input_dim"]), pcfg, meta["encoding"], index_size)
     except (ValueError, TypeError, ConfigError, ValidationError) as err:
         raise CheckpointError(f"{path}: bad policy metadata ({err})") from None

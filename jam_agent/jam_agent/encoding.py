@@ -6,7 +6,7 @@ import numpy as np
 from jam_sim.angles import wrap
 
 TWO_PI = 2.0 * np.pi
-ENCODINGS = ("paper", "wrapped", "cossin")
+ENCODINGS = ("paper", "wrapped", "cossin", "relative")
 
 
 def features_per_adversary(encoding: str) -> int:
@@ -22,7 +22,9 @@ def encode(beam: np.ndarray, mean: np.ndarray, var: np.ndarray, encoding: str) -
 
     paper: [phi, mean_1 in [0, 2pi), var_1, ...] (paper section III-B);
     wrapped: mean in (-pi, pi], which has no jump straight ahead of the jammer;
-    cossin: [phi, cos mean_1, sin mean_1, var_1, ...], continuous everywhere.
+    cossin: [phi, cos mean_1, sin mean_1, var_1, ...], continuous everywhere;
+    relative: [phi, wrap(mean_1 - phi), var_1, ...], each belief as seen from the beam: the beam
+    action that centres adversary i is the i-th feature itself.
     """
     beam = np.asarray(beam, dtype=np.float64)
     mean = np.asarray(mean, dtype=np.float64)
@@ -33,6 +35,8 @@ def encode(beam: np.ndarray, mean: np.ndarray, var: np.ndarray, encoding: str) -
         feats = [wrap(mean), var]
     elif encoding == "cossin":
         feats = [np.cos(mean), np.sin(mean), var]
+    elif encoding == "relative":
+        feats = [wrap(mean - beam[..., None]), var]
     else:
         raise ValueError(f"unknown belief encoding '{encoding}'; choose one of {ENCODINGS}")
     per_adv = np.stack(feats, axis=-1).reshape(*mean.shape[:-1], -1)

@@ -81,10 +81,13 @@ class JammerTeam:
         if len(actors) not in (1, self.W):
             raise ValueError(f"give one shared actor or one per jammer ({self.W}), got {len(actors)}")
         # the input follows the policy (its encoding and index), not the scenario's default encoding
-        specs = {(a.encoding, a.index_size) for a in actors}
+        specs = {(a.encoding, a.index_size, a.adversary_order) for a in actors}
         if len(specs) != 1:
             raise ValueError(f"the actors of one team must share one input format, got {sorted(specs)}")
-        self.encoding, self.index_size = specs.pop()
+        self.encoding, self.index_size, order = specs.pop()
+        # per owner jammer, the adversary order of its input: own (w mod M) first, or index order
+        self._order = None if order == "fixed" else \
+            np.array([[(j + i) % self.M for i in range(self.M)] for j in self.jammer_ids])
         expected = observation_dim(self.encoding, self.M, self.observation, self.index_size)
         for a in actors:
             if a.input_dim != expected:
@@ -128,16 +131,23 @@ class JammerTeam:
         E, W, M = self.E, self.W, self.M
         if self.observation == "raw":
             # the no-particle-filter baseline still runs no filter: NaN (missing) bearings become 0
-            b = np.nan_to_num(np.asarray(bearings, dtype=np.float64).reshape(E, W, M))
+            b = self._reorder(np.nan_to_num(np.asarray(bearings, dtype=np.float64).reshape(E, W, M)))
             x = np.concatenate([np.asarray(beams).reshape(E, W, 1), b], axis=-1).astype(np.float32)
         else:
             mean, var = self.filters.step(np.asarray(bearings).reshape(E * W, M))
+            mean, var = (self._reorder(v.reshape(E, W, M)).reshape(E * W, M) for v in (mean, var))
             x = encode(np.asarray(beams).reshape(E * W), mean, var, self.encoding).reshape(E, W, -1)
         if self.index_size:
             onehot = np.zeros((E, W, self.index_size), np.float32)
             onehot[:, np.arange(W), self.jammer_ids] = 1.0
             x = np.concatenate([x, onehot], axis=-1)
         return x
+
+    def _reorder(self, per_adversary: np.ndarray) -> np.ndarray:
+        """(E, W, M) in index order -> each jammer's own order."""
+        if self._order is None:
+            return per_adversary
+        return np.take_along_axis(per_adversary, np.broadcast_to(self._order[None], per_adversary.shape), axis=-1)
 
     def decide(self, bearings: np.ndarray, beams: np.ndarray, world=None) -> Decision:
         """bearings (E, W, M) and own beam angles (E, W) -> each jammer's action. ``world`` is unused

@@ -97,8 +97,9 @@ class FilterConfig(_Strict):
     num_particles: int = Field(500, ge=1)
     process_noise_std: float = Field(0.03, ge=0, description="p_p, rad")
     resampling: Literal["multinomial", "systematic", "stratified"] = "multinomial"
-    encoding: Literal["paper", "wrapped", "cossin"] = Field(
-        "paper", description="paper: mean in [0,2pi) + variance; wrapped: mean in (-pi,pi]; cossin: cos, sin, variance"
+    encoding: Literal["paper", "wrapped", "cossin", "relative"] = Field(
+        "paper", description="paper: mean in [0,2pi) + variance; wrapped: mean in (-pi,pi]; cossin: cos, sin, "
+                             "variance; relative: wrap(mean - beam) + variance"
     )
 
 
@@ -118,6 +119,10 @@ class PolicyConfig(_Strict):
     input_normalization: bool = Field(
         False, description="actor and critic inputs standardised by running mean/std (frozen into the policy file)")
     jammer_index: bool = Field(False, description="the actor also sees its own jammer's one-hot index")
+    adversary_order: Literal["fixed", "own_first"] = Field(
+        "fixed", description="fixed: adversaries in index order (paper); own_first: jammer w lists adversary "
+                             "w mod M first, then the rest in cyclic order (a convention fixed in advance, as the "
+                             "heuristic's; with jammer_index the leader stays identifiable)")
     critic_input: Literal["beliefs", "global_state", "both"] = Field(
         "beliefs", description="beliefs: all jammers' actor inputs (paper); global_state: true positions, all beams "
                                "and the time; both: the two concatenated (training only: CTDE)")

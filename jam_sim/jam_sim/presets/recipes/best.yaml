@@ -3,12 +3,14 @@
 # within the paper's constraints - decentralized execution, one shared actor, each jammer's own
 # particle filters. Every field here is an option of the schema (jam_sim/config.py).
 filter:
-  encoding: wrapped          # belief means in (-pi, pi]: no jump straight ahead, where the adversaries are
+  encoding: relative          # beliefs as seen from the beam: no jump straight ahead, action = feature
 policy:
   log_std_mode: parameter
+  log_std_init: -2.0
   init: orthogonal
   input_normalization: true
   jammer_index: true
+  adversary_order: own_first  # the heuristic's fixed convention; the index keeps the leader known
   critic_input: both
   critic_hidden: [128, 128]
 training:
