@@ -14,6 +14,7 @@ import json
 import signal
 import sys
 import time
+from typing import Optional
 from pathlib import Path
 
 import numpy as np
@@ -28,7 +29,10 @@ from .team import JammerTeam, make_actor
 class AgentCore:
     """The ROS-free part: episode tracking, input checks, decisions, counters, policy swaps."""
 
-    def __init__(self, cfg: ScenarioConfig, jammer: int, seed: int, deterministic: bool, policy_seed: int = 0):
+    def __init__(self, cfg: ScenarioConfig, jammer: int, seed: int, deterministic: Optional[bool] = None,
+                 policy_seed: int = 0):
+        """``deterministic`` None: act in the mode the policy file recommends (its ``acting_mode``:
+        the mode it jams best in; stochastic for files without one)."""
         if not 0 <= jammer < cfg.num_jammers:
             raise ConfigError(f"jammer index {jammer} outside the scenario's {cfg.num_jammers} jammers")
         self.cfg = cfg
@@ -37,8 +41,9 @@ class AgentCore:
         self.seed = int(seed)
         self.actor = make_actor(cfg, policy_seed)
         self.version = untrained_version(policy_seed)
-        self.team = JammerTeam(cfg, self.actor, 1, jammer_ids=[jammer], deterministic=deterministic)
-        self.pending = None  # (actor, version) to take over at the next step
+        self.fixed_mode = deterministic
+        self.team = JammerTeam(cfg, self.actor, 1, jammer_ids=[jammer], deterministic=bool(deterministic))
+        self.pending = None  # (actor, version, acting mode) to take over at the next step
         self.episode = None
         self.last_step = -1
         self.counters = {"received": 0, "decisions": 0, "missing_bearings": 0, "swaps": 0}
@@ -49,13 +54,18 @@ class AgentCore:
         """Validate a checkpoint; it becomes active at the next step (or now). Raises CheckpointError."""
         ckpt = load_policy(path, self.cfg)
         if immediate:
-            self._activate(ckpt.actor, ckpt.version)
+            self._activate(ckpt.actor, ckpt.version, ckpt.acting_mode)
         else:
-            self.pending = (ckpt.actor, ckpt.version)
+            self.pending = (ckpt.actor, ckpt.version, ckpt.acting_mode)
         return ckpt.version
 
-    def _activate(self, actor, version: str) -> None:
+    @property
+    def deterministic(self) -> bool:
+        return self.team.deterministic
+
+    def _activate(self, actor, version: str, acting_mode: str = "stochastic") -> None:
         self.actor, self.version = actor, version
+        self.team.deterministic = acting_mode == "deterministic" if self.fixed_mode is None else self.fixed_mode
         self.team.set_actor(actor)
 
     def reject(self, reason: str) -> None:
@@ -125,7 +135,11 @@ def main(argv=None) -> int:
     scenario = p("scenario", "paper_2v2").value
     overrides = list(p("overrides", [""]).value)
     policy_path = p("policy_path", "").value
-    deterministic = bool(p("deterministic", False).value)
+    # action_mode auto: the mode the policy file recommends; `deterministic: true` forces the mean
+    action_mode = p("action_mode", "auto").value
+    deterministic = {"auto": None, "stochastic": False, "deterministic": True}.get(action_mode, "bad")
+    if bool(p("deterministic", False).value):
+        deterministic = True
     particles = int(p("particles", 0).value)
     seed = int(p("seed", 0).value)
     jammer = int(p("jammer", -1).value)
@@ -135,6 +149,8 @@ def main(argv=None) -> int:
     try:
         if seed < 0:
             raise ConfigError(f"parameter 'seed' must be >= 0, got {seed}")
+        if deterministic == "bad":
+            raise ConfigError(f"parameter 'action_mode' must be auto, stochastic or deterministic, got {action_mode!r}")
         if jammer is None:
             raise ConfigError(f"cannot tell the jammer from namespace '{node.get_namespace()}': start the agent in "
                               "/jammer_<w> or set the parameter 'jammer'")
@@ -207,7 +223,7 @@ def main(argv=None) -> int:
                 ok, why = try_load(prm.value)
                 if not ok:
                     return SetParametersResult(successful=False, reason=why)
-            elif prm.name in ("scenario", "overrides", "particles", "seed", "jammer", "deterministic"):
+            elif prm.name in ("scenario", "overrides", "particles", "seed", "jammer", "deterministic", "action_mode"):
                 return SetParametersResult(successful=False, reason=f"'{prm.name}' is fixed at start-up")
         return SetParametersResult(successful=True)
 
@@ -233,7 +249,7 @@ def main(argv=None) -> int:
     signal.signal(signal.SIGTERM, request_stop)
     log.info(f"{core.name} ready: scenario '{cfg.name}', seed {seed}, "
              f"{cfg.filter.num_particles} particles x {M} adversaries, "
-             f"{'deterministic' if deterministic else 'stochastic'}")
+             f"{'deterministic' if core.deterministic else 'stochastic'}")
     try:
         while not stop["flag"] and rclpy.ok():
             executor.spin_once(timeout_sec=0.1)

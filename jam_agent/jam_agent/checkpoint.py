@@ -42,6 +42,11 @@ class PolicyCheckpoint:
     def version(self) -> str:
         return self.metadata["version"]
 
+    @property
+    def acting_mode(self) -> str:
+        """The mode this policy jams best in (set when a policy is shipped); stochastic by default."""
+        return "deterministic" if self.metadata.get("acting_mode") == "deterministic" else "stochastic"
+
 
 def weights_version(state: dict[str, torch.Tensor]) -> str:
     """A short hash of the actor weights: names, shapes and bytes."""

@@ -180,15 +180,39 @@ def cmd_train(args) -> int:
     return 0
 
 
+def _default_strategy_and_policy(args) -> tuple[str, str]:
+    """No --strategy: a policy (--policy, else the shipped default) in the mode a live agent with
+    action_mode auto acts in - the mode recorded in the file."""
+    from jam_agent.checkpoint import CheckpointError, load_policy
+
+    policy = args.policy or _default_policy()
+    if not policy:
+        raise ConfigError("no --strategy, no --policy and no shipped default policy")
+    try:
+        mode = load_policy(policy).acting_mode
+    except CheckpointError as err:
+        raise ConfigError(str(err)) from None
+    return ("mappo_det" if mode == "deterministic" else "mappo"), policy
+
+
 def cmd_eval(args) -> int:
-    from jam_training.evaluate import METRICS, evaluate
+    from jam_training.evaluate import METRICS, evaluate, evaluate_live
 
     overrides = parse_overrides(args.set)
     if args.noise is not None:
         overrides["sensing.bearing_noise_std"] = args.noise
     cfg = load_scenario(args.scenario, overrides, recipe=args.recipe)
+    strategy, policy = (args.strategy, args.policy) if args.strategy else _default_strategy_and_policy(args)
+    if args.live:
+        if args.strategy:
+            raise ConfigError("--live evaluates a policy as the agents run it: give --policy or nothing, no --strategy")
+        result = evaluate_live(cfg, args.scenario, args.set, policy, args.episodes,
+                               progress=None if args.json else (lambda m: print(f"jam eval --live: {m}",
+                                                                                 file=sys.stderr)))
+        _emit(result, args.json, "live evaluation (ROS nodes, lockstep)")
+        return 0
     try:
-        result = evaluate(cfg, args.strategy, args.episodes, args.seeds, args.policy, progress=not args.json)
+        result = evaluate(cfg, strategy, args.episodes, args.seeds, policy, progress=not args.json)
     except FileNotFoundError as err:
         raise ConfigError(str(err)) from None
     if args.json:
@@ -227,6 +251,14 @@ def cmd_loop(args) -> int:
     else:
         _emit({f"iteration {r['iteration']}": f"all {r['all_jammed_pct']:.1f} %, reward {r['mean_episode_reward']:.1f}"
                for r in rows}, False, "jam loop: jamming per iteration")
+    return 0
+
+
+def cmd_ship(args) -> int:
+    from jam_training.evaluate import ship_policy
+
+    result = ship_policy(_scenario(args), args.policy, args.out, args.episodes, progress=not args.json)
+    _emit(result, args.json, "shipped policy")
     return 0
 
 
@@ -336,14 +368,27 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("eval", help="evaluate a strategy: jammed %% and reward with 95 %% intervals over seeds")
     _add_scenario_args(p)
-    p.add_argument("--strategy", choices=ALL_STRATEGIES, required=True)
+    p.add_argument("--strategy", choices=ALL_STRATEGIES,
+                   help="default: the policy (--policy, else the shipped default) in the mode its file records, "
+                        "exactly as a live agent acts with it")
     p.add_argument("--policy", help="checkpoint file, run dir or root of seed*/ runs "
-                                    "(default: results/runs/<scenario>/<strategy>)")
+                                    "(default: results/runs/<scenario>/<strategy>[_<recipe>])")
+    p.add_argument("--live", action="store_true",
+                   help="run the episodes through the ROS nodes in lockstep (evaluation seed set 0)")
     p.add_argument("--noise", type=float, help="bearing noise p_m (rad); shorthand for --set sensing.bearing_noise_std")
     p.add_argument("--episodes", type=int, default=100, help="evaluation episodes per seed")
     p.add_argument("--seeds", type=int, default=4)
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_eval)
+
+    p = sub.add_parser("ship", help="make a policy the shipped default, in the mode (stochastic or "
+                                     "deterministic) that jams more")
+    _add_scenario_args(p)
+    p.add_argument("--policy", required=True, metavar="FILE")
+    p.add_argument("--out", default=None, help="default: jam_agent's shipped default policy file")
+    p.add_argument("--episodes", type=int, default=100, help="evaluation episodes per mode")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_ship)
 
     p = sub.add_parser("loop", help="the live loop: record K episodes, train on the bag, hot-swap, repeat")
     _add_scenario_args(p)

@@ -71,3 +71,38 @@ def evaluate(cfg: ScenarioConfig, strategy: str, episodes: int, seeds: int, poli
         out["policies"] = [[str(f) for f in fs] for fs in files]
         out["recipe"] = recipe
     return out
+
+
+def ship_policy(cfg: ScenarioConfig, policy: str, out: Optional[str], episodes: int = 100,
+                progress: bool = True) -> dict:
+    """Copy ``policy`` to the shipped default (or ``out``), recording the acting mode that jams
+    more all adversaries on evaluation seed set 0; agents with action_mode auto then act in it."""
+    from pathlib import Path
+
+    from jam_agent.checkpoint import load_policy, save_policy
+    from jam_agent.policies import DEFAULT_POLICY
+
+    scores = {mode: evaluate(cfg, strat, episodes, 1, policy, progress=progress)["all_jammed_pct"]["mean"]
+              for mode, strat in (("stochastic", "mappo"), ("deterministic", "mappo_det"))}
+    mode = max(scores, key=scores.get)
+    ckpt = load_policy(policy, cfg)
+    meta = {k: v for k, v in ckpt.metadata.items() if k in ("strategy", "recipe", "seed", "scenario_config")}
+    target = Path(out) if out else DEFAULT_POLICY
+    version = save_policy(target, ckpt.actor, cfg, int(ckpt.metadata["training_episodes"]),
+                          ckpt.metadata["observation"], extra_metadata={**meta, "acting_mode": mode,
+                                                                        "shipped_from": str(policy)})
+    return {"policy": str(target), "version": version, "acting_mode": mode,
+            **{f"all_jammed_pct_{m}": v for m, v in scores.items()}, "episodes": episodes}
+
+
+def evaluate_live(cfg: ScenarioConfig, scenario: str, overrides: list, policy: str, episodes: int,
+                  progress=None) -> dict:
+    """``episodes`` lockstep episodes through the ROS nodes (agents in action_mode auto), seeded as
+    evaluation seed set 0: the same episodes as ``evaluate``'s first seed set."""
+    from .launcher import run_up
+
+    result = run_up(cfg, scenario, overrides, evaluation_seed(0, 0), episodes, policy, "", "lockstep", 10.0,
+                    False, None, progress=progress)
+    return {"policy": policy, "episodes": result.get("episodes"), "seed_set": 0,
+            **{k: result.get(k) for k in METRICS}, "missed_commands": result.get("missed_commands"),
+            "agents": [{k: a.get(k) for k in ("agent", "policy_version", "decisions")} for a in result.get("agents", [])]}

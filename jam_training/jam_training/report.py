@@ -12,19 +12,31 @@ from .strategies import LABELS
 
 PAPER_TABLE_III = {"mappo": {"leader_jammed_pct": 70, "follower_jammed_pct": 38, "all_jammed_pct": 25},
                    "mappo_det": {"leader_jammed_pct": 74, "follower_jammed_pct": 27, "all_jammed_pct": 20}}
-ORDER = ["mappo", "mappo_det", "ippo", "nopf", "heuristic", "fixed", "random", "oracle"]
+ORDER = ["mappo_det@best", "mappo@best", "mappo", "mappo_det", "ippo", "nopf", "heuristic", "fixed", "random",
+         "oracle"]
+
+
+def strategy_id(strategy: str, recipe) -> str:
+    """A row of the results: the strategy, with @<recipe> unless it is the paper's (or a baseline)."""
+    return strategy if recipe in (None, "paper") else f"{strategy}@{recipe}"
+
+
+def label(sid: str) -> str:
+    base, _, recipe = sid.partition("@")
+    return LABELS[base] + (f", {recipe} recipe" if recipe else "")
 
 
 def load_evals(root: Path) -> dict:
-    """{(key, strategy): eval dict} for every saved evaluation."""
+    """{(key, strategy id): eval dict} for every saved evaluation."""
     out = {}
     for f in sorted(root.glob("*/*/eval.json")) + sorted(root.glob("*/*/eval_*.json")):
         r = json.loads(f.read_text())
-        out[(f.parts[-3], r["strategy"])] = r
+        out[(f.parts[-3], strategy_id(r["strategy"], r.get("recipe")))] = r
     return out
 
 
 def load_curves(root: Path, key: str, trained: str) -> list[np.ndarray]:
+    """Per seed: (updates, 3) of episodes, summed episode reward, all-jammed % of the training batches."""
     curves = []
     for f in sorted((root / key / trained).glob("seed*/curve.csv")):
         with f.open() as fh:
@@ -33,6 +45,12 @@ def load_curves(root: Path, key: str, trained: str) -> list[np.ndarray]:
             curves.append(np.array([[float(r["episodes"]), float(r["mean_episode_reward"]),
                                      float(r["all_jammed_pct"])] for r in rows]))
     return curves
+
+
+def _errorbars_in_percent(means, halves) -> np.ndarray:
+    """Asymmetric error bars of a 95 % interval clipped to [0, 100] %."""
+    m, h = np.asarray(means, float), np.asarray(halves, float)
+    return np.stack([m - np.clip(m - h, 0, 100), np.clip(m + h, 0, 100) - m])
 
 
 def _fmt(m: dict, digits: int = 1) -> str:
@@ -88,26 +106,27 @@ def write_report(root: Path = Path("results/runs"), docs: Path = Path("docs")) -
         paper = PAPER_TABLE_III.get(s)
         ptxt = " / ".join(str(paper[k]) for k in ("leader_jammed_pct", "follower_jammed_pct", "all_jammed_pct")) \
             if paper else "-"
-        lines.append(f"| {LABELS[s]} | {_fmt(r['leader_jammed_pct'])} | {_fmt(r['follower_jammed_pct'])} | "
+        lines.append(f"| {label(s)} | {_fmt(r['leader_jammed_pct'])} | {_fmt(r['follower_jammed_pct'])} | "
                      f"{_fmt(r['all_jammed_pct'])} | {_fmt(r['mean_episode_reward'], 0)} | {ptxt} | {_scale(r)} |")
     ranked = sorted((s for s in ORDER if ("paper_2v2", s) in evals and s != "oracle"),
                     key=lambda s: -evals[("paper_2v2", s)]["all_jammed_pct"]["mean"])
     if ranked:
         lines += ["", "Ordering by all-jammed % (decentralized strategies): " +
-                  " > ".join(LABELS[s] for s in ranked) + ".", ""]
+                  " > ".join(label(s) for s in ranked) + ".", ""]
     # -- Fig. 4: learning curves for three beamwidths
-    fig, ax = plt.subplots(figsize=(7, 4))
+    fig, ax = plt.subplots(figsize=(9, 4))
     plotted = False
-    for key, label in (("paper_2v2_beam15", "15°"), ("paper_2v2", "30°"), ("paper_2v2_beam45", "45°")):
-        c = load_curves(root, key, "mappo")
-        if c:
-            _plot_curves(ax, c, f"MAPPO, beam {label}")
-            plotted = True
+    for key, beam in (("paper_2v2_beam15", "15°"), ("paper_2v2", "30°"), ("paper_2v2_beam45", "45°")):
+        for trained, recipe in (("mappo", "paper recipe"), ("mappo_best", "best recipe")):
+            c = load_curves(root, key, trained)
+            if c:
+                _plot_curves(ax, c, f"MAPPO {recipe}, beam {beam}")
+                plotted = True
     if plotted:
         ax.set_xlabel("training episode")
         ax.set_ylabel("cumulative average of the summed episode reward")
         ax.set_title("Fig. 4: learning curves, p_m = 0.1")
-        ax.legend()
+        ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0))  # clear of the curves
         fig.tight_layout()
         fig.savefig(figs / "fig4_learning_curves.png", dpi=120)
         lines += ["## Fig. 4: learning curves for three beamwidths", "", "![Fig. 4](figures/fig4_learning_curves.png)",
@@ -126,38 +145,46 @@ def write_report(root: Path = Path("results/runs"), docs: Path = Path("docs")) -
             ("fig6_reward_vs_noise", "mean_episode_reward", "episode reward (sum over jammers)", "Fig. 6",
              ["paper_2v2"], ORDER),
             ("fig7_reward_vs_noise_3_4_adversaries", "mean_episode_reward", "episode reward (sum over jammers)",
-             "Fig. 7", ["paper_2v3", "paper_2v4"], ["mappo"])):
-        fig, ax = plt.subplots(figsize=(7, 4))
+             "Fig. 7", ["paper_2v3", "paper_2v4"], ["mappo_det@best", "mappo@best", "mappo", "heuristic"]),
+            ("fig7b_all_jammed_vs_noise_3_4_adversaries", "all_jammed_pct", "all adversaries jammed %", "Fig. 7b",
+             ["paper_2v3", "paper_2v4"], ["mappo_det@best", "mappo@best", "mappo", "heuristic"])):
+        fig, ax = plt.subplots(figsize=(9, 4))
         rows = []
         for prefix in prefixes:
             for s in strategies:
                 pts = by_noise(prefix, s)
-                if len(pts) < 2:
+                if not pts:
                     continue
                 x = [p for p, _ in pts]
                 y = [r[metric]["mean"] for _, r in pts]
                 e = [0 if r[metric].get("ci95") is None or math.isnan(r[metric]["ci95"] or math.nan)
                      else r[metric]["ci95"] for _, r in pts]
-                lab = LABELS[s] + ("" if len(prefixes) == 1 else f", {prefix[-3:]}")
+                if metric.endswith("_pct"):
+                    e = _errorbars_in_percent(y, e)
+                lab = label(s) + ("" if len(prefixes) == 1 else f", {prefix[-3:]}")
                 ax.errorbar(x, y, yerr=e, marker="o", capsize=3, label=lab)
                 rows.append((lab, pts))
         if rows:
+            noises = sorted({p for _, pts in rows for p, _ in pts})
             scales = sorted({_scale(r) for _, pts in rows for _, r in pts})
             ax.set_xlabel("bearing noise p_m (rad)")
             ax.set_ylabel(ylabel)
             ax.set_title(f"{title}: {ylabel} against p_m")
-            ax.legend(fontsize=7)
+            if metric.endswith("_pct"):
+                ax.set_ylim(0, 100)
+            ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0))  # clear of the data
             import textwrap
             note = textwrap.fill("scale (points differ, see the table): " + "; ".join(scales), 140)
             fig.text(0.01, 0.01, note, fontsize=6, va="bottom")
             fig.tight_layout(rect=(0, 0.03 * (note.count("\n") + 2), 1, 1))
             fig.savefig(figs / f"{fig_name}.png", dpi=120)
             lines += [f"## {title}: {ylabel} against p_m", "", f"![{title}](figures/{fig_name}.png)", "",
-                      "| strategy | " + " | ".join(f"p_m = {p:g}" for p, _ in rows[0][1]) + " |",
-                      "|---|" + "---|" * len(rows[0][1])]
+                      "| strategy | " + " | ".join(f"p_m = {p:g}" for p in noises) + " |",
+                      "|---|" + "---|" * len(noises)]
             for lab, pts in rows:
-                lines.append(f"| {lab} | " + " | ".join(_fmt(r[metric], 0 if 'reward' in metric else 1)
-                                                      for _, r in pts) + " |")
+                at = dict(pts)
+                lines.append(f"| {lab} | " + " | ".join(_fmt(at[p][metric], 0 if 'reward' in metric else 1)
+                                                      if p in at else "-" for p in noises) + " |")
             lines += ["", "Scale: " + "; ".join(scales) + ".", ""]
         plt.close(fig)
     out = docs / "results.md"

@@ -1,0 +1,132 @@
+"""Training recipes: the paper recipe reproduces the committed runs bit for bit, every learner option
+is a validated field, resume state works for any optimizer layout, and the best recipe learns."""
+import csv
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from jam_agent.checkpoint import load_policy
+from jam_sim.config import ConfigError, load_scenario, recipe_names
+from jam_sim.world import team_rewards
+from jam_training.evaluate import evaluate
+from jam_training.mappo import RunningMeanStd, explained_variance
+from jam_training.train import train_run
+
+ROOT = Path(__file__).resolve().parents[1]
+COMMITTED = ROOT / "results" / "runs" / "paper_2v2" / "mappo" / "seed0" / "curve.csv"
+SMALL = {"world.episode_steps": 40, "filter.num_particles": 64, "training.episodes_per_update": 2,
+         "training.checkpoint_every": 1}
+
+
+def _rows(path: Path) -> list[dict]:
+    with path.open() as f:
+        return list(csv.DictReader(f))
+
+
+def test_paper_recipe_reproduces_the_committed_table_iii_run(tmp_path):
+    """The first two updates of the committed MAPPO seed 0 (5000-episode Table III run), redone."""
+    cfg = load_scenario("paper_2v2", recipe="paper")
+    train_run(cfg, "mappo", 0, tmp_path / "run", episodes=20, progress=False)
+    committed, redone = _rows(COMMITTED)[:2], _rows(tmp_path / "run" / "curve.csv")
+    for old, new in zip(committed, redone, strict=True):
+        for k in ("all_jammed_pct", "mean_episode_reward", "actor_loss", "value_loss", "entropy", "approx_kl"):
+            assert float(new[k]) == float(old[k]), k  # bit for bit, not approximately
+
+
+def test_recipes_are_named_layers_between_scenario_and_overrides():
+    assert {"paper", "best"} <= set(recipe_names())
+    paper, best = load_scenario("paper_2v2"), load_scenario("paper_2v2", recipe="best")
+    assert paper.training.recipe == "paper" and best.training.recipe == "best"
+    assert paper.training == type(paper.training)()  # the paper recipe is the schema's defaults
+    assert best.training.separate_optimizers and best.training.value_normalization
+    # an explicit override wins over the recipe; the recipe can be named in the overrides too
+    assert load_scenario("paper_2v2", {"training.clip": 0.3}, recipe="best").training.clip == 0.3
+    assert load_scenario("paper_2v2", {"training.recipe": "best"}).training.separate_optimizers
+    with pytest.raises(ConfigError, match="unknown training recipe 'nope'"):
+        load_scenario("paper_2v2", recipe="nope")
+    with pytest.raises(ConfigError, match="training.value_loss"):
+        load_scenario("paper_2v2", {"training.value_loss": "l1"})
+    with pytest.raises(ConfigError, match="policy.critic_input"):
+        load_scenario("paper_2v2", {"policy.critic_input": "oracle"})
+
+
+def test_team_reward_counts_adversaries_jammed_by_anyone():
+    jammed = np.array([[True, True], [True, False], [False, False]])
+    np.testing.assert_array_equal(team_rewards(jammed, 2), [[2, 2], [1, 1], [-2, -2]])
+
+
+def test_running_mean_std_is_exact_over_batches():
+    rng = np.random.default_rng(0)
+    data = rng.normal(3.0, 2.0, size=(1000, 3))
+    rms = RunningMeanStd((3,))
+    for chunk in np.array_split(data, 7):
+        rms.update(chunk)
+    np.testing.assert_allclose(rms.mean, data.mean(axis=0), rtol=1e-12)
+    np.testing.assert_allclose(rms.var, data.var(axis=0), rtol=1e-10)
+    assert explained_variance(data[:, 0], data[:, 0]) == 1.0
+
+
+@pytest.mark.parametrize("overrides", [
+    {},  # the best recipe itself: separate optimizers, value and input normalization, global state
+    {"training.separate_optimizers": False, "policy.critic_input": "global_state", "training.value_loss": "mse"},
+])
+def test_any_recipe_resumes_bit_identically(tmp_path, overrides, monkeypatch):
+    """Interrupted after its second update (as by Ctrl-C), then resumed: the same policy as a run
+    never interrupted, schedules (LR annealing) and running statistics included."""
+    import jam_training.train as train_mod
+
+    cfg = load_scenario("paper_2v2", {**SMALL, **overrides}, recipe="best")
+    full = train_run(cfg, "mappo", 2, tmp_path / "full", episodes=8, progress=False)
+    real_collect, calls = train_mod.collect, []
+
+    def interrupted_collect(*args, **kwargs):
+        calls.append(1)
+        if len(calls) == 3:
+            raise KeyboardInterrupt
+        return real_collect(*args, **kwargs)
+
+    monkeypatch.setattr(train_mod, "collect", interrupted_collect)
+    with pytest.raises(KeyboardInterrupt):
+        train_run(cfg, "mappo", 2, tmp_path / "part", episodes=8, progress=False)
+    monkeypatch.setattr(train_mod, "collect", real_collect)
+    resumed = train_run(cfg, "mappo", 2, tmp_path / "part", episodes=8, progress=False)
+    assert resumed["policy_version"] == full["policy_version"]
+    rows = _rows(tmp_path / "part" / "curve.csv")
+    assert {"explained_variance", "actor_grad_norm", "critic_grad_norm", "policy_std"} <= set(rows[0])
+    assert all(float(r["critic_grad_norm"]) > 0 and float(r["policy_std"]) > 0 for r in rows)
+
+
+def test_resume_with_another_configuration_is_refused(tmp_path):
+    from jam_agent.checkpoint import CheckpointError
+
+    cfg = load_scenario("paper_2v2", SMALL, recipe="best")
+    train_run(cfg, "mappo", 0, tmp_path / "run", episodes=2, progress=False)
+    other = cfg.with_overrides({"training.clip": 0.3})
+    with pytest.raises(CheckpointError, match="another configuration"):
+        train_run(other, "mappo", 0, tmp_path / "run", episodes=4, progress=False)
+
+
+def test_best_recipe_policy_file_carries_its_whole_input_format(tmp_path):
+    cfg = load_scenario("paper_2v2", SMALL, recipe="best")
+    train_run(cfg, "mappo", 0, tmp_path / "run", episodes=2, progress=False)
+    ckpt = load_policy(tmp_path / "run" / "policy.safetensors", load_scenario("paper_2v2"))  # a paper-config agent
+    a = ckpt.actor
+    assert (a.encoding, a.index_size, a.adversary_order) == (cfg.filter.encoding, 2, cfg.policy.adversary_order)
+    assert a.norm is not None and not torch.equal(a.norm.std, torch.ones_like(a.norm.std))  # statistics frozen in
+    assert a.log_std is not None
+
+
+@pytest.mark.slow
+def test_best_recipe_learns_to_jam_far_above_the_fixed_beam(tmp_path):
+    """A small fixed-seed budget (300 episodes, about half a minute): the policy must split the two
+    adversaries between the jammers. A fixed beam jams both about 13 % of steps, an untrained actor
+    about 10 %; a recipe that stops learning (wrong advantage sign, broken index or normalization,
+    detached critic) stays near them."""
+    cfg = load_scenario("paper_2v2", recipe="best")
+    train_run(cfg, "mappo", 0, tmp_path / "run", episodes=300, progress=False)
+    learned = evaluate(cfg, "mappo_det", 20, 1, str(tmp_path / "run"), progress=False)
+    fixed = evaluate(cfg, "fixed", 20, 1, progress=False)
+    assert learned["all_jammed_pct"]["mean"] >= 50.0, learned["all_jammed_pct"]
+    assert learned["all_jammed_pct"]["mean"] >= fixed["all_jammed_pct"]["mean"] + 35.0
