@@ -98,6 +98,13 @@ def test_any_recipe_resumes_bit_identically(tmp_path, overrides, monkeypatch):
     assert all(float(r["critic_grad_norm"]) > 0 and float(r["policy_std"]) > 0 for r in rows)
 
 
+def test_threads_speed_up_collection_without_changing_the_result(tmp_path):
+    cfg = load_scenario("paper_2v2", SMALL, recipe="best")
+    one = train_run(cfg, "mappo", 1, tmp_path / "one", episodes=4, progress=False, num_threads=1)
+    two = train_run(cfg, "mappo", 1, tmp_path / "two", episodes=4, progress=False, num_threads=2)
+    assert one["policy_version"] == two["policy_version"]
+
+
 def test_resume_with_another_configuration_is_refused(tmp_path):
     from jam_agent.checkpoint import CheckpointError
 

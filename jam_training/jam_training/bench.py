@@ -119,7 +119,7 @@ def bench_ros(cfg: ScenarioConfig, scenario: str, episodes: int = 3, seed: int =
     }
 
 
-def _collect_seconds(cfg: ScenarioConfig, episodes: int) -> float:
+def _collect_seconds(cfg: ScenarioConfig, episodes: int, parallel: bool = False) -> float:
     """Collection alone: the first ``episodes`` training episodes of seed 0, in the recipe's batches,
     with its untrained actor (the same episodes the training benchmark runs)."""
     from .rollouts import collect
@@ -130,7 +130,8 @@ def _collect_seconds(cfg: ScenarioConfig, episodes: int) -> float:
     t0 = time.perf_counter()
     for start in range(0, episodes, n):
         ids = np.arange(start, min(start + n, episodes))
-        collect(cfg, JammerTeam(cfg, actor, len(ids)), [training_seed(0, int(k)) for k in ids], episode_ids=ids)
+        collect(cfg, JammerTeam(cfg, actor, len(ids), parallel_filters=parallel), [training_seed(0, int(k)) for k in ids],
+                episode_ids=ids)
     return time.perf_counter() - t0
 
 
@@ -145,17 +146,20 @@ def bench_train(cfg: ScenarioConfig, scenario: str, loop_episodes: int = 10) -> 
 
     tmp = Path(tempfile.mkdtemp(prefix="jam_bench_train_"))
 
-    def seconds_per_100(c: ScenarioConfig, name: str) -> float:
-        train_run(c, "mappo", 0, tmp / f"warm_{name}", episodes=c.training.episodes_per_update, progress=False)
-        train_run(c, "mappo", 0, tmp / name, episodes=100, progress=False)
+    threads = min(2, os.cpu_count() or 1)  # the best recipe alone on the machine (jam train --threads)
+
+    def seconds_per_100(c: ScenarioConfig, name: str, num_threads: int = 1) -> float:
+        train_run(c, "mappo", 0, tmp / f"warm_{name}", episodes=c.training.episodes_per_update, progress=False,
+                  num_threads=num_threads)
+        train_run(c, "mappo", 0, tmp / name, episodes=100, progress=False, num_threads=num_threads)
         with (tmp / name / "curve.csv").open() as f:
             return float(list(csv.DictReader(f))[-1]["seconds"])
 
     paper = from_dict(apply_recipe(cfg.model_dump(mode="python"), "paper"))
     best = from_dict(apply_recipe(cfg.model_dump(mode="python"), "best"))
     seconds = seconds_per_100(paper, "paper")
-    best_seconds = seconds_per_100(best, "best")
-    collect_seconds = _collect_seconds(best, 100)
+    best_seconds = seconds_per_100(best, "best", threads)
+    collect_seconds = _collect_seconds(best, 100, parallel=threads > 1)
     with own_ros_domain() as env:
         rows = run_loop(cfg, scenario, [], 0, 2, loop_episodes, tmp / "loop", None, env=env)
     return {"scenario": cfg.name, "seconds_per_100_episodes": seconds,
@@ -163,7 +167,7 @@ def bench_train(cfg: ScenarioConfig, scenario: str, loop_episodes: int = 10) -> 
             "best_seconds_per_100_episodes": best_seconds,
             "best_paper_scale_minutes": best_seconds * best.training.episodes / 100 / 60,
             "collect_seconds_per_100_episodes": collect_seconds,
-            "best_over_collect": best_seconds / collect_seconds,
+            "best_over_collect": best_seconds / collect_seconds, "best_threads": threads,
             "loop_iteration_s": max(r["iteration_s"] for r in rows),
             "loop_iterations": [{k: r[k] for k in ("iteration", "episodes", "live_s", "iteration_s")} for r in rows],
             "loop_episodes_per_iteration": loop_episodes}

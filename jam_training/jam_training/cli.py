@@ -175,7 +175,7 @@ def cmd_train(args) -> int:
 
     cfg = _scenario(args)
     result = train_run(cfg, args.strategy, args.seed, args.out, episodes=args.episodes,
-                       progress=not args.no_progress, tensorboard=args.tensorboard)
+                       progress=not args.no_progress, tensorboard=args.tensorboard, num_threads=args.threads)
     _emit(result, args.json, f"training run: {args.strategy} seed {args.seed}")
     return 0
 
@@ -301,12 +301,31 @@ def cmd_sweep(args) -> int:
     return 0
 
 
+def cmd_ablate(args) -> int:
+    from pathlib import Path
+
+    from jam_training.ablation import run_ablation
+
+    try:
+        seeds = [int(s) for s in args.seeds.split(",")]
+    except ValueError as err:
+        raise ConfigError(f"--seeds takes comma-separated integers ({err})") from None
+    results = run_ablation(args.scenario, seeds, args.episodes, args.eval_episodes, args.jobs, Path(args.results),
+                           args.rows.split(",") if args.rows else None)
+    if args.json:
+        print(json.dumps(_json_safe(results)))
+    else:
+        for r in results:
+            print(f"{r['row']:<72} all jammed {r['all_jammed_pct']['mean']:6.1f} %")
+    return 0
+
+
 def cmd_report(args) -> int:
     from pathlib import Path
 
     from jam_training.report import write_report
 
-    print(write_report(Path(args.results), Path(args.docs)))
+    print(write_report(Path(args.results), Path(args.docs), Path(args.ablation)))
     return 0
 
 
@@ -360,6 +379,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--episodes", type=int, default=None, help="default: training.episodes (5000)")
     p.add_argument("--out", required=True, help="run directory; an unfinished run there is resumed")
     p.add_argument("--tensorboard", action="store_true", help="also write TensorBoard logs")
+    p.add_argument("--threads", type=int, default=1,
+                   help="CPU threads for the collector's particle filters (the same results with any "
+                        "number); keep 1 when runs share the machine")
     p.add_argument("--no-progress", action="store_true")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_train)
@@ -413,8 +435,20 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_sweep)
 
+    p = sub.add_parser("ablate", help="the ablation grid: paper + each change, best - each change (resumable)")
+    p.add_argument("--scenario", default="paper_2v2")
+    p.add_argument("--seeds", default="0,1,2,3")
+    p.add_argument("--episodes", type=int, default=5000, help="training episodes per run")
+    p.add_argument("--eval-episodes", type=int, default=100)
+    p.add_argument("--jobs", type=int, default=2, help="training runs in parallel")
+    p.add_argument("--rows", help="comma-separated row slugs (default: every row)")
+    p.add_argument("--results", default="results/ablation")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_ablate)
+
     p = sub.add_parser("report", help="write docs/results.md and its figures from saved runs")
     p.add_argument("--results", default="results/runs")
+    p.add_argument("--ablation", default="results/ablation")
     p.add_argument("--docs", default="docs")
     p.set_defaults(func=cmd_report)
 

@@ -80,7 +80,8 @@ def _plot_curves(ax, curves, label):
         ax.fill_between(eps, cum.min(0), cum.max(0), alpha=0.2)
 
 
-def write_report(root: Path = Path("results/runs"), docs: Path = Path("docs")) -> Path:
+def write_report(root: Path = Path("results/runs"), docs: Path = Path("docs"),
+                 ablation: Path = Path("results/ablation")) -> Path:
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -187,6 +188,15 @@ def write_report(root: Path = Path("results/runs"), docs: Path = Path("docs")) -
                                                       if p in at else "-" for p in noises) + " |")
             lines += ["", "Scale: " + "; ".join(scales) + ".", ""]
         plt.close(fig)
+    from .ablation import ablation_table
+
+    table = ablation_table(ablation)
+    if table:
+        lines += ["## Ablation: which change of the best recipe buys how much (2v2, p_m = 0.1)", "",
+                  "Each change on its own on top of the paper recipe, and each change removed from the best "
+                  "recipe (its fields back at the paper's values). The change column is the mean over seeds of "
+                  "the per-seed difference to the row's base (same training and evaluation episodes), with its "
+                  "95 % interval. Regenerate: `jam ablate` (the scale is in the last column).", "", *table, ""]
     out = docs / "results.md"
     notes = docs / "results_notes.md"
     if notes.exists():  # hand-written discussion lives in its own file and is appended verbatim

@@ -54,6 +54,27 @@ def _train_cmd(cell: Cell, seed: int, episodes: int, root: Path) -> list[str]:
     return cmd
 
 
+def run_training_jobs(todo: list[tuple[list[str], Path, str]], jobs: int, log) -> None:
+    """Run (command, run directory, label) training jobs, ``jobs`` at a time; output in train.log."""
+    todo = list(todo)
+    running: list[tuple[subprocess.Popen, str, float]] = []
+    while todo or running:
+        while todo and len(running) < jobs:
+            cmd, out, name = todo.pop(0)
+            out.mkdir(parents=True, exist_ok=True)
+            with open(out / "train.log", "a") as log_file:
+                p = subprocess.Popen(cmd, stdout=log_file, stderr=subprocess.STDOUT)
+            running.append((p, name, time.monotonic()))
+            log(f"  started {name}")
+        time.sleep(2.0)
+        for item in list(running):
+            p, name, t0 = item
+            if p.poll() is not None:
+                running.remove(item)
+                state = "done" if p.returncode == 0 else f"FAILED (exit {p.returncode}, see train.log)"
+                log(f"  {state}: {name} in {time.monotonic() - t0:.0f} s")
+
+
 def run_sweep(scenarios: list[str], noises: list[Optional[float]], strategies: list[str], seeds: list[int],
               episodes: int, eval_episodes: int = 100, jobs: int = 2, root: Path = RESULTS,
               log=lambda s: print(s, file=sys.stderr, flush=True), recipe: str = "paper") -> list[dict]:
@@ -71,24 +92,9 @@ def run_sweep(scenarios: list[str], noises: list[Optional[float]], strategies: l
                 continue
             todo.append((cell, seed))
     todo = list(dict.fromkeys(todo))
-    running: list[tuple[subprocess.Popen, Cell, int, float]] = []
     log(f"sweep: {len(cells)} cells, {len(todo)} training run(s) to do, {jobs} at a time")
-    while todo or running:
-        while todo and len(running) < jobs:
-            cell, seed = todo.pop(0)
-            out = run_dir(cell, seed, root)
-            out.mkdir(parents=True, exist_ok=True)
-            log_file = open(out / "train.log", "a")
-            p = subprocess.Popen(_train_cmd(cell, seed, episodes, root), stdout=log_file, stderr=subprocess.STDOUT)
-            running.append((p, cell, seed, time.monotonic()))
-            log(f"  started {cell.key} {cell.strategy} seed {seed}")
-        time.sleep(2.0)
-        for item in list(running):
-            p, cell, seed, t0 = item
-            if p.poll() is not None:
-                running.remove(item)
-                state = "done" if p.returncode == 0 else f"FAILED (exit {p.returncode}, see train.log)"
-                log(f"  {state}: {cell.key} {cell.strategy} seed {seed} in {time.monotonic() - t0:.0f} s")
+    run_training_jobs([(_train_cmd(cell, seed, episodes, root), run_dir(cell, seed, root),
+                        f"{cell.key} {cell.strategy} seed {seed}") for cell, seed in todo], jobs, log)
     # 2. evaluation of each cell: per seed for trained strategies, K seed sets for baselines
     results = []
     for cell in cells:

@@ -128,7 +128,15 @@ def train_run(cfg: ScenarioConfig, strategy: str, seed: int, out_dir, episodes: 
     """Train (or resume) one run; returns the final summary. Safe to interrupt at any point."""
     if strategy not in TRAINED_STRATEGIES:
         raise ValueError(f"strategy '{strategy}' is not trained; trained strategies: {sorted(TRAINED_STRATEGIES)}")
-    torch.set_num_threads(num_threads)  # many tiny minibatches: threads cost more than they give
+    # Torch stays on one thread whatever num_threads: a multi-threaded GEMM sums in another order, and
+    # a run's result must not depend on the machine it ran on. num_threads > 1 (a run alone on the
+    # machine) runs the collector's filters in parallel instead: bit-identical, every owner has its own
+    # stream, and the filters are most of the collection time.
+    torch.set_num_threads(1)
+    parallel_filters = num_threads > 1
+    if parallel_filters:
+        import numba
+        numba.set_num_threads(min(num_threads, numba.config.NUMBA_NUM_THREADS))
     mode, observation = TRAINED_STRATEGIES[strategy]
     tcfg = cfg.training
     total = int(episodes if episodes is not None else tcfg.episodes)
@@ -157,7 +165,7 @@ def train_run(cfg: ScenarioConfig, strategy: str, seed: int, out_dir, episodes: 
     while learner.episodes < total:
         n = min(tcfg.episodes_per_update, total - learner.episodes)
         ids = learner.episodes + np.arange(n)
-        team = JammerTeam(cfg, learner.acting(), n, observation=observation)
+        team = JammerTeam(cfg, learner.acting(), n, observation=observation, parallel_filters=parallel_filters)
         batch = collect(cfg, team, [training_seed(seed, int(k)) for k in ids], episode_ids=ids)
         gen = torch.Generator().manual_seed(int(seed) * 100_003 + learner.updates)
         stats = learner.update(batch, tcfg, gen, progress=learner.episodes / total)

@@ -1,0 +1,138 @@
+"""`jam ablate`: which change of the best recipe buys how much.
+
+Rows: the paper recipe, the paper recipe plus each change on its own, the best recipe, and the best
+recipe minus each change (that change's fields back at the paper's values). Every row trains MAPPO
+for each seed and evaluates the deterministic policy (the mode the best recipe ships in) on the
+common evaluation episodes. Saved under <results>/<scenario>/<row>/seed<k>/ plus eval.json per row,
+resumable like `jam sweep`; `jam report` turns them into the ablation table.
+"""
+from __future__ import annotations
+
+import json
+import re
+import sys
+from pathlib import Path
+from typing import Any, Optional
+
+from jam_sim.config import ScenarioConfig, load_scenario
+
+from .evaluate import evaluate
+from .sweep import run_training_jobs
+
+ABLATION_RESULTS = Path("results/ablation")
+
+# each change of the best recipe, as the configuration fields it sets
+CHANGES: dict[str, tuple[str, ...]] = {
+    "relative belief encoding": ("filter.encoding",),
+    "own-first adversary order": ("policy.adversary_order",),
+    "jammer index in the actor input": ("policy.jammer_index",),
+    "team training reward": ("training.train_reward",),
+    "critic on beliefs + global state": ("policy.critic_input",),
+    "separate optimizers and clipping": ("training.separate_optimizers", "training.actor_max_grad_norm",
+                                         "training.critic_max_grad_norm"),
+    "value normalization": ("training.value_normalization",),
+    "Huber value loss": ("training.value_loss", "training.huber_delta"),
+    "orthogonal init": ("policy.init",),
+    "state-independent log-std (init -2)": ("policy.log_std_mode", "policy.log_std_init"),
+    "input normalization": ("policy.input_normalization",),
+    "PPO schedule (clip 0.2, 4 epochs x 2 minibatches, 20 episodes/update, LR annealing, critic 128x128)": (
+        "training.clip", "training.epochs", "training.num_minibatches", "training.minibatch_size",
+        "training.episodes_per_update", "training.lr_annealing", "policy.critic_hidden"),
+}
+
+
+def _get(cfg: ScenarioConfig, dotted: str) -> Any:
+    node: Any = cfg
+    for part in dotted.split("."):
+        node = getattr(node, part)
+    return list(node) if isinstance(node, tuple) else node
+
+
+def slug(name: str) -> str:
+    return re.sub(r"[^a-z0-9]+", "_", name.lower()).strip("_")[:48]
+
+
+def ablation_rows(scenario: str = "paper_2v2") -> list[dict]:
+    """[{name, base, change, recipe, overrides}] in table order."""
+    paper, best = load_scenario(scenario, recipe="paper"), load_scenario(scenario, recipe="best")
+    rows = [{"name": "paper recipe", "base": "paper", "change": None, "recipe": "paper", "overrides": {}}]
+    for change, fields in CHANGES.items():
+        rows.append({"name": f"paper + {change}", "base": "paper", "change": change, "recipe": "paper",
+                     "overrides": {f: _get(best, f) for f in fields}})
+    rows.append({"name": "best recipe", "base": "best", "change": None, "recipe": "best", "overrides": {}})
+    for change, fields in CHANGES.items():
+        rows.append({"name": f"best - {change}", "base": "best", "change": change, "recipe": "best",
+                     "overrides": {f: _get(paper, f) for f in fields}})
+    return rows
+
+
+def _train_cmd(scenario: str, row: dict, seed: int, episodes: int, out: Path) -> list[str]:
+    cmd = [sys.executable, "-m", "jam_training.cli", "train", "--scenario", scenario, "--recipe", row["recipe"],
+           "--strategy", "mappo", "--seed", str(seed), "--episodes", str(episodes), "--out", str(out),
+           "--no-progress", "--json"]
+    for k, v in row["overrides"].items():
+        cmd += ["--set", f"{k}={json.dumps(v)}"]
+    return cmd
+
+
+def run_ablation(scenario: str, seeds: list[int], episodes: int, eval_episodes: int, jobs: int = 2,
+                 root: Path = ABLATION_RESULTS, only: Optional[list[str]] = None,
+                 log=lambda s: print(s, file=sys.stderr, flush=True)) -> list[dict]:
+    rows = [r for r in ablation_rows(scenario) if not only or slug(r["name"]) in only or r["name"] in only]
+    todo = []
+    for row in rows:
+        for seed in seeds:
+            out = root / scenario / slug(row["name"]) / f"seed{seed}"
+            done = out / "done.json"
+            if done.exists() and json.loads(done.read_text()).get("episodes", 0) >= episodes:
+                continue
+            todo.append((_train_cmd(scenario, row, seed, episodes, out), out, f"{row['name']} seed {seed}"))
+    log(f"ablation: {len(rows)} rows x {len(seeds)} seeds, {len(todo)} training run(s) to do, {jobs} at a time")
+    run_training_jobs(todo, jobs, log)
+    results = []
+    for row in rows:
+        row_dir = root / scenario / slug(row["name"])
+        target = row_dir / "eval.json"
+        if target.exists():
+            prev = json.loads(target.read_text())
+            if (prev["episodes"], prev["seeds"], prev["training_episodes"]) == (eval_episodes, len(seeds), episodes):
+                results.append(prev)
+                continue
+        if not all((row_dir / f"seed{s}" / "policy.safetensors").exists() for s in seeds):
+            log(f"  skip eval {row['name']}: not every seed trained")
+            continue
+        cfg = load_scenario(scenario, row["overrides"], recipe=row["recipe"])
+        r = evaluate(cfg, "mappo_det", eval_episodes, len(seeds), str(row_dir), progress=False)
+        r.update(row=row["name"], base=row["base"], change=row["change"], overrides=row["overrides"],
+                 training_episodes=episodes, recipe=row["recipe"])
+        target.write_text(json.dumps(r, indent=1))
+        log(f"  evaluated {row['name']}: all jammed {r['all_jammed_pct']['mean']:.1f} %")
+        results.append(r)
+    return results
+
+
+def ablation_table(root: Path = ABLATION_RESULTS, scenario: str = "paper_2v2") -> list[str]:
+    """Markdown lines of the ablation table (empty when no row was run)."""
+    from .evaluate import mean_ci
+
+    evals = {}
+    for f in sorted((root / scenario).glob("*/eval.json")):
+        r = json.loads(f.read_text())
+        evals[r["row"]] = r
+    if not evals:
+        return []
+    lines = ["| row | all jammed % (deterministic) | change vs its base (points) | scale |", "|---|---|---|---|"]
+    for row in ablation_rows(scenario):
+        r = evals.get(row["name"])
+        if r is None:
+            continue
+        m = r["all_jammed_pct"]
+        base = evals.get("paper recipe" if row["base"] == "paper" else "best recipe")
+        if row["change"] is None or base is None:
+            delta = "-"
+        else:  # a difference of the per-seed means: seed k of both rows shares its training and eval episodes
+            d = mean_ci([a["all_jammed_pct"] - b["all_jammed_pct"] for a, b in zip(r["per_seed"], base["per_seed"])])
+            delta = f"{d['mean']:+.1f} ± {d['ci95']:.1f}" if d["n"] > 1 else f"{d['mean']:+.1f}"
+        lines.append(f"| {row['name']} | {m['mean']:.1f} ± {m['ci95']:.1f} | {delta} | {r['training_episodes']} "
+                     f"training episodes x {r['seeds']} seeds; {r['episodes']} eval episodes each |")
+    return lines
