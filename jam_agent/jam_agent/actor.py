@@ -68,6 +68,7 @@ class Actor(nn.Module):
         self.encoding = encoding
         self.index_size = int(index_size) if cfg.jammer_index else 0
         self.adversary_order = cfg.adversary_order
+        self.belief_velocity = cfg.belief_velocity
         state_std = cfg.log_std_mode == "state"
         self.norm = InputNormalization(self.input_dim) if cfg.input_normalization else None
         self.body = mlp(self.input_dim, tuple(cfg.actor_hidden), 2 if state_std else 1)

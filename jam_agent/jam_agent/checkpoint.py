@@ -75,6 +75,7 @@ def save_policy(path, actor: Actor, cfg: ScenarioConfig, training_episodes: int 
         # the actor's own architecture and input format: older files lack these (the paper defaults)
         "log_std_mode": actor.cfg.log_std_mode, "input_normalization": json.dumps(actor.cfg.input_normalization),
         "jammer_index_size": str(actor.index_size), "adversary_order": actor.adversary_order,
+        "belief_velocity": json.dumps(actor.belief_velocity),
         "training_episodes": str(int(training_episodes)), "version": version,
         **{k: str(v) for k, v in (extra_metadata or {}).items()},
     }
@@ -128,7 +129,8 @@ def check_compatible(meta: dict[str, str], cfg: ScenarioConfig, observation: str
     if index_size and index_size != cfg.num_jammers:
         problems.append(f"trained with the index of {index_size} jammers, scenario has {cfg.num_jammers}")
     if not problems:
-        expected_dim = observation_dim(meta["encoding"], cfg.num_adversaries, observation, index_size)
+        expected_dim = observation_dim(meta["encoding"], cfg.num_adversaries, observation, index_size,
+                                       bool(json.loads(meta.get("belief_velocity", "false"))))
         if int(meta["input_dim"]) != expected_dim:
             problems.append(f"input_dim {meta['input_dim']}, scenario needs {expected_dim}")
     if problems:
@@ -148,7 +150,8 @@ def load_policy(path, cfg: Optional[ScenarioConfig] = None, observation: str = "
                             log_std_init=float(meta.get("log_std_init", "-1.0")),
                             log_std_mode=meta.get("log_std_mode", "state"),
                             input_normalization=bool(json.loads(meta.get("input_normalization", "false"))),
-                            jammer_index=index_size > 0, adversary_order=meta.get("adversary_order", "fixed"))
+                            jammer_index=index_size > 0, adversary_order=meta.get("adversary_order", "fixed"),
+                            belief_velocity=bool(json.loads(meta.get("belief_velocity", "false"))))
         actor = Actor(int(meta["input_dim"]), pcfg, meta["encoding"], index_size)
     except (ValueError, TypeError, ConfigError, ValidationError) as err:
         raise CheckpointError(f"{path}: bad policy metadata ({err})") from None

@@ -14,6 +14,8 @@ import torch
 
 from jam_sim.config import ScenarioConfig
 
+from jam_sim.angles import wrap
+
 from .actor import Actor, PolicyRunner
 from .encoding import encode, input_dim
 from .particle_filter import BatchedParticleFilter
@@ -31,17 +33,18 @@ class Decision:
 
 
 def observation_dim(encoding: str, num_adversaries: int, observation: Observation = "belief",
-                    index_size: int = 0) -> int:
-    """belief: [phi, encoded belief per adversary]; raw (no particle filter): [phi, bearings];
-    then the one-hot jammer index (index_size entries, 0 = none)."""
+                    index_size: int = 0, belief_velocity: bool = False) -> int:
+    """belief: [phi, encoded belief per adversary, (belief mean change per adversary)]; raw (no
+    particle filter): [phi, bearings]; then the one-hot jammer index (index_size entries, 0 = none)."""
     base = input_dim(encoding, num_adversaries) if observation == "belief" else 1 + num_adversaries
-    return base + int(index_size)
+    velocity = num_adversaries if belief_velocity and observation == "belief" else 0
+    return base + velocity + int(index_size)
 
 
 def actor_input_dim(cfg: ScenarioConfig, observation: Observation = "belief") -> int:
     """The input size of an actor trained on ``cfg`` (its encoding, and the index if the policy sees it)."""
     return observation_dim(cfg.filter.encoding, cfg.num_adversaries, observation,
-                           cfg.num_jammers if cfg.policy.jammer_index else 0)
+                           cfg.num_jammers if cfg.policy.jammer_index else 0, cfg.policy.belief_velocity)
 
 
 def new_actor(cfg: ScenarioConfig, observation: Observation = "belief") -> Actor:
@@ -74,6 +77,7 @@ class JammerTeam:
         self.filters = BatchedParticleFilter(self.E * self.W, self.M, cfg.filter, cfg.sensing.bearing_noise_std,
                                              parallel=parallel_filters)
         self.deterministic = deterministic
+        self._prev_mean = None  # each owner's belief means of the last step (belief_velocity)
         self.set_actor(actor)
 
     def set_actor(self, actor: Union[Actor, Sequence[Actor]]) -> None:
@@ -81,14 +85,14 @@ class JammerTeam:
         if len(actors) not in (1, self.W):
             raise ValueError(f"give one shared actor or one per jammer ({self.W}), got {len(actors)}")
         # the input follows the policy (its encoding and index), not the scenario's default encoding
-        specs = {(a.encoding, a.index_size, a.adversary_order) for a in actors}
+        specs = {(a.encoding, a.index_size, a.adversary_order, a.belief_velocity) for a in actors}
         if len(specs) != 1:
             raise ValueError(f"the actors of one team must share one input format, got {sorted(specs)}")
-        self.encoding, self.index_size, order = specs.pop()
+        self.encoding, self.index_size, order, self.belief_velocity = specs.pop()
         # per owner jammer, the adversary order of its input: own (w mod M) first, or index order
         self._order = None if order == "fixed" else \
             np.array([[(j + i) % self.M for i in range(self.M)] for j in self.jammer_ids])
-        expected = observation_dim(self.encoding, self.M, self.observation, self.index_size)
+        expected = observation_dim(self.encoding, self.M, self.observation, self.index_size, self.belief_velocity)
         for a in actors:
             if a.input_dim != expected:
                 raise ValueError(f"actor takes {a.input_dim} inputs; scenario '{self.cfg.name}' with "
@@ -124,6 +128,7 @@ class JammerTeam:
         f = [BatchedParticleFilter.owner_stream(int(s), w) for s in seeds for w in self.jammer_ids]
         p = [PolicyRunner.owner_stream(int(s), w) for s in seeds for w in self.jammer_ids]
         self.filters.reset(np.array(f, dtype=np.uint64))
+        self._prev_mean = None  # no belief before the first step: its change reads 0
         self._set_streams(np.array(p, dtype=np.uint64).reshape(self.E, self.W))
 
     def inputs(self, bearings: np.ndarray, beams: np.ndarray) -> np.ndarray:
@@ -135,8 +140,15 @@ class JammerTeam:
             x = np.concatenate([np.asarray(beams).reshape(E, W, 1), b], axis=-1).astype(np.float32)
         else:
             mean, var = self.filters.step(np.asarray(bearings).reshape(E * W, M))
+            change = None
+            if self.belief_velocity:
+                change = np.zeros_like(mean) if self._prev_mean is None else wrap(mean - self._prev_mean)
+                self._prev_mean = mean
+                change = self._reorder(change.reshape(E, W, M)).astype(np.float32)
             mean, var = (self._reorder(v.reshape(E, W, M)).reshape(E * W, M) for v in (mean, var))
             x = encode(np.asarray(beams).reshape(E * W), mean, var, self.encoding).reshape(E, W, -1)
+            if change is not None:
+                x = np.concatenate([x, change], axis=-1)
         if self.index_size:
             onehot = np.zeros((E, W, self.index_size), np.float32)
             onehot[:, np.arange(W), self.jammer_ids] = 1.0

@@ -119,6 +119,8 @@ class PolicyConfig(_Strict):
     input_normalization: bool = Field(
         False, description="actor and critic inputs standardised by running mean/std (frozen into the policy file)")
     jammer_index: bool = Field(False, description="the actor also sees its own jammer's one-hot index")
+    belief_velocity: bool = Field(
+        False, description="the actor also sees how each belief mean moved since the last step (wrapped, rad)")
     adversary_order: Literal["fixed", "own_first"] = Field(
         "fixed", description="fixed: adversaries in index order (paper); own_first: jammer w lists adversary "
                              "w mod M first, then the rest in cyclic order (a convention fixed in advance, as the "

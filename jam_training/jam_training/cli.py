@@ -228,10 +228,16 @@ def cmd_eval(args) -> int:
 
 
 def cmd_loop(args) -> int:
+    from jam_agent.checkpoint import CheckpointError, read_metadata
     from jam_training.loop import run_loop
 
-    cfg = _scenario(args)
     policy = args.policy if args.policy is not None else _default_policy()
+    if args.recipe is None and policy:  # go on training a policy with the recipe that made it
+        try:
+            args.recipe = read_metadata(policy).get("recipe")
+        except CheckpointError as err:
+            raise ConfigError(str(err)) from None
+    cfg = _scenario(args)
     out = args.out or tempfile.mkdtemp(prefix="jam_loop_")
     if not args.json:
         print(f"jam loop: {args.iterations} iteration(s) x {args.episodes} lockstep episode(s) of '{cfg.name}', "

@@ -38,6 +38,11 @@ def initial_learner(cfg: ScenarioConfig, policy: Optional[str], seed: int) -> Le
             raise CheckpointError(f"{policy} uses belief encoding '{ckpt.actor.encoding}' and a jammer index of "
                                   f"{ckpt.actor.index_size}; recipe '{cfg.training.recipe}' trains another input")
         learner.episodes = int(ckpt.metadata.get("training_episodes", "0"))
+        stats, norm = learner.actor_input_stats, learner.actors[0].norm
+        if stats is not None:  # continue the policy's frozen input statistics, weighted by what made them
+            stats.mean = norm.mean.double().numpy().copy()
+            stats.var = norm.std.double().numpy().copy() ** 2
+            stats.count = float(learner.episodes * cfg.world.episode_steps * cfg.num_jammers)
     return learner
 
 
@@ -91,6 +96,7 @@ def run_loop(cfg: ScenarioConfig, scenario: str, overrides: list[str], seed: int
                    "all_jammed_pct": m["all_jammed_pct"], "mean_episode_reward": m["mean_episode_reward"],
                    "missed_commands": sim_summary.get("missed_commands"), "acted_with": batch.versions[0],
                    "new_version": version, "value_loss": stats["value_loss"], "approx_kl": stats["approx_kl"],
+                   "surrogate_gain": stats["surrogate_gain"], "explained_variance": stats["explained_variance"],
                    "live_s": round(t_live, 2), "iteration_s": round(time.perf_counter() - t0, 2), "bag": str(bag)}
             rows.append(row)
             report(row)

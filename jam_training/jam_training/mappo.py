@@ -322,6 +322,13 @@ class Learner:
                     steps += 1
         stats = dict(zip(("actor_loss", "value_loss", "entropy", "approx_kl", "clip_frac", "actor_grad_norm",
                           "critic_grad_norm"), (sums / max(steps, 1)).tolist()))
+        with torch.no_grad():  # the clipped surrogate on this batch after the update (0 before it)
+            gains = []
+            for actor, _, x, _, a, old_lp, adv_t, _ in groups:
+                ratio = torch.exp(actor.log_prob(x, a)[0] - old_lp)
+                gains.append(torch.min(ratio * adv_t, torch.clamp(ratio, 1 - tcfg.clip, 1 + tcfg.clip) * adv_t)
+                             .mean().item())
+            stats["surrogate_gain"] = float(np.mean(gains))
         self._update_input_stats(batch)
         self.updates += 1
         self.episodes += N

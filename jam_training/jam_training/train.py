@@ -31,7 +31,7 @@ from .rollouts import RolloutBatch, collect
 TRAINED_STRATEGIES = {"mappo": ("mappo", "belief"), "ippo": ("ippo", "belief"), "nopf": ("mappo", "raw")}
 METRIC_FIELDS = ["leader_jammed_pct", "follower_jammed_pct", "all_jammed_pct", "mean_episode_reward"]
 STAT_FIELDS = ["actor_loss", "value_loss", "entropy", "approx_kl", "clip_frac", "explained_variance",
-               "actor_grad_norm", "critic_grad_norm", "policy_std"]
+               "actor_grad_norm", "critic_grad_norm", "policy_std", "surrogate_gain"]
 CURVE_FIELDS = ["update", "episodes", *METRIC_FIELDS, *STAT_FIELDS, "seconds"]
 
 
