@@ -8,12 +8,12 @@ from pathlib import Path
 
 import numpy as np
 
-from .strategies import LABELS
+from .strategies import BASELINES, LABELS
 
 PAPER_TABLE_III = {"mappo": {"leader_jammed_pct": 70, "follower_jammed_pct": 38, "all_jammed_pct": 25},
                    "mappo_det": {"leader_jammed_pct": 74, "follower_jammed_pct": 27, "all_jammed_pct": 20}}
-ORDER = ["mappo_det@best", "mappo@best", "mappo", "mappo_det", "ippo", "nopf", "heuristic", "fixed", "random",
-         "oracle"]
+ORDER = ["mappo_det@best", "mappo@best", "mappo", "mappo_det", "ippo", "nopf", "heuristic", "heuristic@best",
+         "fixed", "random", "oracle"]
 
 
 def strategy_id(strategy: str, recipe) -> str:
@@ -23,6 +23,8 @@ def strategy_id(strategy: str, recipe) -> str:
 
 def label(sid: str) -> str:
     base, _, recipe = sid.partition("@")
+    if recipe and base in BASELINES:  # a baseline under a recipe differs only by what the recipe tunes
+        return LABELS[base] + f", with the {recipe} recipe's filter"
     return LABELS[base] + (f", {recipe} recipe" if recipe else "")
 
 
@@ -63,7 +65,7 @@ def _fmt(m: dict, digits: int = 1) -> str:
 
 
 def _scale(r: dict) -> str:
-    if r["strategy"] in ("random", "fixed", "heuristic", "oracle"):
+    if r["strategy"] in BASELINES:
         return f"not trained; {r['episodes']} eval episodes x {r['seeds']} seeds"
     return f"{r.get('training_episodes', '?')} training episodes x {r['seeds']} seeds; {r['episodes']} eval episodes each"
 
@@ -146,9 +148,9 @@ def write_report(root: Path = Path("results/runs"), docs: Path = Path("docs"),
             ("fig6_reward_vs_noise", "mean_episode_reward", "episode reward (sum over jammers)", "Fig. 6",
              ["paper_2v2"], ORDER),
             ("fig7_reward_vs_noise_3_4_adversaries", "mean_episode_reward", "episode reward (sum over jammers)",
-             "Fig. 7", ["paper_2v3", "paper_2v4"], ["mappo_det@best", "mappo@best", "mappo", "heuristic"]),
+             "Fig. 7", ["paper_2v3", "paper_2v4"], ["mappo_det@best", "mappo@best", "mappo", "heuristic", "heuristic@best"]),
             ("fig7b_all_jammed_vs_noise_3_4_adversaries", "all_jammed_pct", "all adversaries jammed %", "Fig. 7b",
-             ["paper_2v3", "paper_2v4"], ["mappo_det@best", "mappo@best", "mappo", "heuristic"])):
+             ["paper_2v3", "paper_2v4"], ["mappo_det@best", "mappo@best", "mappo", "heuristic", "heuristic@best"])):
         fig, ax = plt.subplots(figsize=(9, 4))
         rows = []
         for prefix in prefixes:

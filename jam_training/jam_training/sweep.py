@@ -40,6 +40,10 @@ class Cell:
         return {} if self.noise is None else {"sensing.bearing_noise_std": float(self.noise)}
 
 
+def baseline_dir_name(strategy: str, recipe: str) -> str:
+    return strategy if recipe == "paper" else f"{strategy}_{recipe}"
+
+
 def run_dir(cell: Cell, seed: int, root: Path = RESULTS) -> Path:
     trained = trained_dir_name(cell.strategy, cell.recipe) if cell.strategy in TRAINED else cell.strategy
     return root / cell.key / trained / f"seed{seed}"
@@ -79,7 +83,8 @@ def run_sweep(scenarios: list[str], noises: list[Optional[float]], strategies: l
               episodes: int, eval_episodes: int = 100, jobs: int = 2, root: Path = RESULTS,
               log=lambda s: print(s, file=sys.stderr, flush=True), recipe: str = "paper") -> list[dict]:
     """Train every (cell, seed) not finished yet (``jobs`` in parallel), then evaluate each cell.
-    Baselines do not depend on the recipe: a recipe sweep evaluates only what it trains anew."""
+    A baseline acts on the recipe's configuration too (its filter, if the recipe tunes it); under a
+    recipe other than the paper's it is saved as <baseline>_<recipe>, beside the scenario's own."""
     cells = [Cell(sc, nz, st, recipe) for sc, nz, st in itertools.product(scenarios, noises, strategies)]
     # 1. training, resumable: train_run resumes from a checkpoint and skips finished runs
     todo = []
@@ -107,7 +112,7 @@ def run_sweep(scenarios: list[str], noises: list[Optional[float]], strategies: l
             target = runs[0].parent / f"eval_{cell.strategy}.json"
             policy = str(runs[0].parent)
         else:
-            target = root / cell.key / cell.strategy / "eval.json"
+            target = root / cell.key / baseline_dir_name(cell.strategy, cell.recipe) / "eval.json"
             policy = None
         if target.exists():
             prev = json.loads(target.read_text())
@@ -118,7 +123,7 @@ def run_sweep(scenarios: list[str], noises: list[Optional[float]], strategies: l
         r = evaluate(cfg, cell.strategy, eval_episodes, len(seeds), policy, progress=False)
         r["training_episodes"] = episodes if cell.strategy in TRAINED else 0
         r["key"] = cell.key
-        r["recipe"] = cell.recipe if cell.strategy in TRAINED else None
+        r["recipe"] = cell.recipe
         target.parent.mkdir(parents=True, exist_ok=True)
         target.write_text(json.dumps(r, indent=1))
         log(f"  evaluated {cell.key} {cell.strategy}: all jammed {r['all_jammed_pct']['mean']:.1f} %")
