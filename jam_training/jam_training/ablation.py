@@ -24,6 +24,7 @@ ABLATION_RESULTS = Path("results/ablation")
 # each change of the best recipe, as the configuration fields it sets
 CHANGES: dict[str, tuple[str, ...]] = {
     "relative belief encoding": ("filter.encoding",),
+    "filter process noise p_p 0.08": ("filter.process_noise_std",),
     "own-first adversary order": ("policy.adversary_order",),
     "jammer index in the actor input": ("policy.jammer_index",),
     "team training reward": ("training.train_reward",),

@@ -82,6 +82,42 @@ def _plot_curves(ax, curves, label):
         ax.fill_between(eps, cum.min(0), cum.max(0), alpha=0.2)
 
 
+def _best_of(evals: dict, key: str):
+    """The best-recipe row of a cell in the mode that jams more (the shipped mode), or None."""
+    rows = [evals[(key, s)] for s in ("mappo_det@best", "mappo@best") if (key, s) in evals]
+    return max(rows, key=lambda r: r["all_jammed_pct"]["mean"]) if rows else None
+
+
+def _targets(evals: dict) -> list[str]:
+    """The learning targets (issue 7) checked against the saved evaluations: met, or missed by how much."""
+    out = ["## Targets of the best recipe (checked by `jam report` from the saved evaluations)", "",
+           "| target | measured | met |", "|---|---|---|"]
+
+    def row(target, measured, ok):
+        out.append(f"| {target} | {measured} | {'yes' if ok else '**no**'} |")
+
+    best = _best_of(evals, "paper_2v2")
+    if best is None:
+        return []
+    m = best["all_jammed_pct"]
+    seeds = [s["all_jammed_pct"] for s in best["per_seed"]]
+    mode = label(strategy_id(best["strategy"], "best"))
+    row("2v2, p_m 0.1: all jammed >= 95 % on average", f"{_fmt(m)} ({mode}; {_scale(best)})", m["mean"] >= 95)
+    row("... and every seed >= 90 %", ", ".join(f"{v:.1f}" for v in seeds), min(seeds) >= 90)
+    for key, what in (("paper_2v2_pm0.05", "p_m 0.05"), ("paper_2v2", "p_m 0.1"), ("paper_2v2_pm0.2", "p_m 0.2"),
+                      ("paper_2v2_pm0.3", "p_m 0.3"), ("paper_2v3", "2v3, p_m 0.1"), ("paper_2v4", "2v4, p_m 0.1")):
+        b, h = _best_of(evals, key), evals.get((key, "heuristic"))
+        if b is None or h is None:
+            row(f"beats the heuristic at {what}", "not run", False)
+            continue
+        d = b["all_jammed_pct"]["mean"] - h["all_jammed_pct"]["mean"]
+        hb = evals.get((key, "heuristic@best"))
+        extra = f"; heuristic with the recipe's filter {_fmt(hb['all_jammed_pct'])}" if hb else ""
+        row(f"beats the heuristic at {what} (all jammed %)",
+            f"{_fmt(b['all_jammed_pct'])} vs {_fmt(h['all_jammed_pct'])} ({d:+.1f} points{extra}; {_scale(b)})", d > 0)
+    return out + [""]
+
+
 def write_report(root: Path = Path("results/runs"), docs: Path = Path("docs"),
                  ablation: Path = Path("results/ablation")) -> Path:
     import matplotlib
@@ -190,6 +226,7 @@ def write_report(root: Path = Path("results/runs"), docs: Path = Path("docs"),
                                                       if p in at else "-" for p in noises) + " |")
             lines += ["", "Scale: " + "; ".join(scales) + ".", ""]
         plt.close(fig)
+    lines += _targets(evals)
     from .ablation import ablation_table
 
     table = ablation_table(ablation)

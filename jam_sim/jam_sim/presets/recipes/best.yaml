@@ -4,6 +4,7 @@
 # particle filters. Every field here is an option of the schema (jam_sim/config.py).
 filter:
   encoding: relative          # beliefs as seen from the beam: no jump straight ahead, action = feature
+  process_noise_std: 0.08     # p_p: the SPEC's 0.03 lags an adversary close to the jammer (fast bearing)
 policy:
   log_std_mode: parameter
   log_std_init: -2.0
