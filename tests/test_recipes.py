@@ -128,12 +128,13 @@ def test_best_recipe_policy_file_carries_its_whole_input_format(tmp_path):
 @pytest.mark.slow
 def test_best_recipe_learns_to_jam_far_above_the_fixed_beam(tmp_path):
     """A small fixed-seed budget (300 episodes, about half a minute): the policy must split the two
-    adversaries between the jammers. A fixed beam jams both about 13 % of steps, an untrained actor
-    about 10 %; a recipe that stops learning (wrong advantage sign, broken index or normalization,
-    detached critic) stays near them."""
+    adversaries between the jammers and track them (97 % when written). A fixed beam jams both about
+    13 % of steps, an untrained actor about 10 %, a shared actor that cannot tell the jammers apart
+    about 36 % (both jammers on the leader); a recipe that stops learning (wrong advantage sign,
+    broken index, order or normalization, detached critic) stays far below the bar."""
     cfg = load_scenario("paper_2v2", recipe="best")
     train_run(cfg, "mappo", 0, tmp_path / "run", episodes=300, progress=False)
     learned = evaluate(cfg, "mappo_det", 20, 1, str(tmp_path / "run"), progress=False)
     fixed = evaluate(cfg, "fixed", 20, 1, progress=False)
-    assert learned["all_jammed_pct"]["mean"] >= 50.0, learned["all_jammed_pct"]
-    assert learned["all_jammed_pct"]["mean"] >= fixed["all_jammed_pct"]["mean"] + 35.0
+    assert learned["all_jammed_pct"]["mean"] >= 85.0, learned["all_jammed_pct"]
+    assert learned["all_jammed_pct"]["mean"] >= fixed["all_jammed_pct"]["mean"] + 60.0
