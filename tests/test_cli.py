@@ -69,10 +69,12 @@ def test_installed_executables_resolve_through_the_ament_index():
 
 def test_sweep_command_runs_a_tiny_grid(tmp_path, capsys):
     args = ["sweep", "--strategies", "fixed,random", "--seeds", "0,1", "--episodes", "1", "--eval-episodes", "1",
-            "--results", str(tmp_path), "--json"]
+            "--results", str(tmp_path), "--json", "--workers", "2"]
     assert main(args) == 0
     out = json.loads(capsys.readouterr().out)
-    assert {r["strategy"] for r in out} == {"fixed", "random"}
+    assert {r["strategy"] for r in out["evaluations"]} == {"fixed", "random"} and out["failures"] == []
     assert (tmp_path / "paper_2v2" / "fixed" / "eval.json").exists()
     assert main(["sweep", "--strategies", "bogus", "--results", str(tmp_path)]) == 2
     assert main(["sweep", "--seeds", "a,b", "--results", str(tmp_path)]) == 2
+    assert main(["sweep", "--place", "nonsense", "--results", str(tmp_path)]) == 2
+    assert main(["sweep", "--workers", "0", "--results", str(tmp_path)]) == 2

@@ -35,13 +35,13 @@ def test_oracle_is_labelled_centralized():
 def test_sweep_resumes_and_report_is_generated(tmp_path):
     root, docs = tmp_path / "runs", tmp_path / "docs"
     kw = dict(scenarios=["paper_2v2"], noises=[None], strategies=["mappo", "mappo_det", "fixed"], seeds=[0, 1],
-              episodes=10, eval_episodes=3, jobs=2, root=root, log=lambda s: None)
-    first = run_sweep(**kw)
+              episodes=10, eval_episodes=3, workers=2, root=root, log=lambda s: None, progress=False)
+    first = run_sweep(**kw).evaluations
     assert {r["strategy"] for r in first} == {"mappo", "mappo_det", "fixed"}
     done = json.loads((root / "paper_2v2" / "mappo" / "seed1" / "done.json").read_text())
     assert done["episodes"] == 10
     stamp = (root / "paper_2v2" / "mappo" / "seed0" / "policy.safetensors").stat().st_mtime_ns
-    again = run_sweep(**kw)  # nothing to train or evaluate again
+    again = run_sweep(**kw).evaluations  # nothing to train or evaluate again
     assert (root / "paper_2v2" / "mappo" / "seed0" / "policy.safetensors").stat().st_mtime_ns == stamp
     assert [r["all_jammed_pct"] for r in again] == [r["all_jammed_pct"] for r in first]
     page = write_report(root, docs).read_text()

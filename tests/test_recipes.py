@@ -8,6 +8,7 @@ import pytest
 import torch
 
 from jam_agent.checkpoint import load_policy
+from jam_agent.team import JammerTeam, make_actor
 from jam_sim.config import ConfigError, load_scenario, recipe_names
 from jam_sim.world import team_rewards
 from jam_training.evaluate import evaluate
@@ -123,6 +124,21 @@ def test_best_recipe_policy_file_carries_its_whole_input_format(tmp_path):
     assert (a.encoding, a.index_size, a.adversary_order) == (cfg.filter.encoding, 2, cfg.policy.adversary_order)
     assert a.norm is not None and not torch.equal(a.norm.std, torch.ones_like(a.norm.std))  # statistics frozen in
     assert a.log_std is not None
+    # the filters' process noise it was trained with comes along: a paper-config agent predicts with it
+    assert a.process_noise_std == cfg.filter.process_noise_std != load_scenario("paper_2v2").filter.process_noise_std
+    team = JammerTeam(load_scenario("paper_2v2"), a, 1)
+    assert team.filters.process_noise_std == cfg.filter.process_noise_std
+    team.set_actor(make_actor(load_scenario("paper_2v2")))  # a hot swap back to a paper policy
+    assert team.filters.process_noise_std == load_scenario("paper_2v2").filter.process_noise_std
+
+
+def test_the_shipped_default_is_a_best_recipe_policy_acting_deterministically():
+    from jam_agent.policies import default_policy_path
+
+    ckpt = load_policy(default_policy_path(), load_scenario("paper_2v2"))
+    assert ckpt.acting_mode == "deterministic" and ckpt.metadata["recipe"] == "best"
+    best = load_scenario("paper_2v2", recipe="best")
+    assert (ckpt.actor.encoding, ckpt.actor.process_noise_std) == (best.filter.encoding, best.filter.process_noise_std)
 
 
 @pytest.mark.slow

@@ -8,6 +8,7 @@ so a live agent and the in-process batch draw identical actions.
 from __future__ import annotations
 
 import math
+from typing import Optional
 
 import numba as nb
 import numpy as np
@@ -57,15 +58,18 @@ class Actor(nn.Module):
 
     The input is [phi, belief of each adversary in ``encoding``] (or raw bearings), then, with
     ``cfg.jammer_index``, the one-hot index of the jammer among ``index_size``. The policy file
-    records encoding and index size, so an agent builds exactly the input the policy was trained on.
+    records encoding, index size and the filters' process noise, so an agent builds exactly the input
+    the policy was trained on.
     """
 
     def __init__(self, input_dim: int, cfg: PolicyConfig = PolicyConfig(), encoding: str = "paper",
-                 index_size: int = 0):
+                 index_size: int = 0, process_noise_std: Optional[float] = None):
         super().__init__()
         self.input_dim = int(input_dim)
         self.cfg = cfg
         self.encoding = encoding
+        # the filters' p_p the policy was trained with (None: whatever the scenario says)
+        self.process_noise_std = None if process_noise_std is None else float(process_noise_std)
         self.index_size = int(index_size) if cfg.jammer_index else 0
         self.adversary_order = cfg.adversary_order
         self.belief_velocity = cfg.belief_velocity

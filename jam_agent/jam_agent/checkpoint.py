@@ -76,6 +76,7 @@ def save_policy(path, actor: Actor, cfg: ScenarioConfig, training_episodes: int 
         "log_std_mode": actor.cfg.log_std_mode, "input_normalization": json.dumps(actor.cfg.input_normalization),
         "jammer_index_size": str(actor.index_size), "adversary_order": actor.adversary_order,
         "belief_velocity": json.dumps(actor.belief_velocity),
+        **({} if actor.process_noise_std is None else {"filter_process_noise_std": repr(actor.process_noise_std)}),
         "training_episodes": str(int(training_episodes)), "version": version,
         **{k: str(v) for k, v in (extra_metadata or {}).items()},
     }
@@ -152,7 +153,8 @@ def load_policy(path, cfg: Optional[ScenarioConfig] = None, observation: str = "
                             input_normalization=bool(json.loads(meta.get("input_normalization", "false"))),
                             jammer_index=index_size > 0, adversary_order=meta.get("adversary_order", "fixed"),
                             belief_velocity=bool(json.loads(meta.get("belief_velocity", "false"))))
-        actor = Actor(int(meta["input_dim"]), pcfg, meta["encoding"], index_size)
+        pp = meta.get("filter_process_noise_std")
+        actor = Actor(int(meta["input_dim"]), pcfg, meta["encoding"], index_size, None if pp is None else float(pp))
     except (ValueError, TypeError, ConfigError, ValidationError) as err:
         raise CheckpointError(f"{path}: bad policy metadata ({err})") from None
     tensors: dict[str, torch.Tensor] = {}

@@ -49,7 +49,8 @@ def actor_input_dim(cfg: ScenarioConfig, observation: Observation = "belief") ->
 
 def new_actor(cfg: ScenarioConfig, observation: Observation = "belief") -> Actor:
     """An actor for ``cfg`` (draws from torch's global generator: seed it, or use make_actor)."""
-    return Actor(actor_input_dim(cfg, observation), cfg.policy, cfg.filter.encoding, cfg.num_jammers)
+    return Actor(actor_input_dim(cfg, observation), cfg.policy, cfg.filter.encoding, cfg.num_jammers,
+                 cfg.filter.process_noise_std)
 
 
 def make_actor(cfg: ScenarioConfig, seed: int = 0, observation: Observation = "belief") -> Actor:
@@ -85,10 +86,13 @@ class JammerTeam:
         if len(actors) not in (1, self.W):
             raise ValueError(f"give one shared actor or one per jammer ({self.W}), got {len(actors)}")
         # the input follows the policy (its encoding and index), not the scenario's default encoding
-        specs = {(a.encoding, a.index_size, a.adversary_order, a.belief_velocity) for a in actors}
+        specs = {(a.encoding, a.index_size, a.adversary_order, a.belief_velocity, a.process_noise_std)
+                 for a in actors}
         if len(specs) != 1:
             raise ValueError(f"the actors of one team must share one input format, got {sorted(specs)}")
-        self.encoding, self.index_size, order, self.belief_velocity = specs.pop()
+        self.encoding, self.index_size, order, self.belief_velocity, process_noise = specs.pop()
+        # the filters predict with the p_p the policy was trained with (a swap changes it between steps)
+        self.filters.process_noise_std = self.cfg.filter.process_noise_std if process_noise is None else process_noise
         # per owner jammer, the adversary order of its input: own (w mod M) first, or index order
         self._order = None if order == "fixed" else \
             np.array([[(j + i) % self.M for i in range(self.M)] for j in self.jammer_ids])

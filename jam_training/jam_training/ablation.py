@@ -16,8 +16,9 @@ from typing import Any, Optional
 
 from jam_sim.config import ScenarioConfig, load_scenario
 
+from .cluster import Cluster, Job
 from .evaluate import evaluate
-from .sweep import run_training_jobs
+from .sweep import train_cell
 
 ABLATION_RESULTS = Path("results/ablation")
 
@@ -67,18 +68,12 @@ def ablation_rows(scenario: str = "paper_2v2") -> list[dict]:
     return rows
 
 
-def _train_cmd(scenario: str, row: dict, seed: int, episodes: int, out: Path) -> list[str]:
-    cmd = [sys.executable, "-m", "jam_training.cli", "train", "--scenario", scenario, "--recipe", row["recipe"],
-           "--strategy", "mappo", "--seed", str(seed), "--episodes", str(episodes), "--out", str(out),
-           "--no-progress", "--json"]
-    for k, v in row["overrides"].items():
-        cmd += ["--set", f"{k}={json.dumps(v)}"]
-    return cmd
-
-
-def run_ablation(scenario: str, seeds: list[int], episodes: int, eval_episodes: int, jobs: int = 2,
+def run_ablation(scenario: str, seeds: list[int], episodes: int, eval_episodes: int, workers: Optional[int] = None,
                  root: Path = ABLATION_RESULTS, only: Optional[list[str]] = None,
-                 log=lambda s: print(s, file=sys.stderr, flush=True)) -> list[dict]:
+                 log=lambda s: print(s, file=sys.stderr, flush=True), address: Optional[str] = None,
+                 progress: bool = True) -> list[dict]:
+    """Train every row x seed not finished yet (Ray tasks, as `jam sweep`), then evaluate each row."""
+    root = Path(root).resolve()
     rows = [r for r in ablation_rows(scenario) if not only or slug(r["name"]) in only or r["name"] in only]
     todo = []
     for row in rows:
@@ -87,9 +82,14 @@ def run_ablation(scenario: str, seeds: list[int], episodes: int, eval_episodes: 
             done = out / "done.json"
             if done.exists() and json.loads(done.read_text()).get("episodes", 0) >= episodes:
                 continue
-            todo.append((_train_cmd(scenario, row, seed, episodes, out), out, f"{row['name']} seed {seed}"))
-    log(f"ablation: {len(rows)} rows x {len(seeds)} seeds, {len(todo)} training run(s) to do, {jobs} at a time")
-    run_training_jobs(todo, jobs, log)
+            todo.append(Job(f"{slug(row['name'])}/seed{seed}", train_cell, dict(
+                scenario=scenario, overrides=row["overrides"], recipe=row["recipe"], strategy="mappo", seed=seed,
+                out_dir=str(out), episodes=episodes)))
+    with Cluster(address) as cluster:
+        log(f"ablation: {len(rows)} rows x {len(seeds)} seeds, {len(todo)} training run(s) to do")
+        for r in cluster.run(todo, workers, progress, unit="run"):
+            if not r.ok:
+                log(f"  FAILED {r.name}: {r.error}")
     results = []
     for row in rows:
         row_dir = root / scenario / slug(row["name"])

@@ -5,6 +5,7 @@ Subcommands that print figures accept --json and then print exactly one JSON obj
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import math
 import sys
@@ -25,6 +26,14 @@ def _add_scenario_args(p: argparse.ArgumentParser) -> None:
                                                   "scenario's training.recipe, else paper)")
     p.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
                    help="override one configuration field, e.g. --set sensing.bearing_noise_std=0.2")
+
+
+def _add_ray_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--workers", type=int, default=None,
+                   help="jobs running at once (default: every CPU of the Ray cluster; 1 = one at a time)")
+    p.add_argument("--address", default=None,
+                   help="join a Ray cluster: 'auto' (ray start on this host) or ray://HOST:PORT "
+                        "(default: a local Ray sized to this machine)")
 
 
 def _json_safe(obj):
@@ -212,7 +221,9 @@ def cmd_eval(args) -> int:
         _emit(result, args.json, "live evaluation (ROS nodes, lockstep)")
         return 0
     try:
-        result = evaluate(cfg, strategy, args.episodes, args.seeds, policy, progress=not args.json)
+        with contextlib.redirect_stdout(sys.stderr):
+            result = evaluate(cfg, strategy, args.episodes, args.seeds, policy, progress=not args.json,
+                              workers=args.workers, address=args.address)
     except FileNotFoundError as err:
         raise ConfigError(str(err)) from None
     if args.json:
@@ -280,31 +291,46 @@ def _floats_or_none(text: str):
 
 
 def cmd_sweep(args) -> int:
-    from jam_training.sweep import run_sweep
-
     from pathlib import Path
+
+    from jam_training.cluster import SweepInterrupted, placement
+    from jam_training.strategies import ALL_STRATEGIES
+    from jam_training.sweep import run_sweep
 
     try:
         noises = _floats_or_none(args.noise)
         seeds = [int(s) for s in args.seeds.split(",")]
+        placement(args.place)
     except ValueError as err:
-        raise ConfigError(f"--noise and --seeds take comma-separated numbers ({err})") from None
+        raise ConfigError(f"--noise and --seeds take comma-separated numbers, --place PATTERN=RESOURCE ({err})") from None
     strategies = args.strategies.split(",")
-    from jam_training.strategies import ALL_STRATEGIES
     unknown = [s for s in strategies if s not in ALL_STRATEGIES]
     if unknown:
         raise ConfigError(f"unknown strategies {unknown}; choose from {', '.join(ALL_STRATEGIES)}")
+    if args.workers is not None and args.workers < 1:
+        raise ConfigError(f"--workers must be >= 1, got {args.workers}")
+    overrides = parse_overrides(args.set)
     for sc in args.scenarios.split(","):
-        load_scenario(sc, recipe=args.recipe)  # an unknown preset or recipe is an error before anything starts
-    results = run_sweep(args.scenarios.split(","), noises, strategies, seeds, args.episodes, args.eval_episodes,
-                        args.jobs, root=Path(args.results), recipe=args.recipe or "paper")
+        load_scenario(sc, overrides, recipe=args.recipe)  # an unknown preset or recipe fails before anything starts
+    try:
+        with contextlib.redirect_stdout(sys.stderr):  # Ray's own messages too: stdout is for the result
+            result = run_sweep(args.scenarios.split(","), noises, strategies, seeds, args.episodes,
+                               args.eval_episodes, args.workers, root=Path(args.results), recipe=args.recipe or "paper",
+                               address=args.address, overrides=overrides, place=args.place, progress=not args.json)
+    except SweepInterrupted as stop:
+        print(f"jam sweep: interrupted; {sum(r.ok for r in stop.results)} job(s) had finished and are kept",
+              file=sys.stderr)
+        return 130
     if args.json:
-        print(json.dumps(_json_safe(results)))
+        print(json.dumps(_json_safe({"evaluations": result.evaluations, "trained": result.trained,
+                                     "failures": [{"job": f.name, "error": f.error} for f in result.failures]})))
     else:
-        for r in results:
+        for r in result.evaluations:
             print(f"{r['key']:<24} {r['strategy']:<10} all jammed {r['all_jammed_pct']['mean']:6.1f} %  "
                   f"reward {r['mean_episode_reward']['mean']:8.1f}")
-    return 0
+        for line in result.summary_lines():
+            print(line, file=sys.stderr)
+    return 1 if result.failures else 0
 
 
 def cmd_ablate(args) -> int:
@@ -316,8 +342,10 @@ def cmd_ablate(args) -> int:
         seeds = [int(s) for s in args.seeds.split(",")]
     except ValueError as err:
         raise ConfigError(f"--seeds takes comma-separated integers ({err})") from None
-    results = run_ablation(args.scenario, seeds, args.episodes, args.eval_episodes, args.jobs, Path(args.results),
-                           args.rows.split(",") if args.rows else None)
+    with contextlib.redirect_stdout(sys.stderr):
+        results = run_ablation(args.scenario, seeds, args.episodes, args.eval_episodes, args.workers,
+                               Path(args.results), args.rows.split(",") if args.rows else None, address=args.address,
+                               progress=not args.json)
     if args.json:
         print(json.dumps(_json_safe(results)))
     else:
@@ -403,6 +431,7 @@ def build_parser() -> argparse.ArgumentParser:
                                     "(default: results/runs/<scenario>/<strategy>[_<recipe>])")
     p.add_argument("--live", action="store_true",
                    help="run the episodes through the ROS nodes in lockstep (evaluation seed set 0)")
+    _add_ray_args(p)
     p.add_argument("--noise", type=float, help="bearing noise p_m (rad); shorthand for --set sensing.bearing_noise_std")
     p.add_argument("--episodes", type=int, default=100, help="evaluation episodes per seed")
     p.add_argument("--seeds", type=int, default=4)
@@ -435,7 +464,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seeds", default="0,1,2,3")
     p.add_argument("--episodes", type=int, default=5000, help="training episodes per run")
     p.add_argument("--eval-episodes", type=int, default=100)
-    p.add_argument("--jobs", type=int, default=2, help="training runs in parallel")
+    _add_ray_args(p)
+    p.add_argument("--place", action="append", metavar="PATTERN=RESOURCE",
+                   help="run the jobs whose name matches PATTERN (e.g. '*/seed1') on nodes offering the Ray "
+                        "custom resource RESOURCE (ray start --resources)")
+    p.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE", help="override a field in every cell")
     p.add_argument("--recipe", default=None, help=f"training recipe: {' | '.join(recipe_names())} (default paper)")
     p.add_argument("--results", default="results/runs", help="where runs are saved")
     p.add_argument("--json", action="store_true")
@@ -446,7 +479,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seeds", default="0,1,2,3")
     p.add_argument("--episodes", type=int, default=5000, help="training episodes per run")
     p.add_argument("--eval-episodes", type=int, default=100)
-    p.add_argument("--jobs", type=int, default=2, help="training runs in parallel")
+    _add_ray_args(p)
     p.add_argument("--rows", help="comma-separated row slugs (default: every row)")
     p.add_argument("--results", default="results/ablation")
     p.add_argument("--json", action="store_true")

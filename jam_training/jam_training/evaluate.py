@@ -40,26 +40,55 @@ def mean_ci(values) -> dict:
     return {"mean": float(v.mean()), "ci95": float(half), "n": int(v.size)}
 
 
+def evaluate_seed(cfg: ScenarioConfig, strategy: str, seed_index: int, episodes: int, files, envs: int = 50,
+                  on_batch=None) -> dict:
+    """Metrics of one seed: its policy files (a trained strategy) on evaluation seed set ``seed_index``."""
+    m = JamMetrics(cfg.num_adversaries)
+    done = 0
+    while done < episodes:
+        n = min(envs, episodes - done)
+        ctrl = make_controller(strategy, cfg, n, files)
+        run_episode_batch(cfg, ctrl, [evaluation_seed(seed_index, done + k) for k in range(n)], metrics=m)
+        done += n
+        if on_batch is not None:
+            on_batch(n)
+    return m.summary()
+
+
+def _evaluate_seed_task(config: dict, strategy: str, seed_index: int, episodes: int, files) -> dict:
+    """evaluate_seed as a Ray task: the configuration travels as a plain dict."""
+    from jam_sim.config import from_dict
+
+    return evaluate_seed(from_dict(config), strategy, seed_index, episodes, files)
+
+
 def evaluate(cfg: ScenarioConfig, strategy: str, episodes: int, seeds: int, policy: Optional[str] = None,
-             envs: int = 50, progress: bool = True) -> dict:
-    """Per seed: a trained strategy's policy of that training seed (baselines: a fresh seed set)."""
+             envs: int = 50, progress: bool = True, workers: Optional[int] = None,
+             address: Optional[str] = None) -> dict:
+    """Per seed: a trained strategy's policy of that training seed (baselines: a fresh seed set).
+
+    With ``workers`` or ``address``, the seeds run as Ray tasks; the result is the same."""
     from tqdm import tqdm
 
     recipe = cfg.training.recipe
     files = policy_files(policy, strategy, cfg.name, seeds, recipe) if strategy in TRAINED else [None] * seeds
-    per_seed = []
-    bar = tqdm(total=episodes * seeds, desc=f"eval {strategy}", unit="ep", disable=not progress, file=sys.stderr)
-    for j in range(seeds):
-        m = JamMetrics(cfg.num_adversaries)
-        done = 0
-        while done < episodes:
-            n = min(envs, episodes - done)
-            ctrl = make_controller(strategy, cfg, n, files[j])
-            run_episode_batch(cfg, ctrl, [evaluation_seed(j, done + k) for k in range(n)], metrics=m)
-            done += n
-            bar.update(n)
-        per_seed.append(m.summary())
-    bar.close()
+    if workers is not None or address is not None:
+        from .cluster import Cluster, Job
+
+        config = cfg.model_dump(mode="json")
+        jobs = [Job(f"{strategy}/seed{j}", _evaluate_seed_task, dict(
+            config=config, strategy=strategy, seed_index=j, episodes=episodes,
+            files=None if files[j] is None else [str(f) for f in files[j]])) for j in range(seeds)]
+        with Cluster(address) as cluster:
+            results = cluster.run(jobs, workers, progress, unit="seed")
+        failed = [r for r in results if not r.ok]
+        if failed:
+            raise RuntimeError("; ".join(f"{r.name}: {r.error}" for r in failed))
+        per_seed = [r.value for r in results]
+    else:
+        bar = tqdm(total=episodes * seeds, desc=f"eval {strategy}", unit="ep", disable=not progress, file=sys.stderr)
+        per_seed = [evaluate_seed(cfg, strategy, j, episodes, files[j], envs, bar.update) for j in range(seeds)]
+        bar.close()
     out = {"strategy": strategy, "label": LABELS[strategy], "scenario": cfg.name,
            "bearing_noise_std": cfg.sensing.bearing_noise_std, "beamwidth_deg": cfg.beam.beamwidth_deg,
            "adversaries": cfg.num_adversaries, "episodes": episodes, "seeds": seeds,

@@ -17,6 +17,7 @@ from __future__ import annotations
 import json
 import math
 from dataclasses import dataclass, field
+from typing import Optional
 
 import numpy as np
 import torch
@@ -146,14 +147,16 @@ class Learner:
 
     @classmethod
     def create(cls, mode: str, actor_input_dim: int, num_jammers: int, pcfg: PolicyConfig, tcfg: TrainingConfig,
-               seed: int, encoding: str = "paper", state_dim: int = 0) -> "Learner":
+               seed: int, encoding: str = "paper", state_dim: int = 0,
+               process_noise_std: Optional[float] = None) -> "Learner":
         with torch.random.fork_rng(devices=[]):
             torch.manual_seed(int(seed))
             if mode == "mappo":
-                actors = [Actor(actor_input_dim, pcfg, encoding, num_jammers)]
+                actors = [Actor(actor_input_dim, pcfg, encoding, num_jammers, process_noise_std)]
                 critics = [Critic(critic_input_dim(pcfg.critic_input, actor_input_dim, num_jammers, state_dim), pcfg)]
             elif mode == "ippo":
-                actors = [Actor(actor_input_dim, pcfg, encoding, num_jammers) for _ in range(num_jammers)]
+                actors = [Actor(actor_input_dim, pcfg, encoding, num_jammers, process_noise_std)
+                          for _ in range(num_jammers)]
                 critics = [Critic(actor_input_dim, pcfg) for _ in range(num_jammers)]
             else:
                 raise ValueError(f"unknown learner mode '{mode}' (mappo | ippo)")

@@ -1,5 +1,6 @@
 """Sweeps: one command over a grid (strategies x seeds x scenarios x p_m) that trains, evaluates
 and saves each run under results/runs/<key>/<strategy>/seed<k>/, resuming where it stopped.
+Every training run and every cell's evaluation is a Ray task (jam_training.cluster).
 
 <key> is the scenario name, plus _pm<p_m> when the bearing noise is not the scenario's own.
 A run directory keeps: curve.csv, policy.safetensors (small), done.json, eval.json; the resumable
@@ -10,15 +11,14 @@ from __future__ import annotations
 
 import itertools
 import json
-import subprocess
 import sys
-import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Optional
 
 from jam_sim.config import load_scenario
 
+from .cluster import Cluster, Job, JobResult, placement
 from .evaluate import evaluate
 from .strategies import TRAINED, trained_dir_name
 
@@ -49,85 +49,116 @@ def run_dir(cell: Cell, seed: int, root: Path = RESULTS) -> Path:
     return root / cell.key / trained / f"seed{seed}"
 
 
-def _train_cmd(cell: Cell, seed: int, episodes: int, root: Path) -> list[str]:
-    cmd = [sys.executable, "-m", "jam_training.cli", "train", "--scenario", cell.scenario, "--recipe", cell.recipe,
-           "--strategy", TRAINED[cell.strategy][0], "--seed", str(seed), "--episodes", str(episodes),
-           "--out", str(run_dir(cell, seed, root)), "--no-progress", "--json"]
-    for k, v in cell.overrides().items():
-        cmd += ["--set", f"{k}={v}"]
-    return cmd
+def train_cell(scenario: str, overrides: dict, recipe: str, strategy: str, seed: int, out_dir: str,
+               episodes: int) -> dict:
+    """One training run: a pure function of its configuration, seed and output directory (a Ray task).
+    Resumes from the checkpoint in ``out_dir``; a finished run returns at once."""
+    from .train import train_run
+
+    cfg = load_scenario(scenario, overrides, recipe=recipe)  # an invalid cell fails here, alone
+    return train_run(cfg, strategy, seed, out_dir, episodes=episodes, progress=False)
 
 
-def run_training_jobs(todo: list[tuple[list[str], Path, str]], jobs: int, log) -> None:
-    """Run (command, run directory, label) training jobs, ``jobs`` at a time; output in train.log."""
-    todo = list(todo)
-    running: list[tuple[subprocess.Popen, str, float]] = []
-    while todo or running:
-        while todo and len(running) < jobs:
-            cmd, out, name = todo.pop(0)
-            out.mkdir(parents=True, exist_ok=True)
-            with open(out / "train.log", "a") as log_file:
-                p = subprocess.Popen(cmd, stdout=log_file, stderr=subprocess.STDOUT)
-            running.append((p, name, time.monotonic()))
-            log(f"  started {name}")
-        time.sleep(2.0)
-        for item in list(running):
-            p, name, t0 = item
-            if p.poll() is not None:
-                running.remove(item)
-                state = "done" if p.returncode == 0 else f"FAILED (exit {p.returncode}, see train.log)"
-                log(f"  {state}: {name} in {time.monotonic() - t0:.0f} s")
+def evaluate_cell(scenario: str, overrides: dict, recipe: str, strategy: str, eval_episodes: int, seeds: int,
+                  policy: Optional[str], target: str, extra: dict) -> dict:
+    """One cell's evaluation (every seed), written to ``target`` (a Ray task)."""
+    cfg = load_scenario(scenario, overrides, recipe=recipe)
+    r = evaluate(cfg, strategy, eval_episodes, seeds, policy, progress=False)
+    r.update(extra)
+    Path(target).parent.mkdir(parents=True, exist_ok=True)
+    Path(target).write_text(json.dumps(r, indent=1))
+    return r
+
+
+def _log(s: str) -> None:
+    print(s, file=sys.stderr, flush=True)
+
+
+@dataclass
+class SweepResult:
+    evaluations: list[dict]
+    failures: list[JobResult]
+    trained: int
+
+    def summary_lines(self) -> list[str]:
+        out = [f"sweep: {self.trained} training run(s) done, {len(self.evaluations)} cell(s) evaluated, "
+               f"{len(self.failures)} failed"]
+        out += [f"  FAILED {f.name}: {f.error}" for f in self.failures]
+        return out
 
 
 def run_sweep(scenarios: list[str], noises: list[Optional[float]], strategies: list[str], seeds: list[int],
-              episodes: int, eval_episodes: int = 100, jobs: int = 2, root: Path = RESULTS,
-              log=lambda s: print(s, file=sys.stderr, flush=True), recipe: str = "paper") -> list[dict]:
-    """Train every (cell, seed) not finished yet (``jobs`` in parallel), then evaluate each cell.
+              episodes: int, eval_episodes: int = 100, workers: Optional[int] = None, root: Path = RESULTS,
+              log=_log, recipe: str = "paper", address: Optional[str] = None,
+              overrides: Optional[dict] = None, place: Optional[list[str]] = None,
+              progress: bool = True) -> SweepResult:
+    """Train every (cell, seed) not finished yet, then evaluate each cell, as Ray tasks (at most
+    ``workers`` at a time). A cell that fails (invalid configuration, or a worker lost more often
+    than Ray retries) fails alone; its error is in the result's summary.
+
     A baseline acts on the recipe's configuration too (its filter, if the recipe tunes it); under a
     recipe other than the paper's it is saved as <baseline>_<recipe>, beside the scenario's own."""
+    root = Path(root).resolve()  # every worker writes there: on a cluster, a shared path
     cells = [Cell(sc, nz, st, recipe) for sc, nz, st in itertools.product(scenarios, noises, strategies)]
+    where = placement(place)
+    base = dict(overrides or {})
+
+    def cell_overrides(cell: Cell) -> dict:
+        return {**base, **cell.overrides()}
+
     # 1. training, resumable: train_run resumes from a checkpoint and skips finished runs
-    todo = []
+    train_jobs, seen = [], set()
     for cell in cells:
-        if cell.strategy not in TRAINED or cell.strategy == "mappo_det":
+        if cell.strategy not in TRAINED:
             continue
         for seed in seeds:
-            done = run_dir(cell, seed, root) / "done.json"
-            if done.exists() and json.loads(done.read_text()).get("episodes", 0) >= episodes:
+            out = run_dir(cell, seed, root)
+            done = out / "done.json"
+            if out in seen or (done.exists() and json.loads(done.read_text()).get("episodes", 0) >= episodes):
                 continue
-            todo.append((cell, seed))
-    todo = list(dict.fromkeys(todo))
-    log(f"sweep: {len(cells)} cells, {len(todo)} training run(s) to do, {jobs} at a time")
-    run_training_jobs([(_train_cmd(cell, seed, episodes, root), run_dir(cell, seed, root),
-                        f"{cell.key} {cell.strategy} seed {seed}") for cell, seed in todo], jobs, log)
-    # 2. evaluation of each cell: per seed for trained strategies, K seed sets for baselines
-    results = []
-    for cell in cells:
-        cfg = load_scenario(cell.scenario, cell.overrides(), recipe=cell.recipe)
-        if cell.strategy in TRAINED:
-            runs = [run_dir(cell, s, root) for s in seeds]
-            if not all((r / "policy.safetensors").exists() for r in runs):
-                log(f"  skip eval {cell.key} {cell.strategy}: not every seed trained")
-                continue
-            target = runs[0].parent / f"eval_{cell.strategy}.json"
-            policy = str(runs[0].parent)
-        else:
-            target = root / cell.key / baseline_dir_name(cell.strategy, cell.recipe) / "eval.json"
-            policy = None
-        if target.exists():
-            prev = json.loads(target.read_text())
-            if prev.get("episodes") == eval_episodes and prev.get("seeds") == len(seeds) \
-                    and prev.get("training_episodes") == episodes:
-                results.append(prev)
-                continue
-        r = evaluate(cfg, cell.strategy, eval_episodes, len(seeds), policy, progress=False)
-        r["training_episodes"] = episodes if cell.strategy in TRAINED else 0
-        r["key"] = cell.key
-        r["recipe"] = cell.recipe
-        target.parent.mkdir(parents=True, exist_ok=True)
-        target.write_text(json.dumps(r, indent=1))
-        log(f"  evaluated {cell.key} {cell.strategy}: all jammed {r['all_jammed_pct']['mean']:.1f} %")
-        results.append(r)
-    return results
-
-
+            seen.add(out)
+            name = str(out.relative_to(root))
+            train_jobs.append(Job(name, train_cell, dict(scenario=cell.scenario, overrides=cell_overrides(cell),
+                                                         recipe=recipe, strategy=TRAINED[cell.strategy][0],
+                                                         seed=seed, out_dir=str(out), episodes=episodes),
+                                  where(name)))
+    failures: list[JobResult] = []
+    results: list[dict] = []
+    with Cluster(address) as cluster:
+        log(f"sweep: {len(cells)} cells, {len(train_jobs)} training run(s) to do, "
+            f"{workers or cluster.cpus()} at a time")
+        trained = cluster.run(train_jobs, workers, progress, unit="run")
+        failures += [r for r in trained if not r.ok]
+        failed_dirs = {root / r.name for r in failures}
+        # 2. evaluation of each cell: per seed for trained strategies, K seed sets for baselines
+        eval_jobs = []
+        for cell in cells:
+            extra = {"training_episodes": episodes if cell.strategy in TRAINED else 0, "key": cell.key,
+                     "recipe": recipe}
+            if cell.strategy in TRAINED:
+                runs = [run_dir(cell, s, root) for s in seeds]
+                if any(r in failed_dirs for r in runs) or not all((r / "policy.safetensors").exists() for r in runs):
+                    log(f"  skip eval {cell.key} {cell.strategy}: not every seed trained")
+                    continue
+                target = runs[0].parent / f"eval_{cell.strategy}.json"
+                policy = str(runs[0].parent)
+            else:
+                target = root / cell.key / baseline_dir_name(cell.strategy, recipe) / "eval.json"
+                policy = None
+            if target.exists():
+                prev = json.loads(target.read_text())
+                if prev.get("episodes") == eval_episodes and prev.get("seeds") == len(seeds) \
+                        and prev.get("training_episodes") == extra["training_episodes"]:
+                    results.append(prev)
+                    continue
+            name = str(target.relative_to(root))
+            eval_jobs.append(Job(name, evaluate_cell, dict(
+                scenario=cell.scenario, overrides=cell_overrides(cell), recipe=recipe, strategy=cell.strategy,
+                eval_episodes=eval_episodes, seeds=len(seeds), policy=policy, target=str(target), extra=extra),
+                where(name)))
+        evaluated = cluster.run(eval_jobs, workers, progress, unit="cell")
+    failures += [r for r in evaluated if not r.ok]
+    results += [r.value for r in evaluated if r.ok]
+    for r in results:
+        log(f"  evaluated {r['key']} {r['strategy']}: all jammed {r['all_jammed_pct']['mean']:.1f} %")
+    return SweepResult(results, failures, sum(r.ok for r in trained))

@@ -67,7 +67,8 @@ class RunPaths:
 def new_learner(cfg: ScenarioConfig, strategy: str, seed: int) -> Learner:
     mode, observation = TRAINED_STRATEGIES[strategy]
     return Learner.create(mode, actor_input_dim(cfg, observation), cfg.num_jammers, cfg.policy, cfg.training, seed,
-                          encoding=cfg.filter.encoding, state_dim=global_state_dim(cfg))
+                          encoding=cfg.filter.encoding, state_dim=global_state_dim(cfg),
+                          process_noise_std=cfg.filter.process_noise_std)
 
 
 def save_learner(path: Path, learner: Learner, cfg: ScenarioConfig, strategy: str, observation: str,
@@ -104,7 +105,7 @@ def load_learner(path: Path, cfg: ScenarioConfig, strategy: str, seed: int) -> L
 
 
 def export_policies(paths: RunPaths, learner: Learner, cfg: ScenarioConfig, observation: str, strategy: str) -> str:
-    meta = {"strategy": strategy}
+    meta = {"strategy": strategy, "recipe": cfg.training.recipe}
     version = save_policy(paths.policy, learner.actors[0], cfg, learner.episodes, observation, extra_metadata=meta)
     if len(learner.actors) > 1:
         for w, a in enumerate(learner.actors):

@@ -1,0 +1,140 @@
+"""Running experiment jobs (training runs, evaluations) as Ray tasks: on a local Ray sized to this
+machine, or on an existing cluster (``address``: ``auto`` or ``ray://HOST:PORT``).
+
+A job is a pure function of its arguments (a configuration as a dict, a seed, an output directory)
+that writes its files under that directory and returns a small summary. Results therefore land
+where the driver asked: on a cluster, ``--results`` must be a path that every node sees (a shared
+filesystem), as Ray Tune's ``storage_path`` is; the multi-host test checks it. A job killed with its
+worker (node loss, SIGKILL, OOM) is retried by Ray and resumes from its checkpoint; a job that raises
+(an invalid configuration) fails alone and its error goes to the summary.
+
+Ray is imported here only, and lazily: the nodes and `jam up` never pay for it.
+"""
+from __future__ import annotations
+
+import fnmatch
+import os
+import sys
+import time
+from dataclasses import dataclass, field
+from typing import Any, Callable, Optional
+
+
+@dataclass
+class Job:
+    name: str  # e.g. paper_2v2/mappo_best/seed0 (what --place patterns match)
+    fn: Callable[..., Any]  # a module-level function: Ray ships it by reference
+    kwargs: dict
+    resources: dict = field(default_factory=dict)
+
+
+@dataclass
+class JobResult:
+    name: str
+    ok: bool
+    value: Any = None
+    error: str = ""
+    seconds: float = 0.0
+
+
+class SweepInterrupted(KeyboardInterrupt):
+    """Ctrl-C during a run of jobs; ``results`` holds what had finished."""
+
+    def __init__(self, results: list[JobResult]):
+        super().__init__("interrupted")
+        self.results = results
+
+
+def placement(patterns: Optional[list[str]]) -> Callable[[str], dict]:
+    """['PATTERN=RESOURCE', ...] -> job name -> Ray custom resources (a small share of RESOURCE, so
+    pinning a job to the nodes that offer RESOURCE does not also limit how many run there)."""
+    rules = []
+    for item in patterns or []:
+        pattern, sep, resource = item.partition("=")
+        if not sep or not pattern or not resource:
+            raise ValueError(f"--place '{item}' is not PATTERN=RESOURCE (e.g. '*/seed1=worker_node')")
+        rules.append((pattern, resource))
+    return lambda name: {r: 0.001 for p, r in rules if fnmatch.fnmatch(name, p)}
+
+
+class Cluster:
+    """A connection to Ray for the length of a ``with`` block; a local Ray started here stops at its end."""
+
+    def __init__(self, address: Optional[str] = None, num_cpus: Optional[int] = None):
+        self.address = address
+        self.num_cpus = num_cpus
+
+    def __enter__(self) -> "Cluster":
+        import logging
+
+        os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")  # never phones home
+        # Ray nices its workers to 15 by default: beside any other busy process on the machine they
+        # starve. A local Ray started here runs them at normal priority.
+        os.environ.setdefault("RAY_worker_niceness", "0")
+        import ray
+
+        self.ray = ray
+        self.started_here = not ray.is_initialized()
+        if self.started_here:
+            kwargs: dict = {"include_dashboard": False, "log_to_driver": False, "logging_level": logging.WARNING,
+                            "configure_logging": True}
+            if self.address:
+                ray.init(address=self.address, **kwargs)
+            else:  # on loopback only: a local Ray is no service of this host's network
+                ray.init(num_cpus=self.num_cpus or os.cpu_count() or 1, _node_ip_address="127.0.0.1", **kwargs)
+        return self
+
+    def __exit__(self, *exc) -> None:
+        if self.started_here:
+            self.ray.shutdown()
+
+    def cpus(self) -> int:
+        return max(1, int(self.ray.cluster_resources().get("CPU", 1)))
+
+    def run(self, jobs: list[Job], workers: Optional[int] = None, progress: bool = True,
+            unit: str = "job") -> list[JobResult]:
+        """Every job, at most ``workers`` at a time (default: the cluster's CPUs); results in job order."""
+        ray = self.ray
+        from tqdm import tqdm
+
+        workers = workers or self.cpus()
+        remote_of: dict = {}
+        queue = list(enumerate(jobs))
+        pending: dict = {}  # ObjectRef -> (index, job, start time)
+        results: list[Optional[JobResult]] = [None] * len(jobs)
+        bar = tqdm(total=len(jobs), unit=unit, disable=not progress or not jobs, file=sys.stderr, dynamic_ncols=True)
+        try:
+            while queue or pending:
+                while queue and len(pending) < workers:
+                    i, job = queue.pop(0)
+                    if job.fn not in remote_of:
+                        # system failures (a killed worker, a lost node) are retried; exceptions are not
+                        remote_of[job.fn] = ray.remote(num_cpus=1, max_retries=3, retry_exceptions=False)(job.fn)
+                    ref = remote_of[job.fn].options(resources=job.resources or None).remote(**job.kwargs)
+                    pending[ref] = (i, job, time.monotonic())
+                done, _ = ray.wait(list(pending), num_returns=1, timeout=1.0)
+                for ref in done:
+                    i, job, t0 = pending.pop(ref)
+                    seconds = time.monotonic() - t0
+                    try:
+                        results[i] = JobResult(job.name, True, ray.get(ref), seconds=seconds)
+                        bar.write(f"  done   {job.name} in {seconds:.0f} s", file=sys.stderr)
+                    except Exception as err:  # noqa: BLE001 - a job's own error, reported, never fatal
+                        results[i] = JobResult(job.name, False, error=_reason(err), seconds=seconds)
+                        bar.write(f"  FAILED {job.name}: {results[i].error}", file=sys.stderr)
+                    bar.update(1)
+        except KeyboardInterrupt:
+            for ref in pending:
+                ray.cancel(ref, force=True)
+            bar.close()
+            raise SweepInterrupted([r for r in results if r is not None]) from None
+        bar.close()
+        return [r for r in results if r is not None]
+
+
+def _reason(err: Exception) -> str:
+    """The job's own exception message, without Ray's wrapping traceback."""
+    cause = getattr(err, "cause", None)
+    if cause is not None:
+        return f"{type(cause).__name__}: {cause}"
+    return f"{type(err).__name__}: {str(err).strip().splitlines()[-1] if str(err).strip() else ''}"

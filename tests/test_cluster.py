@@ -1,0 +1,154 @@
+"""Sweeps and evaluation as Ray tasks: local Ray, resumability, failures, Ctrl-C, bit-identical results."""
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import psutil
+import pytest
+
+from jam_sim.config import load_scenario
+from jam_training.evaluate import evaluate
+from jam_training.sweep import run_sweep
+from jam_training.train import train_run
+
+TINY = {"world.episode_steps": 40, "filter.num_particles": 64, "training.episodes_per_update": 2,
+        "training.checkpoint_every": 1}
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture(scope="module")
+def local_ray():
+    os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")
+    os.environ.setdefault("RAY_worker_niceness", "0")
+    import ray
+
+    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False, _node_ip_address="127.0.0.1")
+    yield ray
+    ray.shutdown()
+
+
+def _jam(*args) -> list[str]:
+    return [sys.executable, "-m", "jam_training.cli", *args]
+
+
+def _env() -> dict:
+    # the subprocess imports the source tree, as the in-process tests do
+    paths = [str(ROOT / p) for p in ("jam_interfaces", "jam_sim", "jam_agent", "jam_training")]
+    return {**os.environ, "PYTHONPATH": os.pathsep.join(paths + [os.environ.get("PYTHONPATH", "")]),
+            "RAY_USAGE_STATS_ENABLED": "0"}
+
+
+def _ray_task_processes(name: str) -> list[psutil.Process]:
+    """Ray worker processes currently running a task of function ``name`` (their title is ray::name)."""
+    out = []
+    for p in psutil.process_iter(["cmdline"]):
+        try:
+            if any(f"ray::{name}" in part for part in (p.info["cmdline"] or [])):
+                out.append(p)
+        except (psutil.NoSuchProcess, psutil.AccessDenied):
+            pass
+    return out
+
+
+def test_a_cell_on_ray_is_bit_identical_to_the_in_process_run(local_ray, tmp_path):
+    cfg = load_scenario("paper_2v2", TINY)
+    direct = train_run(cfg, "mappo", 3, tmp_path / "direct", episodes=4, progress=False)
+    result = run_sweep(["paper_2v2"], [None], ["mappo"], [3], 4, eval_episodes=2, workers=1, root=tmp_path / "ray",
+                       overrides=TINY, log=lambda s: None, progress=False)
+    ray_done = json.loads((tmp_path / "ray" / "paper_2v2" / "mappo" / "seed3" / "done.json").read_text())
+    assert ray_done["policy_version"] == direct["policy_version"]
+    assert (tmp_path / "ray" / "paper_2v2" / "mappo" / "seed3" / "curve.csv").read_text().splitlines()[1].split(",")[:12] \
+        == (tmp_path / "direct" / "curve.csv").read_text().splitlines()[1].split(",")[:12]
+    assert result.failures == [] and result.trained == 1
+
+
+def test_an_invalid_cell_fails_alone_with_its_error_in_the_summary(local_ray, tmp_path):
+    result = run_sweep(["paper_2v2"], [None, -1.0], ["mappo"], [0], 2, eval_episodes=2, workers=2, root=tmp_path,
+                       overrides=TINY, log=lambda s: None, progress=False)
+    assert [f.name for f in result.failures] == ["paper_2v2_pm-1/mappo/seed0"]
+    assert "sensing.bearing_noise_std" in result.failures[0].error
+    assert (tmp_path / "paper_2v2" / "mappo" / "seed0" / "done.json").exists()  # the valid cell went on
+    assert [r["key"] for r in result.evaluations] == ["paper_2v2"]
+    assert any("FAILED" in line for line in result.summary_lines())
+
+
+def test_evaluation_on_ray_gives_the_same_numbers(local_ray):
+    cfg = load_scenario("paper_2v2", {"world.episode_steps": 30})
+    here = evaluate(cfg, "heuristic", 3, 2, progress=False)
+    there = evaluate(cfg, "heuristic", 3, 2, progress=False, workers=2)
+    assert here["per_seed"] == there["per_seed"] and here["all_jammed_pct"] == there["all_jammed_pct"]
+
+
+@pytest.mark.slow
+def test_jam_sweep_on_local_ray_then_nothing_to_do(tmp_path):
+    """The issue's own command: two cells on a local Ray; the second run finds them finished."""
+    cmd = _jam("sweep", "--strategies", "mappo", "--seeds", "0,1", "--episodes", "20", "--workers", "2",
+               "--results", str(tmp_path), "--eval-episodes", "2", "--json")
+    first = subprocess.run(cmd, env=_env(), capture_output=True, text=True, timeout=600)
+    assert first.returncode == 0, first.stderr[-2000:]
+    assert json.loads(first.stdout)["trained"] == 2
+    stamps = {p: p.stat().st_mtime_ns for p in tmp_path.rglob("*") if p.is_file()}
+    second = subprocess.run(cmd, env=_env(), capture_output=True, text=True, timeout=600)
+    assert second.returncode == 0, second.stderr[-2000:]
+    assert "0 training run(s) to do" in second.stderr and json.loads(second.stdout)["trained"] == 0
+    assert {p: p.stat().st_mtime_ns for p in tmp_path.rglob("*") if p.is_file()} == stamps
+
+
+@pytest.mark.slow
+def test_a_killed_worker_is_retried_and_resumes_from_its_checkpoint(tmp_path):
+    sets = [a for k, v in TINY.items() for a in ("--set", f"{k}={v}")]
+    cmd = _jam("sweep", "--strategies", "mappo", "--seeds", "0", "--episodes", "200", "--workers", "1",
+               "--results", str(tmp_path / "ray"), "--eval-episodes", "2", "--json", *sets)
+    p = subprocess.Popen(cmd, env=_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                         start_new_session=True)
+    run = tmp_path / "ray" / "paper_2v2" / "mappo" / "seed0"
+    try:
+        deadline = time.monotonic() + 180
+        while not (run / "checkpoint.safetensors").exists() and time.monotonic() < deadline:
+            time.sleep(0.2)
+        victims = _ray_task_processes("train_cell")
+        assert victims, "no Ray worker running the training task"
+        for v in victims:
+            v.kill()  # SIGKILL, as an OOM killer or a lost node would
+        out, err = p.communicate(timeout=600)
+    finally:
+        if p.poll() is None:
+            os.killpg(p.pid, signal.SIGKILL)
+    assert p.returncode == 0, err[-2000:]
+    assert json.loads(out)["failures"] == []
+    uninterrupted = train_run(load_scenario("paper_2v2", TINY), "mappo", 0, tmp_path / "direct", episodes=200,
+                              progress=False)
+    assert json.loads((run / "done.json").read_text())["policy_version"] == uninterrupted["policy_version"]
+
+
+@pytest.mark.slow
+def test_ctrl_c_stops_the_sweep_and_keeps_finished_cells(tmp_path):
+    sets = [a for k, v in TINY.items() for a in ("--set", f"{k}={v}")]
+    cmd = _jam("sweep", "--strategies", "mappo", "--seeds", "0,1", "--episodes", "400", "--workers", "1",
+               "--results", str(tmp_path), "--eval-episodes", "2", *sets)
+    p = subprocess.Popen(cmd, env=_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                         start_new_session=True)
+    first = tmp_path / "paper_2v2" / "mappo" / "seed0" / "done.json"
+    try:
+        deadline = time.monotonic() + 300
+        while not first.exists() and time.monotonic() < deadline:
+            time.sleep(0.2)
+        assert first.exists()
+        time.sleep(2.0)  # the second cell is running now
+        p.send_signal(signal.SIGINT)
+        out, err = p.communicate(timeout=120)
+    finally:
+        if p.poll() is None:
+            os.killpg(p.pid, signal.SIGKILL)
+    assert p.returncode == 130, err[-2000:]
+    assert "interrupted" in err
+    assert json.loads(first.read_text())["episodes"] == 400  # the finished cell is intact
+    assert not (tmp_path / "paper_2v2" / "mappo" / "seed1" / "done.json").exists()
+    deadline = time.monotonic() + 30
+    while _ray_task_processes("train_cell") and time.monotonic() < deadline:
+        time.sleep(0.5)
+    assert not _ray_task_processes("train_cell")  # nothing left running
