@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import contextlib
+import json
 import os
 import random
 import resource
@@ -171,3 +172,28 @@ def bench_train(cfg: ScenarioConfig, scenario: str, loop_episodes: int = 10) -> 
             "loop_iteration_s": max(r["iteration_s"] for r in rows),
             "loop_iterations": [{k: r[k] for k in ("iteration", "episodes", "live_s", "iteration_s")} for r in rows],
             "loop_episodes_per_iteration": loop_episodes}
+
+
+def bench_sweep(scenario: str = "paper_2v2", episodes: int = 200) -> dict:
+    """Wall time of one 4-cell sweep (best recipe, 4 seeds) with 1 worker and with 2, on one local
+    Ray started once (its start-up is not in either time); speedup = t1 / t2."""
+    from .cluster import Cluster
+    from .sweep import run_sweep
+
+    tmp = Path(tempfile.mkdtemp(prefix="jam_bench_sweep_"))
+    kw = dict(scenarios=[scenario], noises=[None], strategies=["mappo"], seeds=[0, 1, 2, 3], episodes=episodes,
+              eval_episodes=2, recipe="best", log=lambda s: None, progress=False)
+    with Cluster(num_cpus=2):
+        run_sweep(**{**kw, "seeds": [0, 1], "episodes": 20}, workers=2, root=tmp / "warm")  # workers import torch
+        t0 = time.perf_counter()
+        one = run_sweep(**kw, workers=1, root=tmp / "one")
+        t1 = time.perf_counter()
+        two = run_sweep(**kw, workers=2, root=tmp / "two")
+        t2 = time.perf_counter()
+    def version(root: Path, job: str) -> str:
+        return json.loads((root / job / "done.json").read_text())["policy_version"]
+
+    same = all(version(tmp / "one", r["job"]) == version(tmp / "two", r["job"]) for r in one.runs)
+    return {"scenario": scenario, "cells": 4, "episodes_per_cell": episodes, "recipe": "best",
+            "one_worker_s": t1 - t0, "two_workers_s": t2 - t1, "speedup": (t1 - t0) / (t2 - t1),
+            "identical_results": bool(same and one.trained == two.trained == 4)}

@@ -125,6 +125,10 @@ def cmd_bench(args) -> int:
     cfg = _scenario(args)
     if args.target == "core":
         result = bench_core(cfg, quick=args.quick)
+    elif args.target == "sweep":
+        from jam_training.bench import bench_sweep
+        with contextlib.redirect_stdout(sys.stderr):
+            result = bench_sweep(args.scenario, episodes=40 if args.quick else 200)
     elif args.target == "ros":
         from jam_training.bench import bench_ros
         result = bench_ros(cfg, args.scenario, episodes=1 if args.quick else 3)
@@ -322,7 +326,7 @@ def cmd_sweep(args) -> int:
               file=sys.stderr)
         return 130
     if args.json:
-        print(json.dumps(_json_safe({"evaluations": result.evaluations, "trained": result.trained,
+        print(json.dumps(_json_safe({"evaluations": result.evaluations, "trained": result.trained, "runs": result.runs,
                                      "failures": [{"job": f.name, "error": f.error} for f in result.failures]})))
     else:
         for r in result.evaluations:
@@ -501,8 +505,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     add_bag_commands(sub)
 
-    p = sub.add_parser("bench", help="measure speed and memory: core | ros | train")
-    p.add_argument("target", choices=["core", "ros", "train"])
+    p = sub.add_parser("bench", help="measure speed and memory: core | ros | train | sweep")
+    p.add_argument("target", choices=["core", "ros", "train", "sweep"])
     _add_scenario_args(p)
     p.add_argument("--quick", action="store_true", help="fewer repetitions (smoke test)")
     p.add_argument("--json", action="store_true")

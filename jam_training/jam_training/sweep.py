@@ -56,7 +56,11 @@ def train_cell(scenario: str, overrides: dict, recipe: str, strategy: str, seed:
     from .train import train_run
 
     cfg = load_scenario(scenario, overrides, recipe=recipe)  # an invalid cell fails here, alone
-    return train_run(cfg, strategy, seed, out_dir, episodes=episodes, progress=False)
+    summary = dict(train_run(cfg, strategy, seed, out_dir, episodes=episodes, progress=False))
+    ray = sys.modules.get("ray")
+    if ray is not None and ray.is_initialized():  # which host ran it (the summary of a cluster sweep)
+        summary["node_ip"] = ray.util.get_node_ip_address()
+    return summary
 
 
 def evaluate_cell(scenario: str, overrides: dict, recipe: str, strategy: str, eval_episodes: int, seeds: int,
@@ -79,6 +83,7 @@ class SweepResult:
     evaluations: list[dict]
     failures: list[JobResult]
     trained: int
+    runs: list = None  # [{"job", "node_ip", "seconds"}] of the training runs done now
 
     def summary_lines(self) -> list[str]:
         out = [f"sweep: {self.trained} training run(s) done, {len(self.evaluations)} cell(s) evaluated, "
@@ -161,4 +166,6 @@ def run_sweep(scenarios: list[str], noises: list[Optional[float]], strategies: l
     results += [r.value for r in evaluated if r.ok]
     for r in results:
         log(f"  evaluated {r['key']} {r['strategy']}: all jammed {r['all_jammed_pct']['mean']:.1f} %")
-    return SweepResult(results, failures, sum(r.ok for r in trained))
+    runs = [{"job": r.name, "node_ip": r.value.get("node_ip"), "seconds": round(r.seconds, 1)}
+            for r in trained if r.ok]
+    return SweepResult(results, failures, sum(r.ok for r in trained), runs)
