@@ -152,3 +152,9 @@ def test_ctrl_c_stops_the_sweep_and_keeps_finished_cells(tmp_path):
     while _ray_task_processes("train_cell") and time.monotonic() < deadline:
         time.sleep(0.5)
     assert not _ray_task_processes("train_cell")  # nothing left running
+
+
+def test_the_nodes_and_jam_up_never_import_ray():
+    code = ("import sys, jam_training.cli, jam_training.launcher, jam_training.sweep, jam_agent.agent_node, "
+            "jam_sim.simulator_node; sys.exit(1 if 'ray' in sys.modules else 0)")
+    assert subprocess.run([sys.executable, "-c", code], env=_env()).returncode == 0

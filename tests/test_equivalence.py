@@ -111,3 +111,32 @@ def test_bag_reads_back_with_rosbags_and_counts_match(recorded):
     assert counts["/world/jam_status"] == EPISODES * STEPS
     assert counts["/jammer_0/decision"] == counts["/jammer_1/bearings"] == EPISODES * STEPS
     assert counts["/world/episode"] == 2 * EPISODES
+
+
+def test_live_evaluation_of_the_default_policy_equals_the_in_process_one(tmp_path):
+    """`jam eval --live` runs the shipped default through the ROS nodes (agents in action_mode auto,
+    evaluation seed set 0): the same episodes, the same jamming, to the step, as `jam eval`."""
+    import os
+
+    from rosutil import ros_env
+
+    from jam_agent.policies import default_policy_path
+    from jam_sim.config import load_scenario
+    from jam_training.evaluate import evaluate, evaluate_live
+
+    cfg = load_scenario("paper_2v2", {"world.episode_steps": STEPS})
+    env = ros_env()
+    saved = {k: os.environ.get(k) for k in env if k.startswith("ROS_")}
+    os.environ.update({k: v for k, v in env.items() if k.startswith("ROS_")})
+    try:
+        live = evaluate_live(cfg, "paper_2v2", [f"world.episode_steps={STEPS}"], str(default_policy_path()), 2)
+    finally:
+        for k, v in saved.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
+    here = evaluate(cfg, "mappo_det", 2, 1, str(default_policy_path()), progress=False)["per_seed"][0]
+    assert live["missed_commands"] == [0, 0]
+    for k in ("leader_jammed_pct", "follower_jammed_pct", "all_jammed_pct", "mean_episode_reward"):
+        assert live[k] == pytest.approx(here[k], abs=1e-9), k
