@@ -94,6 +94,8 @@ def test_a_sweep_spans_two_hosts_and_every_result_arrives(two_hosts, tmp_path):
     except subprocess.CalledProcessError as err:
         pytest.fail(f"{err.cmd[3:6]} failed: {err.stderr[-3000:]}")
     finally:
-        run(worker, ray, "stop", "--force", check=False, timeout=60)
-        run(head, ray, "stop", "--force", check=False, timeout=60)
+        # every process of the two hosts, and nothing else on this machine (`ray stop` would stop any Ray)
+        for ns in (worker, head):
+            for pid in _sh("ip", "netns", "pids", ns, check=False).stdout.split():
+                _sh("kill", "-9", pid, check=False)
         shutil.rmtree(ray_tmp, ignore_errors=True)

@@ -71,6 +71,10 @@ class Cluster:
         # Ray nices its workers to 15 by default: beside any other busy process on the machine they
         # starve. A local Ray started here runs them at normal priority.
         os.environ.setdefault("RAY_worker_niceness", "0")
+        if not self.address and "ray" not in sys.modules:
+            # A local Ray is a single-node cluster: this makes Ray take the loopback address for it
+            # (otherwise it binds and dials the host's own interface address). Read at import.
+            os.environ.setdefault("RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER", "0")
         import ray
 
         self.ray = ray
@@ -80,8 +84,8 @@ class Cluster:
                             "configure_logging": True}
             if self.address:
                 ray.init(address=self.address, **kwargs)
-            else:  # on loopback only: a local Ray is no service of this host's network
-                ray.init(num_cpus=self.num_cpus or os.cpu_count() or 1, _node_ip_address="127.0.0.1", **kwargs)
+            else:
+                ray.init(num_cpus=self.num_cpus or os.cpu_count() or 1, **kwargs)
         return self
 
     def __exit__(self, *exc) -> None:
