@@ -44,12 +44,17 @@ def _env() -> dict:
             "RAY_USAGE_STATS_ENABLED": "0"}
 
 
-def _ray_task_processes(name: str) -> list[psutil.Process]:
-    """Ray worker processes currently running a task of function ``name`` (their title is ray::name)."""
+def _ray_task_processes(name: str, driver: int) -> list[psutil.Process]:
+    """The Ray worker processes of ``driver``'s own local Ray that run a task of function ``name``
+    (their title is ray::name); other Rays on the machine are none of this test's business."""
     out = []
-    for p in psutil.process_iter(["cmdline"]):
+    try:
+        family = psutil.Process(driver).children(recursive=True)
+    except psutil.NoSuchProcess:
+        return out
+    for p in family:
         try:
-            if any(f"ray::{name}" in part for part in (p.info["cmdline"] or [])):
+            if any(f"ray::{name}" in part for part in p.cmdline()):
                 out.append(p)
         except (psutil.NoSuchProcess, psutil.AccessDenied):
             pass
@@ -112,7 +117,7 @@ def test_a_killed_worker_is_retried_and_resumes_from_its_checkpoint(tmp_path):
         deadline = time.monotonic() + 180
         while not (run / "checkpoint.safetensors").exists() and time.monotonic() < deadline:
             time.sleep(0.2)
-        victims = _ray_task_processes("train_cell")
+        victims = _ray_task_processes("train_cell", p.pid)
         assert victims, "no Ray worker running the training task"
         for v in victims:
             v.kill()  # SIGKILL, as an OOM killer or a lost node would
@@ -132,8 +137,9 @@ def test_ctrl_c_stops_the_sweep_and_keeps_finished_cells(tmp_path):
     sets = [a for k, v in TINY.items() for a in ("--set", f"{k}={v}")]
     cmd = _jam("sweep", "--strategies", "mappo", "--seeds", "0,1", "--episodes", "400", "--workers", "1",
                "--results", str(tmp_path), "--eval-episodes", "2", *sets)
+    # as from a terminal: SIGINT at its default even if this test runs with it ignored (a background job)
     p = subprocess.Popen(cmd, env=_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                         start_new_session=True)
+                         start_new_session=True, preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     first = tmp_path / "paper_2v2" / "mappo" / "seed0" / "done.json"
     try:
         deadline = time.monotonic() + 300
@@ -141,6 +147,7 @@ def test_ctrl_c_stops_the_sweep_and_keeps_finished_cells(tmp_path):
             time.sleep(0.2)
         assert first.exists()
         time.sleep(2.0)  # the second cell is running now
+        family = psutil.Process(p.pid).children(recursive=True)  # its local Ray: raylet, workers
         p.send_signal(signal.SIGINT)
         out, err = p.communicate(timeout=120)
     finally:
@@ -150,10 +157,16 @@ def test_ctrl_c_stops_the_sweep_and_keeps_finished_cells(tmp_path):
     assert "interrupted" in err
     assert json.loads(first.read_text())["episodes"] == 400  # the finished cell is intact
     assert not (tmp_path / "paper_2v2" / "mappo" / "seed1" / "done.json").exists()
+    def alive(q: psutil.Process) -> bool:
+        try:
+            return q.is_running() and q.status() != psutil.STATUS_ZOMBIE
+        except psutil.NoSuchProcess:
+            return False
+
     deadline = time.monotonic() + 30
-    while _ray_task_processes("train_cell") and time.monotonic() < deadline:
+    while any(alive(q) for q in family) and time.monotonic() < deadline:
         time.sleep(0.5)
-    assert not _ray_task_processes("train_cell")  # nothing left running
+    assert not [q for q in family if alive(q)]  # nothing of the sweep's Ray is left running
 
 
 def test_the_nodes_and_jam_up_never_import_ray():
