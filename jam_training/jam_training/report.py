@@ -188,6 +188,9 @@ def write_report(root: Path = Path("results/runs"), docs: Path = Path("docs"),
             ("fig7b_all_jammed_vs_noise_3_4_adversaries", "all_jammed_pct", "all adversaries jammed %", "Fig. 7b",
              ["paper_2v3", "paper_2v4"], ["mappo_det@best", "mappo@best", "mappo", "heuristic", "heuristic@best"])):
         fig, ax = plt.subplots(figsize=(9, 4))
+        # ten colours, then the same ten dashed: no two lines alike however many strategies there are
+        from cycler import cycler
+        ax.set_prop_cycle(cycler(linestyle=["-", "--"]) * cycler(color=plt.cm.tab10.colors))
         rows = []
         for prefix in prefixes:
             for s in strategies:
