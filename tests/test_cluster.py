@@ -22,15 +22,14 @@ ROOT = Path(__file__).resolve().parents[1]
 
 @pytest.fixture(scope="module")
 def local_ray():
-    os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")
-    os.environ.setdefault("RAY_worker_niceness", "0")
-    os.environ.setdefault("RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER", "0")  # single node, on loopback
-    import ray
+    from jam_training.cluster import Cluster
 
-    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
-    assert ray.util.get_node_ip_address() == "127.0.0.1"
-    yield ray
-    ray.shutdown()
+    saved = dict(os.environ)
+    with Cluster(num_cpus=2) as cluster:  # the project's own local set-up: single node, on loopback
+        assert cluster.ray.util.get_node_ip_address() == "127.0.0.1"
+        yield cluster.ray
+    os.environ.clear()
+    os.environ.update(saved)
 
 
 def _jam(*args) -> list[str]:

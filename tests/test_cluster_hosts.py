@@ -55,7 +55,8 @@ def two_hosts(tmp_path):
 
 def _env(tmp_path: Path) -> dict:
     paths = [str(ROOT / p) for p in ("jam_interfaces", "jam_sim", "jam_agent", "jam_training")]
-    return {**os.environ, "PYTHONPATH": os.pathsep.join(paths + [os.environ.get("PYTHONPATH", "")]),
+    env = {k: v for k, v in os.environ.items() if k != "RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER"}  # multi-node here
+    return {**env, "PYTHONPATH": os.pathsep.join(paths + [os.environ.get("PYTHONPATH", "")]),
             "RAY_USAGE_STATS_ENABLED": "0", "RAY_worker_niceness": "0", "RAY_AUTH_MODE": "token",
             "HOME": str(tmp_path / "home")}  # the cluster's auth token lives in $HOME/.ray/auth_token
 
