@@ -154,3 +154,21 @@ def test_best_recipe_learns_to_jam_far_above_the_fixed_beam(tmp_path):
     fixed = evaluate(cfg, "fixed", 20, 1, progress=False)
     assert learned["all_jammed_pct"]["mean"] >= 85.0, learned["all_jammed_pct"]
     assert learned["all_jammed_pct"]["mean"] >= fixed["all_jammed_pct"]["mean"] + 60.0
+
+
+def test_malformed_input_format_metadata_is_refused_with_a_reason(tmp_path):
+    from safetensors import safe_open
+    from safetensors.torch import save_file
+
+    from jam_agent.checkpoint import CheckpointError, save_policy
+
+    cfg = load_scenario("paper_2v2", recipe="best")
+    good = tmp_path / "good.safetensors"
+    save_policy(good, make_actor(cfg, 0), cfg)
+    with safe_open(str(good), framework="pt") as f:
+        meta, tensors = dict(f.metadata()), {k: f.get_tensor(k) for k in f.keys()}
+    for key, value in (("belief_velocity", "maybe"), ("adversary_order", "sideways"), ("jammer_index_size", "x")):
+        bad = tmp_path / f"bad_{key}.safetensors"
+        save_file(tensors, str(bad), metadata={**meta, key: value})
+        with pytest.raises(CheckpointError):
+            load_policy(bad, load_scenario("paper_2v2"))

@@ -87,6 +87,11 @@ class Actor(nn.Module):
                 last.bias[1] = cfg.log_std_init
         self.log_std = None if state_std else nn.Parameter(torch.full((1,), float(cfg.log_std_init)))
 
+    @property
+    def input_format(self) -> tuple:
+        """Everything that decides how a team builds this actor's input from its filters."""
+        return (self.encoding, self.index_size, self.adversary_order, self.belief_velocity, self.process_noise_std)
+
     def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         out = self.body(x if self.norm is None else self.norm(x))
         mean = out[..., 0]

@@ -16,9 +16,7 @@ import torch
 from safetensors import SafetensorError, safe_open
 from safetensors.torch import save_file
 
-from pydantic import ValidationError
-
-from jam_sim.config import ConfigError, PolicyConfig, ScenarioConfig
+from jam_sim.config import PolicyConfig, ScenarioConfig
 
 from .actor import Actor
 
@@ -110,6 +108,22 @@ def read_metadata(path) -> dict[str, str]:
     return meta
 
 
+def _flag(meta: dict[str, str], key: str) -> bool:
+    """A JSON boolean of the metadata; files older than the key hold the paper default, false."""
+    value = meta.get(key, "false")
+    if value not in ("true", "false"):
+        raise CheckpointError(f"bad policy metadata: {key} = {value!r} (true or false)")
+    return value == "true"
+
+
+def _int(meta: dict[str, str], key: str, default: str | None = None) -> int:
+    value = meta.get(key, default)
+    try:
+        return int(value)
+    except (TypeError, ValueError):
+        raise CheckpointError(f"bad policy metadata: {key} = {value!r} (an integer)") from None
+
+
 def check_compatible(meta: dict[str, str], cfg: ScenarioConfig, observation: str = "belief", source: str = "") -> None:
     """Refuse a policy whose inputs do not fit this scenario (adversaries, jammers, observation).
 
@@ -120,19 +134,19 @@ def check_compatible(meta: dict[str, str], cfg: ScenarioConfig, observation: str
     from .team import observation_dim
 
     problems = []
-    if int(meta["num_adversaries"]) != cfg.num_adversaries:
+    if _int(meta, "num_adversaries") != cfg.num_adversaries:
         problems.append(f"trained for {meta['num_adversaries']} adversaries, scenario has {cfg.num_adversaries}")
     if meta["observation"] != observation:
         problems.append(f"observation '{meta['observation']}', agent uses '{observation}'")
     if meta["encoding"] not in ENCODINGS:
         problems.append(f"unknown belief encoding '{meta['encoding']}'")
-    index_size = int(meta.get("jammer_index_size", "0"))
+    index_size = _int(meta, "jammer_index_size", "0")
     if index_size and index_size != cfg.num_jammers:
         problems.append(f"trained with the index of {index_size} jammers, scenario has {cfg.num_jammers}")
     if not problems:
         expected_dim = observation_dim(meta["encoding"], cfg.num_adversaries, observation, index_size,
-                                       bool(json.loads(meta.get("belief_velocity", "false"))))
-        if int(meta["input_dim"]) != expected_dim:
+                                       _flag(meta, "belief_velocity"))
+        if _int(meta, "input_dim") != expected_dim:
             problems.append(f"input_dim {meta['input_dim']}, scenario needs {expected_dim}")
     if problems:
         raise CheckpointError(f"{source or 'checkpoint'} does not fit scenario '{cfg.name}': " + "; ".join(problems))
@@ -150,12 +164,12 @@ def load_policy(path, cfg: Optional[ScenarioConfig] = None, observation: str = "
                             log_std_max=float(meta["log_std_max"]),
                             log_std_init=float(meta.get("log_std_init", "-1.0")),
                             log_std_mode=meta.get("log_std_mode", "state"),
-                            input_normalization=bool(json.loads(meta.get("input_normalization", "false"))),
+                            input_normalization=_flag(meta, "input_normalization"),
                             jammer_index=index_size > 0, adversary_order=meta.get("adversary_order", "fixed"),
-                            belief_velocity=bool(json.loads(meta.get("belief_velocity", "false"))))
+                            belief_velocity=_flag(meta, "belief_velocity"))
         pp = meta.get("filter_process_noise_std")
         actor = Actor(int(meta["input_dim"]), pcfg, meta["encoding"], index_size, None if pp is None else float(pp))
-    except (ValueError, TypeError, ConfigError, ValidationError) as err:
+    except (ValueError, TypeError) as err:  # pydantic's ValidationError is a ValueError
         raise CheckpointError(f"{path}: bad policy metadata ({err})") from None
     tensors: dict[str, torch.Tensor] = {}
     with safe_open(str(path), framework="pt") as f:

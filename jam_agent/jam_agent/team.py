@@ -12,9 +12,8 @@ from typing import Literal, Sequence, Union
 import numpy as np
 import torch
 
-from jam_sim.config import ScenarioConfig
-
 from jam_sim.angles import wrap
+from jam_sim.config import ScenarioConfig
 
 from .actor import Actor, PolicyRunner
 from .encoding import encode, input_dim
@@ -86,8 +85,7 @@ class JammerTeam:
         if len(actors) not in (1, self.W):
             raise ValueError(f"give one shared actor or one per jammer ({self.W}), got {len(actors)}")
         # the input follows the policy (its encoding and index), not the scenario's default encoding
-        specs = {(a.encoding, a.index_size, a.adversary_order, a.belief_velocity, a.process_noise_std)
-                 for a in actors}
+        specs = {a.input_format for a in actors}
         if len(specs) != 1:
             raise ValueError(f"the actors of one team must share one input format, got {sorted(specs)}")
         self.encoding, self.index_size, order, self.belief_velocity, process_noise = specs.pop()

@@ -34,9 +34,9 @@ def initial_learner(cfg: ScenarioConfig, policy: Optional[str], seed: int) -> Le
             raise CheckpointError(f"{policy} has another actor architecture than recipe '{cfg.training.recipe}' "
                                   f"(it was trained with recipe '{ckpt.metadata.get('recipe', 'paper')}': pass "
                                   "--recipe accordingly)") from None
-        if (ckpt.actor.encoding, ckpt.actor.index_size) != (learner.actors[0].encoding, learner.actors[0].index_size):
-            raise CheckpointError(f"{policy} uses belief encoding '{ckpt.actor.encoding}' and a jammer index of "
-                                  f"{ckpt.actor.index_size}; recipe '{cfg.training.recipe}' trains another input")
+        if ckpt.actor.input_format != learner.actors[0].input_format:
+            raise CheckpointError(f"{policy} reads its input as {ckpt.actor.input_format}; recipe "
+                                  f"'{cfg.training.recipe}' trains {learner.actors[0].input_format}")
         learner.episodes = int(ckpt.metadata.get("training_episodes", "0"))
         stats, norm = learner.actor_input_stats, learner.actors[0].norm
         if stats is not None:  # continue the policy's frozen input statistics, weighted by what made them
