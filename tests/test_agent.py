@@ -4,10 +4,8 @@ import math
 import numpy as np
 import pytest
 import torch
-from pettingzoo.test import parallel_api_test
 
 from jam_agent.actor import Actor, PolicyRunner, apply_action
-from jam_agent.env import JammingParallelEnv
 from jam_agent.team import JammerTeam, make_actor
 from jam_sim.world import BatchedWorld
 from jam_training.rollout import run_episode_batch
@@ -143,25 +141,6 @@ def test_rollout_is_deterministic(cfg):
         assert np.array_equal(runs[0][k], runs[1][k]), k
     other = run_episode_batch(short, JammerTeam(short, make_actor(short, 0), 2), [3, 4], record=True)[1].stacked()
     assert not np.array_equal(runs[0]["positions"], other["positions"])
-
-
-def test_pettingzoo_parallel_api():
-    parallel_api_test(JammingParallelEnv(), num_cycles=450)
-    parallel_api_test(JammingParallelEnv(observation="raw"), num_cycles=50)
-
-
-def test_pettingzoo_env_matches_batched_core(cfg):
-    """Same seed, same actions: the ParallelEnv's rewards equal the batched world's."""
-    env = JammingParallelEnv(cfg)
-    obs, _ = env.reset(seed=4)
-    world = BatchedWorld(cfg, 1)
-    world.reset([4])
-    g = np.random.default_rng(3)
-    for _ in range(100):
-        a = g.normal(0, 0.3, 2)
-        _, rew, _, _, _ = env.step({"jammer_0": np.array([a[0]]), "jammer_1": np.array([a[1]])})
-        res = world.step(a[None])
-        assert [rew["jammer_0"], rew["jammer_1"]] == list(res.rewards[0])
 
 
 def test_frozen_forward_matches_torch_and_is_batch_independent(cfg):

@@ -18,6 +18,8 @@ from torch import nn
 from jam_sim.config import PolicyConfig
 from jam_sim.rng import STREAM_POLICY, normal, stream_seed
 
+from .observation import InputFormat
+
 BEAM_LIMIT = math.pi / 2.0
 LOG_SQRT_2PI = 0.5 * math.log(2.0 * math.pi)
 
@@ -88,9 +90,10 @@ class Actor(nn.Module):
         self.log_std = None if state_std else nn.Parameter(torch.full((1,), float(cfg.log_std_init)))
 
     @property
-    def input_format(self) -> tuple:
+    def input_format(self) -> InputFormat:
         """Everything that decides how a team builds this actor's input from its filters."""
-        return (self.encoding, self.index_size, self.adversary_order, self.belief_velocity, self.process_noise_std)
+        return InputFormat(self.encoding, self.index_size, self.adversary_order, self.belief_velocity,
+                           self.process_noise_std)
 
     def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         out = self.body(x if self.norm is None else self.norm(x))

@@ -131,7 +131,7 @@ def check_compatible(meta: dict[str, str], cfg: ScenarioConfig, observation: str
     encodes its filters' beliefs the way the policy was trained, whatever the scenario's default.
     """
     from .encoding import ENCODINGS
-    from .team import observation_dim
+    from .observation import observation_dim
 
     problems = []
     if _int(meta, "num_adversaries") != cfg.num_adversaries:

@@ -28,7 +28,7 @@ def encode(beam: np.ndarray, mean: np.ndarray, var: np.ndarray, encoding: str) -
     """
     beam = np.asarray(beam, dtype=np.float64)
     mean = np.asarray(mean, dtype=np.float64)
-    var = np.asarray(var, dtype=np.float64)
+    var = np.clip(np.asarray(var, dtype=np.float64), 0.0, 1.0)  # 1 - R, off [0, 1] only by rounding
     if encoding == "paper":
         feats = [np.mod(mean, TWO_PI), var]
     elif encoding == "wrapped":

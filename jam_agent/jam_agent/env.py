@@ -1,8 +1,27 @@
 """PettingZoo ParallelEnv over the world and each jammer's own particle filters.
 
-Observation of jammer w: its encoded belief input [phi_w, belief of adversary 1..M] (or, with
-``observation="raw"``, [phi_w, noisy bearings] for the no-particle-filter baseline).
-Action: the beam delta in radians (Box), added to phi_w and clipped to [-pi/2, pi/2].
+Observation of jammer w: exactly the input the project's MAPPO trains on for the same
+configuration (``ObservationBuilder``, ``InputFormat.from_config``): [phi_w, encoded belief of
+each adversary, (belief change), (one-hot jammer index)], or with ``observation="raw"``
+[phi_w, noisy bearings] for the no-particle-filter baseline. The box is elementwise tight
+(``observation_bounds``).
+
+Action: the beam change delta in radians, added to phi_w, then the beam is clipped to
+[-pi/2, pi/2]. From any beam angle every reachable beam lies within delta in [-pi, pi], so that box
+(narrowed to the scenario's per-step slew limit, if it has one) is the tightest one that holds
+for every state; a larger |delta| would act as the boundary.
+
+Seeds: ``reset(seed=s)`` plays episode seed s (the project's episode numbering, as in ``jam eval``)
+and reseeds the env's own generator from s; ``reset()`` draws the next episode seed from that
+generator, which the constructor's ``seed`` (None: fresh OS entropy) seeds first. So copies given
+different seeds, or none, see different episodes, and one seed reproduces a whole sequence.
+
+Episode end: the time limit (``world.episode_steps``) is reported as truncation, with
+``terminated`` always False. The world does not end there and the observation holds no clock, so a
+learner that reads only observations should bootstrap its value at the limit. The project's own
+trainer treats the limit as the end of the return instead: its objective is the return of exactly
+``episode_steps`` steps, over which every metric is computed, and the best recipe's critic sees the
+fraction of the episode gone in ``state()``; see docs/marl.md.
 """
 from __future__ import annotations
 
@@ -14,32 +33,56 @@ from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
 from jam_sim.config import ScenarioConfig, load_scenario
-from jam_sim.world import BatchedWorld
+from jam_sim.world import BatchedWorld, global_state, global_state_dim
 
-from .encoding import encode, input_dim
-from .particle_filter import BatchedParticleFilter
+from .observation import InputFormat, ObservationBuilder, observation_bounds
+
+SEED_BOUND = 2 ** 31  # episode seeds drawn by reset(): below the evaluation seeds (2e9 and up)
+
+
+def action_bound(cfg: ScenarioConfig) -> float:
+    """|delta| beyond which an action acts as the boundary: pi, or the per-step slew limit."""
+    return float(min(math.pi, cfg.beam.max_slew))
+
+
+def state_bounds(cfg: ScenarioConfig) -> tuple[np.ndarray, np.ndarray]:
+    """(low, high) of ``global_state``: scaled positions and beams in [-1, 1], episode fraction in [0, 1]."""
+    n = global_state_dim(cfg)
+    low = np.full(n, -1.0, np.float32)
+    low[-1] = 0.0
+    return low, np.ones(n, np.float32)
+
+
+def info_template(cfg: ScenarioConfig) -> dict[str, np.ndarray]:
+    """The per-agent info of every reset and step: ``jammed`` (M,) this jammer's beam covers
+    adversary i after the step; ``jammed_any`` (M,) any jammer's does. All False at reset."""
+    return {"jammed": np.zeros(cfg.num_adversaries, dtype=np.bool_),
+            "jammed_any": np.zeros(cfg.num_adversaries, dtype=np.bool_)}
 
 
 class JammingParallelEnv(ParallelEnv):
-    metadata = {"name": "jamming_v0", "render_modes": []}
+    metadata = {"name": "jamming_v1", "render_modes": []}
 
-    def __init__(self, cfg: Optional[ScenarioConfig] = None, observation: Literal["belief", "raw"] = "belief"):
+    def __init__(self, cfg: Optional[ScenarioConfig] = None, observation: Literal["belief", "raw"] = "belief",
+                 seed: Optional[int] = None):
         self.cfg = cfg if cfg is not None else load_scenario()
+        self.render_mode = None  # nothing to render: the project's plots come from `jam report`
         self.observation_mode = observation
         self.possible_agents = [f"jammer_{w}" for w in range(self.cfg.num_jammers)]
         self.agents: list[str] = []
         self._world = BatchedWorld(self.cfg, 1)
-        self._filters = BatchedParticleFilter(self.cfg.num_jammers, self.cfg.num_adversaries, self.cfg.filter,
-                                              self.cfg.sensing.bearing_noise_std)
-        self._obs_dim = (input_dim(self.cfg.filter.encoding, self.cfg.num_adversaries) if observation == "belief"
-                         else 1 + self.cfg.num_adversaries)
-        self._seed = 0
-        # one space object per agent (PettingZoo expects the same object on every call):
-        # beam angles lie in [-pi/2, pi/2]; belief features within [-2pi, 2pi]
-        self._observation_spaces = {a: spaces.Box(-2 * math.pi, 2 * math.pi, shape=(self._obs_dim,), dtype=np.float32)
-                                    for a in self.possible_agents}
-        self._action_spaces = {a: spaces.Box(-math.pi, math.pi, shape=(1,), dtype=np.float32)
+        fmt = InputFormat.from_config(self.cfg)
+        self._builder = ObservationBuilder(self.cfg, fmt, 1, observation=observation)
+        self._seeds = np.random.default_rng(seed)
+        self.episode_seed: Optional[int] = None
+        self._step = 0
+        low, high = observation_bounds(fmt, self.cfg.num_adversaries, observation, math.pi)
+        bound = action_bound(self.cfg)
+        # one space object per agent (PettingZoo expects the same object on every call)
+        self._observation_spaces = {a: spaces.Box(low, high, dtype=np.float32) for a in self.possible_agents}
+        self._action_spaces = {a: spaces.Box(-bound, bound, shape=(1,), dtype=np.float32)
                                for a in self.possible_agents}
+        self.state_space = spaces.Box(*state_bounds(self.cfg), dtype=np.float32)
 
     def observation_space(self, agent: str) -> spaces.Box:
         return self._observation_spaces[agent]
@@ -48,24 +91,20 @@ class JammingParallelEnv(ParallelEnv):
         return self._action_spaces[agent]
 
     def _observe(self, bearings: np.ndarray) -> dict[str, np.ndarray]:
-        beams = self._world.beams[0]
-        if self.observation_mode == "raw":
-            x = np.concatenate([beams[:, None], bearings[0]], axis=1).astype(np.float32)
-        else:
-            mean, var = self._filters.step(bearings[0])
-            x = encode(beams, mean, var, self.cfg.filter.encoding)
+        x = self._builder(bearings, self._world.beams)[0]
         return {a: x[w] for w, a in enumerate(self.possible_agents)}
 
     def reset(self, seed: Optional[int] = None, options: Optional[dict] = None):
         if seed is not None:
-            self._seed = int(seed)
+            self.episode_seed = int(seed)
+            self._seeds = np.random.default_rng(self.episode_seed)
         else:
-            self._seed += 1  # a fresh episode each reset, still reproducible from the first seed
+            self.episode_seed = int(self._seeds.integers(SEED_BOUND))
         self.agents = list(self.possible_agents)
-        bearings = self._world.reset([self._seed])
-        self._filters.reset([BatchedParticleFilter.owner_stream(self._seed, w) for w in range(self.cfg.num_jammers)])
-        obs = self._observe(bearings)
-        return obs, {a: {} for a in self.agents}
+        self._step = 0
+        bearings = self._world.reset([self.episode_seed])
+        self._builder.reset([self.episode_seed])
+        return self._observe(bearings), {a: info_template(self.cfg) for a in self.agents}
 
     def step(self, actions: dict[str, np.ndarray]):
         if not self.agents:
@@ -75,6 +114,7 @@ class JammingParallelEnv(ParallelEnv):
             if a in actions:
                 deltas[0, w] = float(np.asarray(actions[a], dtype=np.float64).reshape(-1)[0])
         res = self._world.step(deltas)
+        self._step += 1
         obs = self._observe(res.bearings)
         rewards = {a: float(res.rewards[0, w]) for w, a in enumerate(self.possible_agents)}
         truncated = bool(res.done[0])
@@ -87,5 +127,6 @@ class JammingParallelEnv(ParallelEnv):
         return obs, rewards, terms, truncs, infos
 
     def state(self) -> np.ndarray:
-        """Global state for a centralized critic/oracle: adversary positions and beams."""
-        return np.concatenate([self._world.pos[0].ravel(), self._world.beams[0]]).astype(np.float32)
+        """The global state the project's centralized critic sees (``jam_sim.world.global_state``):
+        adversary positions and beams scaled to [-1, 1], and the fraction of the episode gone."""
+        return global_state(self.cfg, self._world.pos[0], self._world.beams[0], self._step)

@@ -129,6 +129,9 @@ def cmd_bench(args) -> int:
         from jam_training.bench import bench_sweep
         with contextlib.redirect_stdout(sys.stderr):
             result = bench_sweep(args.scenario, episodes=40 if args.quick else 200)
+    elif args.target == "env":
+        from jam_training.marl.bench import bench_env
+        result = bench_env(cfg, num_envs=args.envs, quick=args.quick)
     elif args.target == "ros":
         from jam_training.bench import bench_ros
         result = bench_ros(cfg, args.scenario, episodes=1 if args.quick else 3)
@@ -358,6 +361,26 @@ def cmd_ablate(args) -> int:
     return 0
 
 
+def cmd_marl(args) -> int:
+    """Train a BenchMARL algorithm on a scenario and evaluate it on `jam eval`'s episodes."""
+    from pathlib import Path
+
+    try:
+        from jam_training.marl.run import run_marl
+    except ImportError as err:
+        raise ConfigError(f"jam marl needs the MARL extra ({err.name} is missing): "
+                          "pip install -r requirements-marl.txt -c constraints.txt") from None
+    try:
+        seeds = [int(s) for s in args.seeds.split(",")]
+    except ValueError as err:
+        raise ConfigError(f"--seeds takes comma-separated integers ({err})") from None
+    result = run_marl(args.scenario, args.algorithm, seeds, args.episodes, Path(args.results), args.eval_episodes,
+                      parse_overrides(args.set), parse_overrides(args.experiment), progress=not args.json)
+    _emit({k: result[k] for k in ("label", "scenario", "seeds", "training_episodes", "episodes", "all_jammed_pct",
+                                  "leader_jammed_pct", "follower_jammed_pct")}, args.json, "jam marl")
+    return 0
+
+
 def cmd_report(args) -> int:
     from pathlib import Path
 
@@ -489,6 +512,20 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_ablate)
 
+    p = sub.add_parser("marl", help="train a BenchMARL algorithm (mappo, ippo, masac, ...) on a scenario, then "
+                                    "evaluate it on jam eval's episodes (resumable by seed)")
+    p.add_argument("--algorithm", default="mappo", help="mappo | ippo | masac | isac | maddpg | iddpg")
+    p.add_argument("--scenario", default="paper_2v2")
+    p.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE", help="override a scenario field")
+    p.add_argument("--experiment", action="append", default=[], metavar="FIELD=VALUE",
+                   help="override a BenchMARL ExperimentConfig field (default: the library's defaults)")
+    p.add_argument("--seeds", default="0,1,2,3")
+    p.add_argument("--episodes", type=int, default=5000, help="training episodes per seed")
+    p.add_argument("--eval-episodes", type=int, default=100)
+    p.add_argument("--results", default="results/runs")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_marl)
+
     p = sub.add_parser("report", help="write docs/results.md and its figures from saved runs")
     p.add_argument("--results", default="results/runs")
     p.add_argument("--ablation", default="results/ablation")
@@ -505,8 +542,10 @@ def build_parser() -> argparse.ArgumentParser:
 
     add_bag_commands(sub)
 
-    p = sub.add_parser("bench", help="measure speed and memory: core | ros | train | sweep")
-    p.add_argument("target", choices=["core", "ros", "train", "sweep"])
+    p = sub.add_parser("bench", help="measure speed and memory: core | env | ros | train | sweep")
+    p.add_argument("target", choices=["core", "env", "ros", "train", "sweep"],
+                   help="env: the TorchRL env against the core (needs requirements-marl.txt)")
+    p.add_argument("--envs", type=int, default=64, help="bench env: environments stepped together")
     _add_scenario_args(p)
     p.add_argument("--quick", action="store_true", help="fewer repetitions (smoke test)")
     p.add_argument("--json", action="store_true")
