@@ -290,3 +290,27 @@ def test_the_nodes_core_and_cli_never_import_the_marl_libraries():
             "sys.exit(f'imported {loaded}' if loaded else 0)")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert out.returncode == 0, out.stderr
+
+
+def test_time_limit_is_a_truncation_by_default_and_a_termination_on_request(cfg):
+    import torch
+
+    from jam_training.marl.torchrl_env import JammingTorchEnv
+
+    short = cfg.with_overrides({"world.episode_steps": 3})
+    for mode, want_term in (("truncate", False), ("terminate", True)):
+        env = JammingParallelEnv(short, seed=0, time_limit=mode)
+        env.reset()
+        for _ in range(3):
+            _, _, term, trunc, _ = env.step({a: np.zeros(1, np.float32) for a in env.agents})
+        assert set(term.values()) == {want_term} and set(trunc.values()) == {not want_term}
+        tenv = JammingTorchEnv(short, 2, seed=0, time_limit=mode)
+        td = tenv.reset()
+        for _ in range(3):
+            td.set(("agents", "action"), torch.zeros(2, 2, 1))
+            out = tenv.step(td)["next"]
+            td = out
+        assert out["terminated"].all() == want_term and out["truncated"].all() == (not want_term)
+        assert out["done"].all()
+    with pytest.raises(ValueError, match="time_limit"):
+        JammingParallelEnv(short, time_limit="stop")

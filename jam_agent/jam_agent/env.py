@@ -16,12 +16,13 @@ and reseeds the env's own generator from s; ``reset()`` draws the next episode s
 generator, which the constructor's ``seed`` (None: fresh OS entropy) seeds first. So copies given
 different seeds, or none, see different episodes, and one seed reproduces a whole sequence.
 
-Episode end: the time limit (``world.episode_steps``) is reported as truncation, with
-``terminated`` always False. The world does not end there and the observation holds no clock, so a
+Episode end: by default the time limit (``world.episode_steps``) is reported as truncation, with
+``terminated`` always False: the world does not end there and the observation holds no clock, so a
 learner that reads only observations should bootstrap its value at the limit. The project's own
-trainer treats the limit as the end of the return instead: its objective is the return of exactly
-``episode_steps`` steps, over which every metric is computed, and the best recipe's critic sees the
-fraction of the episode gone in ``state()``; see docs/marl.md.
+trainer treats the limit as the end of the return instead (its objective is the return of exactly
+``episode_steps`` steps, over which every metric is computed; the best recipe's critic sees the
+fraction of the episode gone in ``state()``). ``time_limit="terminate"`` reports the limit as
+termination, which reproduces that objective in any library; docs/marl.md says when to use which.
 """
 from __future__ import annotations
 
@@ -64,7 +65,10 @@ class JammingParallelEnv(ParallelEnv):
     metadata = {"name": "jamming_v1", "render_modes": []}
 
     def __init__(self, cfg: Optional[ScenarioConfig] = None, observation: Literal["belief", "raw"] = "belief",
-                 seed: Optional[int] = None):
+                 seed: Optional[int] = None, time_limit: Literal["truncate", "terminate"] = "truncate"):
+        if time_limit not in ("truncate", "terminate"):
+            raise ValueError(f"time_limit '{time_limit}': choose truncate or terminate")
+        self.time_limit = time_limit
         self.cfg = cfg if cfg is not None else load_scenario()
         self.render_mode = None  # nothing to render: the project's plots come from `jam report`
         self.observation_mode = observation
@@ -117,12 +121,12 @@ class JammingParallelEnv(ParallelEnv):
         self._step += 1
         obs = self._observe(res.bearings)
         rewards = {a: float(res.rewards[0, w]) for w, a in enumerate(self.possible_agents)}
-        truncated = bool(res.done[0])
-        terms = {a: False for a in self.agents}
-        truncs = {a: truncated for a in self.agents}
+        end = bool(res.done[0])
+        terms = {a: end and self.time_limit == "terminate" for a in self.agents}
+        truncs = {a: end and self.time_limit == "truncate" for a in self.agents}
         infos = {a: {"jammed": res.jammed[0, w].copy(), "jammed_any": res.jammed_any[0].copy()}
                  for w, a in enumerate(self.possible_agents)}
-        if truncated:
+        if end:
             self.agents = []
         return obs, rewards, terms, truncs, infos
 

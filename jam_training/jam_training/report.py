@@ -12,8 +12,8 @@ from .strategies import BASELINES, LABELS
 
 PAPER_TABLE_III = {"mappo": {"leader_jammed_pct": 70, "follower_jammed_pct": 38, "all_jammed_pct": 25},
                    "mappo_det": {"leader_jammed_pct": 74, "follower_jammed_pct": 27, "all_jammed_pct": 20}}
-ORDER = ["mappo_det@best", "mappo@best", "mappo", "mappo_det", "ippo", "nopf", "heuristic", "heuristic@best",
-         "fixed", "random", "oracle"]
+ORDER = ["mappo_det@best", "mappo@best", "mappo", "mappo_det", "benchmarl_mappo", "ippo", "nopf", "heuristic",
+         "heuristic@best", "fixed", "random", "oracle"]
 
 
 def strategy_id(strategy: str, recipe) -> str:
@@ -21,8 +21,11 @@ def strategy_id(strategy: str, recipe) -> str:
     return strategy if recipe in (None, "paper") else f"{strategy}@{recipe}"
 
 
-def label(sid: str) -> str:
+def label(sid: str, row: dict | None = None) -> str:
+    """The row's name; strategies trained outside the project (BenchMARL) carry their own label."""
     base, _, recipe = sid.partition("@")
+    if base not in LABELS:
+        return row["label"] if row and "label" in row else base
     if recipe and base in BASELINES:  # a baseline under a recipe differs only by what the recipe tunes
         return LABELS[base] + f", with the {recipe} recipe's filter"
     return LABELS[base] + (f", {recipe} recipe" if recipe else "")
@@ -145,13 +148,18 @@ def write_report(root: Path = Path("results/runs"), docs: Path = Path("docs"),
         paper = PAPER_TABLE_III.get(s)
         ptxt = " / ".join(str(paper[k]) for k in ("leader_jammed_pct", "follower_jammed_pct", "all_jammed_pct")) \
             if paper else "-"
-        lines.append(f"| {label(s)} | {_fmt(r['leader_jammed_pct'])} | {_fmt(r['follower_jammed_pct'])} | "
+        lines.append(f"| {label(s, r)} | {_fmt(r['leader_jammed_pct'])} | {_fmt(r['follower_jammed_pct'])} | "
                      f"{_fmt(r['all_jammed_pct'])} | {_fmt(r['mean_episode_reward'], 0)} | {ptxt} | {_scale(r)} |")
     ranked = sorted((s for s in ORDER if ("paper_2v2", s) in evals and s != "oracle"),
                     key=lambda s: -evals[("paper_2v2", s)]["all_jammed_pct"]["mean"])
     if ranked:
         lines += ["", "Ordering by all-jammed % (decentralized strategies): " +
-                  " > ".join(label(s) for s in ranked) + ".", ""]
+                  " > ".join(label(s, evals[("paper_2v2", s)]) for s in ranked) + ".", ""]
+    if ("paper_2v2", "benchmarl_mappo") in evals:
+        lines += ["The BenchMARL row is `jam marl --algorithm mappo` (docs/marl.md): BenchMARL's own MAPPO with "
+                  "every default of the library (its experiment, algorithm and MLP configs), on the paper recipe's "
+                  "observations through `JammingTorchEnv`, evaluated on the same episodes as every other row, "
+                  "acting deterministically.", ""]
     # -- Fig. 4: learning curves for three beamwidths
     fig, ax = plt.subplots(figsize=(9, 4))
     plotted = False

@@ -11,7 +11,8 @@ Keys (one agent group, ``"agents"`` by default, as BenchMARL and VMAS use):
   (group, "reward")       (E, W, 1) float32        (group, "info", "jammed" | "jammed_any") (E, W, M) bool
   "state"                 (E, S) float32, the centralized critic's global state
   "episode_seed"          (E,) int64: the episode each environment plays (the project's numbering)
-  "done", "terminated", "truncated"  (E, 1) bool; every environment ends at the same step.
+  "done", "terminated", "truncated"  (E, 1) bool; every environment ends at the same step, as a
+      truncation (default) or, with ``time_limit="terminate"``, a termination.
 
 Seeds: ``set_seed`` (or the constructor's ``seed``; None = OS entropy) seeds the env's generator;
 each reset draws the next E episode seeds from it, unless the reset TensorDict carries
@@ -39,8 +40,11 @@ class JammingTorchEnv(EnvBase):
 
     def __init__(self, cfg: ScenarioConfig, num_envs: int = 64, seed: Optional[int] = None,
                  observation: Literal["belief", "raw"] = "belief", group: str = "agents", device="cpu",
-                 parallel_filters: bool = False):
+                 parallel_filters: bool = False, time_limit: Literal["truncate", "terminate"] = "truncate"):
         super().__init__(batch_size=torch.Size([int(num_envs)]), device=device)
+        if time_limit not in ("truncate", "terminate"):
+            raise ValueError(f"time_limit '{time_limit}': choose truncate or terminate")
+        self.time_limit = time_limit
         self.cfg = cfg
         self.E, self.W, self.M = int(num_envs), cfg.num_jammers, cfg.num_adversaries
         self.group = group
@@ -117,8 +121,9 @@ class JammingTorchEnv(EnvBase):
         agents.set("reward", torch.from_numpy(res.rewards.astype(np.float32)[..., None]))
         done = torch.from_numpy(res.done.reshape(self.E, 1).copy())
         out.set("done", done)
-        out.set("truncated", done.clone())
-        out.set("terminated", torch.zeros_like(done))
+        ends, never = (done.clone(), torch.zeros_like(done))
+        out.set("truncated", ends if self.time_limit == "truncate" else never)
+        out.set("terminated", never if self.time_limit == "truncate" else ends)
         out.set("episode_seed", torch.from_numpy(self.world.seeds.copy()))
         return out
 
