@@ -18,3 +18,15 @@ def make_executor(context=None):
             pass
     from rclpy.executors import SingleThreadedExecutor
     return SingleThreadedExecutor(context=context)
+
+
+def spin(executor, until=None, wake_s: float = 0.1) -> None:
+    """Spin until the context shuts down (rclpy's SIGINT / SIGTERM handlers) or ``until`` (a Future)
+    is done. Built on spin_once because the wheels' EventsExecutor.spin() delivers no callback and
+    ignores the shutdown (measured with rclpy 7.1.6), while its spin_once does both; ``wake_s`` only
+    bounds how late a shutdown is noticed, callbacks run as soon as their events arrive."""
+    import rclpy
+
+    context = getattr(executor, "context", None)
+    while (rclpy.ok(context=context) if context is not None else rclpy.ok()) and not (until is not None and until.done()):
+        executor.spin_once(timeout_sec=wake_s)

@@ -3,290 +3,268 @@ takes each jammer's beam command from there, and publishes ground truth under /w
 
     ros2 run jam_sim simulator --ros-args -p scenario:=paper_2v2 -p seed:=0 -p episodes:=10
 
-Lockstep (default): publish step t, wait for every agent's command for t (or the timeout, after
-which the missing beam holds and the miss is counted), then step. Realtime: a fixed rate that
-never blocks; each jammer's newest command is applied at the next tick.
+Lockstep (default): publish step t; the command callback that completes step t steps the world and
+publishes t + 1; a timer ends a step whose commands did not all come within ``command_timeout``
+(the missing beam holds and the miss is counted). Realtime: a timer at ``rate`` steps the world
+with each jammer's newest command; it never waits. Nothing polls.
 Episode k of a run seeded S uses seed S + k for every random stream (world, sensing, and the
 agents' filters and sampling), which is what makes a live run reproducible in-process.
+The rules live in ``jam_sim.simulation.SimulatorCore`` (ROS-free, unit-tested); this node only
+translates messages through the jam_contract codecs.
 """
 from __future__ import annotations
 
 import json
 import math
-import signal
 import sys
 import time
 from pathlib import Path
 
-import numpy as np
+import rclpy
+from rclpy.duration import Duration
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.task import Future
+from rosgraph_msgs.msg import Clock
+from visualization_msgs.msg import MarkerArray
+
+from jam_contract import codecs, records, topics
+from jam_contract.executors import make_executor, spin
+from jam_contract.params import ParameterError, declare
+from jam_interfaces import msg as jm
 
 from .angles import wrap
-from .config import ConfigError, ScenarioConfig, load_scenario, parse_overrides
-from .metrics import JamMetrics
-from .world import BatchedWorld
+from .config import ConfigError, load_scenario, parse_overrides
+from .markers import world_markers
+from .simulation import SimulatorCore
+
+MODES = ("lockstep", "realtime")
+SETTLE_S = 0.3  # after matching: the reverse discovery direction (agent -> us) settles a moment later
+ACK_TIMEOUT_S = 1.0
 
 
-class SimulatorCore:
-    """The ROS-free part of the node: world, episode bookkeeping, command matching, metrics."""
+class SimulatorNode(Node):
+    def __init__(self, **kwargs):
+        super().__init__("simulator", **kwargs)
+        self.finished = Future()  # done when the run ends; main spins until then
+        self.error = None
+        try:
+            self._declare_parameters()
+            self.cfg = load_scenario(self.scenario, parse_overrides(self.overrides))
+        except (ConfigError, ParameterError) as err:
+            self.error = str(err)
+            self.get_logger().fatal(self.error)
+            self.finished.set_result(2)
+            return
+        cfg = self.cfg
+        self.core = SimulatorCore(cfg, self.seed, int(round(1e9 / self.rate)))
+        self.episode = self.first_episode
+        self.aborted = False
+        self.t_run = time.monotonic()
+        self._make_endpoints()
+        self._step_timer = None
+        if self.wait_agents < 0:  # default: lockstep (or recording) waits; plain realtime starts at once
+            self.wait_agents = 30.0 if (self.mode == "lockstep" or self.wait_recorder) else 0.0
+        self.get_logger().info(
+            f"scenario '{cfg.name}' ({cfg.num_jammers} jammers, {cfg.num_adversaries} adversaries), {self.mode}, "
+            f"seed {self.seed}, episodes {self.episodes if self.episodes > 0 else 'unlimited'}")
+        if self.wait_agents > 0:  # the wait is before the first tick: realtime stepping still never blocks
+            self._wait_deadline = time.monotonic() + self.wait_agents
+            self._wait_timer = self.create_timer(0.05, self._check_participants)
+        else:
+            self._start_run()
 
-    def __init__(self, cfg: ScenarioConfig, seed: int, dt_ns: int):
-        self.cfg = cfg
-        self.seed = int(seed)
-        self.dt_ns = int(dt_ns)
-        self.world = BatchedWorld(cfg, 1)
-        self.metrics = JamMetrics(cfg.num_adversaries)
-        self.episode = -1
-        self.step = 0
-        self.global_step = 0
-        self.bearings = None
-        self.episode_reward = 0.0
-        self.missed = np.zeros(cfg.num_jammers, dtype=np.int64)
-        self.rejected: dict[str, int] = {}
+    # -- set-up ------------------------------------------------------------------------------------
+    def _declare_parameters(self) -> None:
+        d = self
+        self.scenario = declare(d, "scenario", "paper_2v2", "scenario preset name or YAML file")
+        self.overrides = list(declare(d, "overrides", [""], "dotted FIELD=VALUE overrides of the scenario"))
+        self.seed = declare(d, "seed", 0, "run seed: episode k uses seed + k", low=0)
+        self.episodes = declare(d, "episodes", 1, "episodes to run (<= 0: until stopped)")
+        self.first_episode = declare(d, "first_episode", 0, "number of the first episode", low=0)
+        self.mode = declare(d, "mode", "lockstep", "lockstep or realtime", choices=MODES)
+        self.rate = declare(d, "rate", 10.0, "steps per second (realtime) and stamp spacing", low=1e-6)
+        self.timeout = declare(d, "command_timeout", 1.0, "lockstep: seconds to wait for every command", low=1e-6)
+        self.marker_every = declare(d, "marker_every", 10, "publish markers every N steps (0: never)", low=0)
+        self.wait_agents = declare(d, "wait_for_agents", -1.0, "seconds to wait for the agents before the first "
+                                   "step (< 0: 30 in lockstep or when recording, else 0)")
+        self.wait_recorder = declare(d, "wait_for_recorder", False, "also wait for a recorder on every topic")
+        self.summary_path = declare(d, "summary_path", "", "write the run summary (JSON) here")
 
-    def stamp_ns(self) -> int:
-        return self.global_step * self.dt_ns
+    def _make_endpoints(self) -> None:
+        W = self.cfg.num_jammers
+        self.pub_bearings = [self.create_publisher(jm.Bearings, topics.jammer_topic(w, topics.BEARINGS),
+                                                   topics.qos(topics.BEARINGS)) for w in range(W)]
+        self.pub_beam = [self.create_publisher(jm.BeamState, topics.jammer_topic(w, topics.BEAM_STATE),
+                                               topics.qos(topics.BEAM_STATE)) for w in range(W)]
+        self.pub_clock = self.create_publisher(Clock, topics.CLOCK, topics.qos(topics.CLOCK))
+        self.pub_truth = self.create_publisher(jm.GroundTruth, topics.GROUND_TRUTH, topics.qos(topics.GROUND_TRUTH))
+        self.pub_status = self.create_publisher(jm.JamStatus, topics.JAM_STATUS, topics.qos(topics.JAM_STATUS))
+        self.pub_episode = self.create_publisher(jm.EpisodeEvent, topics.EPISODE, topics.qos(topics.EPISODE))
+        self.pub_markers = self.create_publisher(MarkerArray, topics.MARKERS, topics.qos(topics.MARKERS))
+        self.sub_commands = [self.create_subscription(
+            jm.BeamCommand, topics.jammer_topic(w, topics.BEAM_COMMAND),
+            lambda msg, w=w: self._on_command(w, msg), topics.qos(topics.BEAM_COMMAND)) for w in range(W)]
 
-    def start_episode(self, episode: int) -> int:
-        self.episode = int(episode)
-        self.step = 0
-        self.episode_reward = 0.0
-        seed = self.seed + self.episode
-        self.bearings = self.world.reset([seed])
-        return seed
+    def _participants_matched(self) -> bool:
+        listeners = 2 if self.wait_recorder else 1  # the agent (+ the recorder) on each jammer's bearings
+        ok = all(p.get_subscription_count() >= listeners for p in self.pub_bearings)
+        # matched, not merely discovered: a command sent before the match would be lost
+        ok = ok and all(s.get_publisher_count() > 0 for s in self.sub_commands)
+        if self.wait_recorder:
+            world = [self.pub_clock, self.pub_truth, self.pub_status, self.pub_episode, self.pub_markers]
+            ok = ok and all(p.get_subscription_count() > 0 for p in world + self.pub_beam)
+        return ok
 
-    def reject(self, reason: str) -> None:
-        self.rejected[reason] = self.rejected.get(reason, 0) + 1
+    def _check_participants(self) -> None:
+        matched = self._participants_matched()
+        if not matched and time.monotonic() < self._wait_deadline:
+            return
+        self.destroy_timer(self._wait_timer)
+        if not matched:
+            self.get_logger().warn(f"not every agent/listener appeared within {self.wait_agents:.0f} s; "
+                                   "starting anyway")
+            self._start_run()
+        else:
+            self._wait_timer = self.create_timer(SETTLE_S, self._settled)
 
-    def advance(self, deltas: np.ndarray):
-        res = self.world.step(np.asarray(deltas, dtype=np.float64).reshape(1, -1))
-        self.metrics.add_step(res.jammed_any, res.rewards)
-        self.episode_reward += float(res.rewards.sum())
-        self.bearings = res.bearings
-        return res
+    def _settled(self) -> None:
+        self.destroy_timer(self._wait_timer)
+        self._start_run()
 
-    def end_episode(self) -> None:
-        self.metrics.end_episodes([self.episode_reward])
+    # -- the run -----------------------------------------------------------------------------------
+    def _start_run(self) -> None:
+        self.t_run = time.monotonic()
+        if self.mode == "lockstep":
+            self._step_timer = self.create_timer(self.timeout, self._complete_step)
+        else:
+            self._step_timer = self.create_timer(1.0 / self.rate, self._complete_step)
+        self._start_episode()
+
+    def _more_episodes(self) -> bool:
+        return self.episodes <= 0 or self.episode < self.first_episode + self.episodes
+
+    def _start_episode(self) -> None:
+        self.episode_seed = self.core.start_episode(self.episode)
+        self._publish_clock()
+        self._publish_event(records.EPISODE_START, 0)
+        self._publish_step(0)
+
+    def _publish_step(self, t: int) -> None:
+        core, cfg = self.core, self.cfg
+        core.begin_step(t)
+        self._publish_clock()
+        stamp = core.stamp_ns()
+        beams = core.world.beams[0]
+        world_angles = core.world.geometry.beam_world_angle(beams)
+        for w in range(cfg.num_jammers):
+            obs = records.Observation(core.episode, t, stamp, float(beams[w]), core.bearings[0, w],
+                                      cfg.sensing.bearing_noise_std)
+            self.pub_bearings[w].publish(codecs.observation_to_msg(obs, w))
+            self.pub_beam[w].publish(codecs.beam_state_to_msg(records.BeamState(
+                core.episode, t, stamp, float(beams[w]), float(wrap(world_angles[w])),
+                math.radians(cfg.beam.beamwidth_deg), int(core.missed[w])), w))
+        if self.mode == "lockstep":
+            self._step_timer.reset()  # the timeout counts from this step's observations
+
+    def _on_command(self, jammer: int, msg) -> None:
+        if self.finished.done():
+            return
+        self.core.offer_command(jammer, codecs.msg_to_command(msg), self.mode)
+        if self.mode == "lockstep" and self.core.step_complete():
+            self._complete_step()
+
+    def _complete_step(self) -> None:
+        """Lockstep: the last command came, or the timeout; realtime: the tick."""
+        if self.finished.done():
+            return
+        core, cfg = self.core, self.cfg
+        t = core.step
+        res = core.advance(core.take_deltas(self.mode))
+        stamp = core.stamp_ns()
+        self.pub_status.publish(codecs.jam_status_to_msg(records.JamStatus(
+            core.episode, t, stamp, res.jammed_any[0], res.jammed[0].sum(axis=0), res.rewards[0], res.beams[0])))
+        self.pub_truth.publish(codecs.ground_truth_to_msg(records.GroundTruth(
+            core.episode, t, stamp, core.world.pos[0], core.world.heading[0])))
+        if self.marker_every > 0 and t % self.marker_every == 0:
+            self.pub_markers.publish(world_markers(cfg, core.world, stamp))
+        core.global_step += 1
+        if t + 1 < cfg.world.episode_steps:
+            self._publish_step(t + 1)
+        else:
+            self._end_episode()
+
+    def _end_episode(self) -> None:
+        core = self.core
+        core.end_episode()
+        self._publish_clock()
+        self._publish_event(records.EPISODE_END, self.cfg.world.episode_steps)
+        s = core.metrics.summary()
+        self.get_logger().info(
+            f"episode {self.episode} done: leader {s['leader_jammed_pct']:.1f} % follower "
+            f"{s['follower_jammed_pct']:.1f} % all {s['all_jammed_pct']:.1f} % (cumulative), "
+            f"missed commands {core.missed.tolist()}")
+        self.episode += 1
+        if self._more_episodes():
+            self._start_episode()
+        else:
+            self._finish()
+
+    def _finish(self) -> None:
+        self.destroy_timer(self._step_timer)
+        # the last messages must reach every reliable subscriber before the publishers go away
+        for p in [self.pub_episode, self.pub_status, self.pub_truth, self.pub_clock] + self.pub_bearings:
+            p.wait_for_all_acked(Duration(seconds=ACK_TIMEOUT_S))
+        self.write_summary()
+        self.finished.set_result(0)
+
+    def _publish_clock(self) -> None:
+        self.pub_clock.publish(Clock(clock=codecs.ns_to_stamp(self.core.stamp_ns())))
+
+    def _publish_event(self, event: int, steps: int) -> None:
+        self.pub_episode.publish(codecs.episode_event_to_msg(records.EpisodeEvent(
+            self.core.episode, event, steps, self.episode_seed, self.cfg.name, self.core.stamp_ns())))
 
     def summary(self) -> dict:
-        return {**self.metrics.summary(), "missed_commands": [int(m) for m in self.missed],
-                "rejected_commands": dict(self.rejected), "scenario": self.cfg.name, "seed": self.seed}
+        wall = time.monotonic() - self.t_run
+        return self.core.summary() | {
+            "wall_s": wall, "steps_per_s": self.core.metrics.steps / wall if wall > 0 else None,
+            "aborted": self.aborted, "episodes_completed": self.episode - self.first_episode, "mode": self.mode,
+            "first_episode": self.first_episode}
+
+    def write_summary(self) -> dict:
+        summary = self.summary()
+        if self.summary_path:
+            Path(self.summary_path).parent.mkdir(parents=True, exist_ok=True)
+            Path(self.summary_path).write_text(json.dumps(summary, default=float))
+        line = "summary: " + json.dumps(summary, default=float)
+        if rclpy.ok():
+            self.get_logger().info(line)
+        else:  # stopped by a signal: rclpy's logging has shut down with the context
+            print(f"[simulator] {line}", file=sys.stderr, flush=True)
+        return summary
 
 
 def main(argv=None) -> int:
-    import rclpy
-    from rclpy.executors import ExternalShutdownException
-    from rclpy.node import Node
-    from rosgraph_msgs.msg import Clock
-
-    from jam_contract import codecs, records, topics
-    from jam_contract.executors import make_executor
-    from jam_interfaces import msg as jm
-
-    from .markers import world_markers
-
     rclpy.init(args=argv if argv is not None else sys.argv)
-    node = Node("simulator")
-    log = node.get_logger()
-    p = node.declare_parameter
-    scenario = p("scenario", "paper_2v2").value
-    overrides = p("overrides", [""]).value
-    seed = int(p("seed", 0).value)
-    episodes = int(p("episodes", 1).value)
-    first_episode = int(p("first_episode", 0).value)
-    mode = p("mode", "lockstep").value
-    rate = float(p("rate", 10.0).value)
-    timeout = float(p("command_timeout", 1.0).value)
-    marker_every = int(p("marker_every", 10).value)
-    wait_agents = float(p("wait_for_agents", -1.0).value)
-    wait_recorder = bool(p("wait_for_recorder", False).value)
-    summary_path = p("summary_path", "").value
-    try:
-        if mode not in ("lockstep", "realtime"):
-            raise ConfigError(f"parameter 'mode' must be lockstep or realtime, got '{mode}'")
-        if rate <= 0 or timeout <= 0:
-            raise ConfigError("parameters 'rate' and 'command_timeout' must be > 0")
-        if seed < 0 or first_episode < 0:
-            raise ConfigError("parameters 'seed' and 'first_episode' must be >= 0")
-        cfg = load_scenario(scenario, parse_overrides(overrides))
-    except ConfigError as err:
-        log.fatal(str(err))
-        node.destroy_node()
-        rclpy.try_shutdown()
-        return 2
-    W, M = cfg.num_jammers, cfg.num_adversaries
-    core = SimulatorCore(cfg, seed, int(round(1e9 / rate)))
-
-    pub_bearings = [node.create_publisher(jm.Bearings, topics.jammer_topic(w, topics.BEARINGS),
-                                          topics.qos(topics.BEARINGS)) for w in range(W)]
-    pub_beam = [node.create_publisher(jm.BeamState, topics.jammer_topic(w, topics.BEAM_STATE),
-                                      topics.qos(topics.BEAM_STATE)) for w in range(W)]
-    pub_clock = node.create_publisher(Clock, topics.CLOCK, topics.qos(topics.CLOCK))
-    pub_truth = node.create_publisher(jm.GroundTruth, topics.GROUND_TRUTH, topics.qos(topics.GROUND_TRUTH))
-    pub_status = node.create_publisher(jm.JamStatus, topics.JAM_STATUS, topics.qos(topics.JAM_STATUS))
-    pub_episode = node.create_publisher(jm.EpisodeEvent, topics.EPISODE, topics.qos(topics.EPISODE))
-    from visualization_msgs.msg import MarkerArray
-    pub_markers = node.create_publisher(MarkerArray, topics.MARKERS, topics.qos(topics.MARKERS))
-
-    commands: list[dict[int, records.BeamCommand]] = [dict() for _ in range(W)]
-
-    def on_command(w: int):
-        def cb(msg):
-            c = codecs.msg_to_command(msg)
-            # lockstep: a command for a step already taken is stale; realtime: the newest counts
-            if c.episode != core.episode or (mode == "lockstep" and c.step < core.step):
-                core.reject("stale")
-                return
-            if not math.isfinite(c.delta):
-                # counted, and the beam holds at once: waiting for the timeout would stall lockstep
-                core.reject("non-finite delta")
-                c = records.BeamCommand(c.episode, c.step, c.stamp_ns, 0.0, math.nan)
-            commands[w][c.step] = c
-        return cb
-
-    sub_commands = [node.create_subscription(jm.BeamCommand, topics.jammer_topic(w, topics.BEAM_COMMAND),
-                                             on_command(w), topics.qos(topics.BEAM_COMMAND)) for w in range(W)]
-
+    node = SimulatorNode()
     executor = make_executor()
     executor.add_node(node)
-    stopping = {"flag": False}
-
-    def request_stop(signum, frame):
-        stopping["flag"] = True
-
-    signal.signal(signal.SIGINT, request_stop)
-    signal.signal(signal.SIGTERM, request_stop)
-
-    def spin_until(cond, deadline: float) -> bool:
-        while not cond():
-            if stopping["flag"]:
-                return False
-            remaining = deadline - time.monotonic()
-            if remaining <= 0:
-                return cond()
-            executor.spin_once(timeout_sec=min(remaining, 0.05))
-        return True
-
-    # wait until the agents (and, if asked, a recorder) are matched with our publishers
-    world_pubs = [pub_clock, pub_truth, pub_status, pub_episode, pub_markers] + pub_beam
-
-    def matched():
-        listeners = 2 if wait_recorder else 1  # the agent (+ the recorder) on each jammer's bearings
-        ok = all(pb.get_subscription_count() >= listeners for pb in pub_bearings)
-        # matched, not merely discovered: a command sent before the match would be lost
-        ok = ok and all(sc.get_publisher_count() > 0 for sc in sub_commands)
-        if wait_recorder:
-            ok = ok and all(pb.get_subscription_count() > 0 for pb in world_pubs)
-        return ok
-
-    if wait_agents < 0:  # default: lockstep (or recording) waits; plain realtime starts at once
-        wait_agents = 30.0 if (mode == "lockstep" or wait_recorder) else 0.0
-    if wait_agents > 0:  # the wait is before the first tick: realtime stepping still never blocks
-        if not spin_until(matched, time.monotonic() + wait_agents):
-            if not stopping["flag"]:
-                log.warn(f"not every agent/listener appeared within {wait_agents:.0f} s; starting anyway")
-        else:
-            # discovery of the reverse direction (agent's subscription to us) settles a moment later
-            spin_until(lambda: False, time.monotonic() + 0.3)
-
-    def publish_clock():
-        clk = Clock()
-        clk.clock = codecs.ns_to_stamp(core.stamp_ns())
-        pub_clock.publish(clk)
-
-    def publish_observations():
-        stamp = core.stamp_ns()
-        beams = core.world.beams[0]
-        for w in range(W):
-            obs = records.Observation(core.episode, core.step, stamp, float(beams[w]), core.bearings[0, w],
-                                      cfg.sensing.bearing_noise_std)
-            pub_bearings[w].publish(codecs.observation_to_msg(obs, w))
-            world_angle = float(wrap(core.world.geometry.beam_world_angle(beams)[w]))
-            pub_beam[w].publish(codecs.beam_state_to_msg(records.BeamState(
-                core.episode, core.step, stamp, float(beams[w]), world_angle, math.radians(cfg.beam.beamwidth_deg),
-                int(core.missed[w])), w))
-
-    def publish_event(event: int, steps: int, ep_seed: int):
-        pub_episode.publish(codecs.episode_event_to_msg(records.EpisodeEvent(
-            core.episode, event, steps, ep_seed, cfg.name, core.stamp_ns())))
-
-    period = 1.0 / rate
-    ep = first_episode
-    last_episode = first_episode + episodes  # exclusive; unused when episodes <= 0
-    aborted = False
-    log.info(f"scenario '{cfg.name}' ({W} jammers, {M} adversaries), {mode}, seed {seed}, "
-             f"episodes {episodes if episodes > 0 else 'unlimited'}")
-    t_run = time.monotonic()
     try:
-        while (episodes <= 0 or ep < last_episode) and not stopping["flag"]:
-            ep_seed = core.start_episode(ep)
-            for w in range(W):
-                commands[w].clear()
-            publish_clock()
-            publish_event(records.EPISODE_START, 0, ep_seed)
-            next_tick = time.monotonic()
-            for t in range(cfg.world.episode_steps):
-                core.step = t
-                publish_clock()
-                publish_observations()
-                if mode == "lockstep":
-                    spin_until(lambda t=t: all(t in commands[w] for w in range(W)), time.monotonic() + timeout)
-                else:
-                    next_tick += period
-                    spin_until(lambda: False, next_tick)
-                if stopping["flag"]:
-                    aborted = True
-                    break
-                deltas = np.zeros(W)
-                for w in range(W):
-                    if mode == "lockstep":
-                        c = commands[w].pop(t, None)
-                    else:  # the newest command not yet applied
-                        c = commands[w][max(commands[w])] if commands[w] else None
-                        commands[w].clear()
-                    if c is None:
-                        core.missed[w] += 1
-                    else:
-                        deltas[w] = c.delta
-                for w in range(W):  # late commands for older steps can no longer apply
-                    for old in [s for s in commands[w] if s <= t]:
-                        commands[w].pop(old)
-                res = core.advance(deltas)
-                stamp = core.stamp_ns()
-                jammed_by = res.jammed[0].sum(axis=0)
-                pub_status.publish(codecs.jam_status_to_msg(records.JamStatus(
-                    core.episode, t, stamp, res.jammed_any[0], jammed_by, res.rewards[0], res.beams[0])))
-                pub_truth.publish(codecs.ground_truth_to_msg(records.GroundTruth(
-                    core.episode, t, stamp, core.world.pos[0], core.world.heading[0])))
-                if marker_every > 0 and t % marker_every == 0:
-                    pub_markers.publish(world_markers(cfg, core.world, stamp))
-                core.global_step += 1
-            if aborted:
-                publish_event(records.EPISODE_ABORT, core.step, ep_seed)
-                break
-            core.end_episode()
-            publish_clock()
-            publish_event(records.EPISODE_END, cfg.world.episode_steps, ep_seed)
-            s = core.metrics.summary()
-            log.info(f"episode {ep} done: leader {s['leader_jammed_pct']:.1f} % follower "
-                     f"{s['follower_jammed_pct']:.1f} % all {s['all_jammed_pct']:.1f} % (cumulative), "
-                     f"missed commands {core.missed.tolist()}")
-            ep += 1
-        wall = time.monotonic() - t_run
-        # let the last messages leave before the publishers go away
-        spin_until(lambda: False, time.monotonic() + 0.2)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        aborted = True
-        wall = time.monotonic() - t_run
-    summary = core.summary() | {"wall_s": wall, "steps_per_s": core.metrics.steps / wall if wall > 0 else None,"aborted": aborted, "episodes_completed": ep - first_episode, "mode": mode,
-                                "first_episode": first_episode}
-    if summary_path:
-        Path(summary_path).parent.mkdir(parents=True, exist_ok=True)
-        Path(summary_path).write_text(json.dumps(summary, default=float))
-    log.info("summary: " + json.dumps(summary, default=float))
-    executor.shutdown()
+        spin(executor, until=node.finished)
+        if not node.finished.done():  # the context shut down without a signal reaching us
+            raise ExternalShutdownException()
+        rc = node.finished.result()
+    except (KeyboardInterrupt, ExternalShutdownException):  # SIGINT / SIGTERM (rclpy's handlers)
+        # the context is shut down already: the episode under way ends without an END event, which
+        # is what marks it incomplete for the dataset
+        rc = 0
+        if node.error is None:
+            node.aborted = True
+            node.write_summary()
     node.destroy_node()
     rclpy.try_shutdown()
-    return 0
+    return rc
 
 
 if __name__ == "__main__":

@@ -1,0 +1,107 @@
+"""The agent's ROS-free logic: episode tracking, input checks, decisions, counters, policy swaps.
+``jam_agent.agent_node`` only turns messages into calls of this class."""
+from __future__ import annotations
+
+from collections import deque
+from typing import Optional
+
+import numpy as np
+
+from jam_sim.config import ConfigError, ScenarioConfig
+
+from .actor import apply_action
+from .checkpoint import load_policy, untrained_version
+from .team import JammerTeam, make_actor
+
+LATENCY_WINDOW = 10_000  # decisions kept for the latency percentiles: memory stays bounded in long runs
+
+
+class AgentCore:
+    """The ROS-free part: episode tracking, input checks, decisions, counters, policy swaps."""
+
+    def __init__(self, cfg: ScenarioConfig, jammer: int, seed: int, deterministic: Optional[bool] = None,
+                 policy_seed: int = 0):
+        """``deterministic`` None: act in the mode the policy file recommends (its ``acting_mode``:
+        the mode it jams best in; stochastic for files without one)."""
+        if not 0 <= jammer < cfg.num_jammers:
+            raise ConfigError(f"jammer index {jammer} outside the scenario's {cfg.num_jammers} jammers")
+        self.cfg = cfg
+        self.jammer = int(jammer)
+        self.name = f"jammer_{jammer}"
+        self.seed = int(seed)
+        self.actor = make_actor(cfg, policy_seed)
+        self.version = untrained_version(policy_seed)
+        self.fixed_mode = deterministic
+        self.team = JammerTeam(cfg, self.actor, 1, jammer_ids=[jammer], deterministic=bool(deterministic))
+        self.pending = None  # (actor, version, acting mode) to take over at the next step
+        self.episode = None
+        self.last_step = -1
+        self.counters = {"received": 0, "decisions": 0, "missing_bearings": 0, "swaps": 0}
+        self.rejected: dict[str, int] = {}
+        self.latencies_ns: deque[int] = deque(maxlen=LATENCY_WINDOW)  # the newest decisions only
+
+    def load(self, path: str, immediate: bool = False) -> str:
+        """Validate a checkpoint; it becomes active at the next step (or now). Raises CheckpointError."""
+        ckpt = load_policy(path, self.cfg)
+        if immediate:
+            self._activate(ckpt.actor, ckpt.version, ckpt.acting_mode)
+        else:
+            self.pending = (ckpt.actor, ckpt.version, ckpt.acting_mode)
+        return ckpt.version
+
+    @property
+    def deterministic(self) -> bool:
+        return self.team.deterministic
+
+    def _activate(self, actor, version: str, acting_mode: str = "stochastic") -> None:
+        self.actor, self.version = actor, version
+        self.team.deterministic = acting_mode == "deterministic" if self.fixed_mode is None else self.fixed_mode
+        self.team.set_actor(actor)
+
+    def reject(self, reason: str) -> None:
+        self.rejected[reason] = self.rejected.get(reason, 0) + 1
+
+    def decide(self, obs):
+        """An Observation -> (delta, new beam angle, Decision) or None when the input is rejected."""
+        self.counters["received"] += 1
+        if self.episode is not None and obs.episode < self.episode:
+            self.reject("stale episode")
+            return None
+        if obs.episode == self.episode and obs.step <= self.last_step:
+            self.reject("stale or out-of-order step")
+            return None
+        if obs.episode != self.episode:
+            if obs.step != 0:
+                # joined mid-episode: act anyway, but the streams cannot match a full run
+                self.reject("episode joined mid-way")
+            self.episode = obs.episode
+            self.team.reset([self.seed + obs.episode])
+        elif obs.step != self.last_step + 1:
+            self.reject("skipped steps")
+        if self.pending is not None:  # the swap happens here, between two steps
+            self._activate(*self.pending)
+            self.pending = None
+            self.counters["swaps"] += 1
+        self.last_step = obs.step
+        if np.isnan(obs.bearings).any():
+            self.counters["missing_bearings"] += int(np.isnan(obs.bearings).sum())
+        d = self.team.decide(obs.bearings.reshape(1, 1, -1), np.array([[obs.beam_angle]]))
+        self.counters["decisions"] += 1
+        delta = float(d.actions[0, 0])
+        beam = float(apply_action(obs.beam_angle, delta, self.cfg.beam.max_slew))  # what the simulator will do
+        return delta, beam, d
+
+    def warm_up(self) -> None:
+        """Compile the numba kernels before the first real bearings arrive (a fresh cache takes
+        seconds, longer than a lockstep command timeout); leaves no trace in the streams."""
+        scratch = JammerTeam(self.cfg, self.actor, 1, jammer_ids=[self.jammer])
+        scratch.reset([0])
+        scratch.decide(np.zeros((1, 1, self.cfg.num_adversaries)), np.zeros((1, 1)))
+
+    def stats(self) -> dict:
+        lat = np.array(self.latencies_ns, dtype=np.float64) / 1e6
+        return {"agent": self.name, "policy_version": self.version, **self.counters, "rejected": dict(self.rejected),
+                "latency_ms": {"p50": float(np.percentile(lat, 50)) if lat.size else None,
+                               "p99": float(np.percentile(lat, 99)) if lat.size else None,
+                               "max": float(lat.max()) if lat.size else None, "n": int(lat.size),
+                               "window": LATENCY_WINDOW}}

@@ -1,0 +1,100 @@
+"""The simulator's ROS-free logic: one world, episode bookkeeping, the lockstep / realtime command
+rules, metrics. ``jam_sim.simulator_node`` only turns messages into calls of this class."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .config import ScenarioConfig
+from .metrics import JamMetrics
+from .world import BatchedWorld
+
+
+class SimulatorCore:
+    """The ROS-free part of the node: world, episode bookkeeping, command matching, metrics."""
+
+    def __init__(self, cfg: ScenarioConfig, seed: int, dt_ns: int):
+        self.cfg = cfg
+        self.seed = int(seed)
+        self.dt_ns = int(dt_ns)
+        self.world = BatchedWorld(cfg, 1)
+        self.metrics = JamMetrics(cfg.num_adversaries)
+        self.episode = -1
+        self.step = 0
+        self.global_step = 0
+        self.bearings = None
+        self.episode_reward = 0.0
+        self.missed = np.zeros(cfg.num_jammers, dtype=np.int64)
+        self.rejected: dict[str, int] = {}
+        self.commands: list[dict] = [dict() for _ in range(cfg.num_jammers)]  # per jammer: step -> command
+
+    def stamp_ns(self) -> int:
+        return self.global_step * self.dt_ns
+
+    def start_episode(self, episode: int) -> int:
+        self.episode = int(episode)
+        self.step = 0
+        self.episode_reward = 0.0
+        seed = self.seed + self.episode
+        self.bearings = self.world.reset([seed])
+        for c in self.commands:
+            c.clear()
+        return seed
+
+    def reject(self, reason: str) -> None:
+        self.rejected[reason] = self.rejected.get(reason, 0) + 1
+
+    def advance(self, deltas: np.ndarray):
+        res = self.world.step(np.asarray(deltas, dtype=np.float64).reshape(1, -1))
+        self.metrics.add_step(res.jammed_any, res.rewards)
+        self.episode_reward += float(res.rewards.sum())
+        self.bearings = res.bearings
+        return res
+
+    def end_episode(self) -> None:
+        self.metrics.end_episodes([self.episode_reward])
+
+    # -- the lockstep / realtime rules, ROS-free (the node only feeds messages in) --------------
+    def begin_step(self, step: int) -> None:
+        self.step = int(step)
+
+    def offer_command(self, jammer: int, cmd, mode: str) -> bool:
+        """Keep a decoded BeamCommand for jammer ``jammer``, or count why it is refused."""
+        # lockstep: a command for a step already taken is stale; realtime: the newest counts
+        if cmd.episode != self.episode or (mode == "lockstep" and cmd.step < self.step):
+            self.reject("stale")
+            return False
+        if not math.isfinite(cmd.delta):
+            # counted, and the beam holds at once: waiting for the timeout would stall lockstep
+            self.reject("non-finite delta")
+            cmd = type(cmd)(cmd.episode, cmd.step, cmd.stamp_ns, 0.0, math.nan)
+        self.commands[jammer][cmd.step] = cmd
+        return True
+
+    def step_complete(self) -> bool:
+        """Lockstep: every jammer's command for the current step is in."""
+        return all(self.step in c for c in self.commands)
+
+    def take_deltas(self, mode: str) -> np.ndarray:
+        """The beam changes to apply now; a jammer without a command holds its beam (a miss, counted)."""
+        deltas = np.zeros(self.cfg.num_jammers)
+        for w, cmds in enumerate(self.commands):
+            if mode == "lockstep":
+                c = cmds.pop(self.step, None)
+            else:  # the newest command not yet applied
+                c = cmds[max(cmds)] if cmds else None
+                cmds.clear()
+            if c is None:
+                self.missed[w] += 1
+            else:
+                deltas[w] = c.delta
+            for old in [s for s in cmds if s <= self.step]:  # late commands can no longer apply
+                cmds.pop(old)
+        return deltas
+
+    def summary(self) -> dict:
+        return {**self.metrics.summary(), "missed_commands": [int(m) for m in self.missed],
+                "rejected_commands": dict(self.rejected), "scenario": self.cfg.name, "seed": self.seed}
+
+

@@ -1,0 +1,71 @@
+"""The agent as a lifecycle node: the standard lifecycle services, autostart, and transitions
+driven from outside (as `jam up` does)."""
+from __future__ import annotations
+
+import time
+
+import pytest
+
+from livesystem import Probe
+from rosutil import executable, processes, ros_env, start, stop, wait_for
+
+pytestmark = pytest.mark.ros
+
+
+def _call(probe: Probe, srv_type, name: str, request, timeout=20.0):
+    client = probe.node.create_client(srv_type, name)
+    wait_for(client.service_is_ready, timeout, what=f"service {name}")
+    future = client.call_async(request)
+    wait_for(future.done, timeout, what=f"answer of {name}")
+    return future.result()
+
+
+def _state(probe, ns):
+    from lifecycle_msgs.srv import GetState
+
+    return _call(probe, GetState, f"{ns}/agent/get_state", GetState.Request()).current_state.label
+
+
+def test_agent_started_by_hand_configures_and_activates_itself(tmp_path):
+    log = tmp_path / "agent.log"
+    env = ros_env()
+    with processes() as procs:
+        procs.append(start([executable("jam_agent", "agent"), "--ros-args", "-r", "__ns:=/jammer_0"], env, log))
+        probe = Probe(env)
+        try:
+            assert _state(probe, "/jammer_0") == "active", log.read_text()
+            wait_for(lambda: probe.node.count_subscribers("/jammer_0/bearings") > 0, 20, what="bearings subscription")
+        finally:
+            probe.close()
+
+
+def test_agent_without_autostart_waits_unconfigured_and_follows_the_transitions(tmp_path):
+    from lifecycle_msgs.msg import Transition
+    from lifecycle_msgs.srv import ChangeState
+
+    log = tmp_path / "agent.log"
+    env = ros_env()
+    with processes() as procs:
+        agent = start([executable("jam_agent", "agent"), "--ros-args", "-r", "__ns:=/jammer_1", "-p", "autostart:=false"],
+                      env, log)
+        procs.append(agent)
+        probe = Probe(env)
+        try:
+            assert _state(probe, "/jammer_1") == "unconfigured"
+            assert probe.node.count_subscribers("/jammer_1/bearings") == 0
+            for transition, label in ((Transition.TRANSITION_CONFIGURE, "inactive"),
+                                      (Transition.TRANSITION_ACTIVATE, "active")):
+                req = ChangeState.Request()
+                req.transition.id = transition
+                assert _call(probe, ChangeState, "/jammer_1/agent/change_state", req).success
+                assert _state(probe, "/jammer_1") == label
+            wait_for(lambda: probe.node.count_subscribers("/jammer_1/bearings") > 0, 20, what="subscribed once active")
+            req = ChangeState.Request()
+            req.transition.id = Transition.TRANSITION_DEACTIVATE
+            assert _call(probe, ChangeState, "/jammer_1/agent/change_state", req).success
+            wait_for(lambda: probe.node.count_subscribers("/jammer_1/bearings") == 0, 20, what="unsubscribed")
+            time.sleep(0.2)
+            assert agent.poll() is None, log.read_text()
+        finally:
+            probe.close()
+        assert stop(agent) == 0, log.read_text()

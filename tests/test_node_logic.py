@@ -1,0 +1,67 @@
+"""The nodes' logic without processes: the simulator's lockstep / realtime command rules and the
+agent's bounded statistics (the nodes only translate messages into these calls)."""
+import math
+
+import numpy as np
+
+from jam_agent.agent_core import LATENCY_WINDOW, AgentCore
+from jam_contract.records import BeamCommand
+from jam_sim.simulation import SimulatorCore
+
+
+def _cmd(episode, step, delta=0.1):
+    return BeamCommand(episode, step, 0, delta, 0.0)
+
+
+def test_lockstep_step_completes_with_the_last_command_and_counts_a_missing_one_at_timeout(cfg):
+    core = SimulatorCore(cfg, seed=0, dt_ns=100_000_000)
+    core.start_episode(0)
+    core.begin_step(0)
+    assert core.offer_command(0, _cmd(0, 0, 0.2), "lockstep") and not core.step_complete()
+    assert core.offer_command(1, _cmd(0, 0, -0.1), "lockstep") and core.step_complete()
+    assert core.take_deltas("lockstep").tolist() == [0.2, -0.1] and core.missed.tolist() == [0, 0]
+    core.begin_step(1)
+    core.offer_command(0, _cmd(0, 1), "lockstep")
+    assert not core.step_complete()
+    assert core.take_deltas("lockstep").tolist() == [0.1, 0.0]  # the timeout: jammer 1 holds its beam
+    assert core.missed.tolist() == [0, 1]
+
+
+def test_stale_commands_are_refused_and_a_non_finite_delta_holds_the_beam_at_once(cfg):
+    core = SimulatorCore(cfg, seed=0, dt_ns=1)
+    core.start_episode(3)
+    core.begin_step(5)
+    assert not core.offer_command(0, _cmd(2, 5), "lockstep")  # an older episode
+    assert not core.offer_command(0, _cmd(3, 4), "lockstep")  # a step already taken
+    assert core.offer_command(0, _cmd(3, 5, math.nan), "lockstep")
+    assert core.offer_command(1, _cmd(3, 5, 0.3), "lockstep") and core.step_complete()
+    assert core.take_deltas("lockstep").tolist() == [0.0, 0.3]
+    assert core.rejected == {"stale": 2, "non-finite delta": 1} and core.missed.tolist() == [0, 0]
+
+
+def test_realtime_applies_the_newest_command_and_drops_older_ones(cfg):
+    core = SimulatorCore(cfg, seed=0, dt_ns=1)
+    core.start_episode(0)
+    core.begin_step(4)
+    for step, delta in ((2, 0.1), (3, 0.2), (4, 0.3)):
+        core.offer_command(0, _cmd(0, step, delta), "realtime")
+    assert core.take_deltas("realtime").tolist() == [0.3, 0.0] and core.missed.tolist() == [0, 1]
+    assert core.commands[0] == {}  # nothing old is left to apply later
+
+
+def test_a_new_episode_forgets_the_commands_of_the_last(cfg):
+    core = SimulatorCore(cfg, seed=0, dt_ns=1)
+    core.start_episode(0)
+    core.begin_step(0)
+    core.offer_command(0, _cmd(0, 7), "lockstep")
+    core.start_episode(1)
+    assert all(c == {} for c in core.commands)
+
+
+def test_agent_latency_statistics_stay_bounded(cfg):
+    core = AgentCore(cfg, 0, 0)
+    for i in range(LATENCY_WINDOW + 500):
+        core.latencies_ns.append(i)
+    stats = core.stats()["latency_ms"]
+    assert len(core.latencies_ns) == LATENCY_WINDOW and stats["n"] == LATENCY_WINDOW
+    assert np.isclose(stats["max"], (LATENCY_WINDOW + 499) / 1e6)  # the newest decisions are kept
