@@ -15,12 +15,12 @@ import numpy as np
 import torch
 from torch import nn
 
+from jam_sim.angles import BEAM_LIMIT
 from jam_sim.config import PolicyConfig
 from jam_sim.rng import STREAM_POLICY, normal, stream_seed
 
 from .observation import InputFormat
 
-BEAM_LIMIT = math.pi / 2.0
 LOG_SQRT_2PI = 0.5 * math.log(2.0 * math.pi)
 
 

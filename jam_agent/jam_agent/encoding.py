@@ -3,9 +3,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from jam_sim.angles import wrap
+from jam_sim.angles import TWO_PI, wrap
 
-TWO_PI = 2.0 * np.pi
 ENCODINGS = ("paper", "wrapped", "cossin", "relative")
 
 

@@ -11,7 +11,7 @@ from typing import Literal, NamedTuple, Optional, Sequence
 
 import numpy as np
 
-from jam_sim.angles import wrap
+from jam_sim.angles import BEAM_LIMIT, wrap
 from jam_sim.config import ScenarioConfig
 
 from .encoding import encode, input_dim
@@ -55,7 +55,7 @@ def observation_bounds(fmt: InputFormat, num_adversaries: int, observation: Obse
     a one-hot entry in [0, 1].
     """
     M = num_adversaries
-    lo, hi = [-math.pi / 2], [math.pi / 2]
+    lo, hi = [-BEAM_LIMIT], [BEAM_LIMIT]
     if observation == "raw":
         lo += [-bearing_limit] * M
         hi += [bearing_limit] * M

@@ -12,10 +12,10 @@ import math
 import numba as nb
 import numpy as np
 
+from jam_sim.angles import TWO_PI
 from jam_sim.config import FilterConfig
 from jam_sim.rng import STREAM_FILTER, normal, stream_seed, uniform
 
-TWO_PI = 2.0 * math.pi
 INV_TWO_PI = 1.0 / TWO_PI
 RESAMPLERS = {"multinomial": 0, "systematic": 1, "stratified": 2}
 

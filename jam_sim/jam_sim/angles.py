@@ -8,6 +8,7 @@ import numpy as np
 
 PI = math.pi
 TWO_PI = 2.0 * math.pi
+BEAM_LIMIT = PI / 2.0  # |beam angle| <= this: the beam stays in the front half-plane (SPEC.md section 2)
 
 
 def wrap(a):

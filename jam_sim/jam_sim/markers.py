@@ -10,11 +10,11 @@ BEAM_LENGTH = 150.0  # long enough to cross the 100 x 100 region
 
 
 def world_markers(cfg: ScenarioConfig, world: BatchedWorld, stamp_ns: int):
-    from builtin_interfaces.msg import Time
+    from jam_contract.codecs import ns_to_stamp
     from geometry_msgs.msg import Point
     from visualization_msgs.msg import Marker, MarkerArray
 
-    stamp = Time(sec=stamp_ns // 1_000_000_000, nanosec=stamp_ns % 1_000_000_000)
+    stamp = ns_to_stamp(stamp_ns)
     out = MarkerArray()
 
     def marker(ns: str, mid: int, mtype: int, rgba) -> Marker:

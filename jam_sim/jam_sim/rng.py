@@ -27,7 +27,6 @@ _S31 = np.uint64(31)
 _S11 = np.uint64(11)
 _S1 = np.uint64(1)
 _INV53 = 1.0 / 9007199254740992.0  # 2**-53
-TWO_PI = 2.0 * math.pi
 
 
 def stream_seed(seed: int, kind: int, index: int = 0) -> np.uint64:

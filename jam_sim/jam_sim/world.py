@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import numba as nb
 import numpy as np
 
-from .angles import wrap_scalar
+from .angles import BEAM_LIMIT, wrap_scalar
 from .config import ScenarioConfig
 from .rng import STREAM_SENSING, STREAM_WORLD, normal, stream_seeds, uniform
 
@@ -23,7 +23,6 @@ ACTION_STRAIGHT, ACTION_LEFT, ACTION_RIGHT = 0, 1, 2
 ACTION_NAMES = ("straight", "left", "right")
 # How an adversary chose its action this step (diagnostics for tests and debugging).
 KIND_REPEAT, KIND_AIM, KIND_RANDOM = 0, 1, 2
-BEAM_LIMIT = math.pi / 2.0
 
 
 @dataclass

@@ -7,7 +7,6 @@ every adversary and sets all beams jointly; an upper bound, not a decentralized 
 """
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Optional
@@ -17,11 +16,10 @@ import numpy as np
 from jam_agent.checkpoint import load_policy
 from jam_agent.particle_filter import BatchedParticleFilter
 from jam_agent.team import JammerTeam
-from jam_sim.angles import wrap
+from jam_sim.angles import BEAM_LIMIT, wrap
 from jam_sim.config import ScenarioConfig
 from jam_sim.rng import STREAM_POLICY, stream_seed, uniform
 
-BEAM_LIMIT = math.pi / 2
 TRAINED = {"mappo": ("mappo", "belief", False), "mappo_det": ("mappo", "belief", True),
            "ippo": ("ippo", "belief", False), "nopf": ("nopf", "raw", False)}
 BASELINES = ("random", "fixed", "heuristic", "oracle")

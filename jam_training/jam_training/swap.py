@@ -1,5 +1,5 @@
-"""`jam swap`: hot-swap a policy into running agents through rcl_interfaces/SetParameters
-(exactly what `ros2 param set /jammer_0/agent policy_path ...` does)."""
+"""`jam swap`: hot-swap a policy into running agents through rclpy's AsyncParameterClient
+(rcl_interfaces/SetParameters: exactly what `ros2 param set /jammer_0/agent policy_path ...` does)."""
 from __future__ import annotations
 
 import time
@@ -26,10 +26,10 @@ def find_agents(node, timeout: float = 3.0) -> list[str]:
 def swap_policy(policy: str, agents: Optional[list[str]] = None, timeout: float = 10.0) -> dict[str, dict]:
     """Set policy_path on each agent; returns {agent: {"success": bool, "reason": str}}."""
     import rclpy
-    from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
-    from rcl_interfaces.srv import SetParameters
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.node import Node
+    from rclpy.parameter import Parameter
+    from rclpy.parameter_client import AsyncParameterClient
 
     path = str(Path(policy).resolve())
     ctx = rclpy.Context()
@@ -44,21 +44,17 @@ def swap_policy(policy: str, agents: Optional[list[str]] = None, timeout: float 
         if not targets:
             raise RuntimeError("no running agent found (nodes named 'agent' in /jammer_<w>)")
         for target in targets:
-            client = node.create_client(SetParameters, f"{target}/set_parameters")
-            if not client.wait_for_service(timeout_sec=timeout):
-                results[target] = {"success": False, "reason": "set_parameters service not available"}
+            client = AsyncParameterClient(node, target)
+            if not client.wait_for_services(timeout_sec=timeout):
+                results[target] = {"success": False, "reason": "parameter services not available"}
                 continue
-            req = SetParameters.Request()
-            req.parameters = [Parameter(name="policy_path",
-                                        value=ParameterValue(type=ParameterType.PARAMETER_STRING, string_value=path))]
-            future = client.call_async(req)
+            future = client.set_parameters([Parameter("policy_path", Parameter.Type.STRING, path)])
             executor.spin_until_future_complete(future, timeout_sec=timeout)
             if not future.done() or future.result() is None:
                 results[target] = {"success": False, "reason": "no answer"}
             else:
                 res = future.result().results[0]
                 results[target] = {"success": bool(res.successful), "reason": res.reason}
-            node.destroy_client(client)
     finally:
         executor.shutdown()
         node.destroy_node()
