@@ -76,12 +76,8 @@ def _true_bearings(pos, jam_pos, facings, signs, out):
 @nb.njit(cache=True)
 def _observe(pos, jam_pos, facings, signs, noise_std, sense_rng, out):
     _true_bearings(pos, jam_pos, facings, signs, out)
-    E, W, M = out.shape
     if noise_std > 0.0:
-        for e in range(E):
-            for w in range(W):
-                for i in range(M):
-                    out[e, w, i] = wrap_scalar(out[e, w, i] + noise_std * normal(sense_rng[e], 0))
+        _add_noise(out, noise_std, sense_rng)
 
 
 @nb.njit(cache=True)
@@ -98,74 +94,91 @@ def _aim_action(px, py, heading, tx, ty, turn):
 
 
 @nb.njit(cache=True)
+def _move_beams(beams, deltas, max_slew):
+    """Add each (slew-limited) action to its beam, clipped to the front half-plane; NaN holds."""
+    E, W = beams.shape
+    for e in range(E):
+        for w in range(W):
+            d = deltas[e, w]
+            if d != d:  # NaN action: hold the beam
+                d = 0.0
+            d = min(max(d, -max_slew), max_slew)
+            beams[e, w] = min(max(beams[e, w] + d, -BEAM_LIMIT), BEAM_LIMIT)
+
+
+@nb.njit(cache=True)
+def _move_adversaries(e, pos, heading, prev_action, world_rng, turn, repeat_prob, aim_prob, follow_distance,
+                      region, step_length, out_actions, out_kinds):
+    """Environment e: every adversary decides on the state at time t, then all move (clipped to the region)."""
+    M = pos.shape[1]
+    lx, ly, lh = pos[e, 0, 0], pos[e, 0, 1], heading[e, 0]
+    tx = lx - follow_distance * math.cos(lh)
+    ty = ly - follow_distance * math.sin(lh)
+    for i in range(M):
+        if uniform(world_rng[e], 0) < repeat_prob:
+            a, kind = prev_action[e, i], 0
+        elif i > 0 and uniform(world_rng[e], 0) < aim_prob:
+            a, kind = _aim_action(pos[e, i, 0], pos[e, i, 1], heading[e, i], tx, ty, turn), 1
+        else:
+            a, kind = min(int(uniform(world_rng[e], 0) * 3.0), 2), 2
+        out_actions[e, i] = a
+        out_kinds[e, i] = kind
+    for i in range(M):
+        a = out_actions[e, i]
+        prev_action[e, i] = a
+        h = wrap_scalar(heading[e, i] + (0.0 if a == 0 else (turn if a == 1 else -turn)))
+        heading[e, i] = h
+        pos[e, i, 0] = min(max(pos[e, i, 0] + step_length * math.cos(h), 0.0), region)
+        pos[e, i, 1] = min(max(pos[e, i, 1] + step_length * math.sin(h), 0.0), region)
+
+
+@nb.njit(cache=True)
+def _jam_and_reward(bearings, beams, half_width, team_reward, out_rewards, out_jammed, out_jammed_any):
+    """The jam condition (paper eq. 1) in body frames and the rewards (paper Table I)."""
+    E, W, M = bearings.shape
+    for e in range(E):
+        n_any = 0
+        for i in range(M):
+            hit = False
+            for w in range(W):
+                j = abs(wrap_scalar(bearings[e, w, i] - beams[e, w])) <= half_width
+                out_jammed[e, w, i] = j
+                hit = hit or j
+            out_jammed_any[e, i] = hit
+            n_any += 1 if hit else 0
+        for w in range(W):
+            k = n_any
+            if not team_reward:
+                k = 0
+                for i in range(M):
+                    k += 1 if out_jammed[e, w, i] else 0
+            out_rewards[e, w] = float(k) if k >= 1 else -float(M)
+
+
+@nb.njit(cache=True)
+def _add_noise(bearings, noise_std, sense_rng):
+    E, W, M = bearings.shape
+    for e in range(E):
+        for w in range(W):
+            for i in range(M):
+                bearings[e, w, i] = wrap_scalar(bearings[e, w, i] + noise_std * normal(sense_rng[e], 0))
+
+
+@nb.njit(cache=True)
 def _step_kernel(
     pos, heading, prev_action, beams, deltas, world_rng, sense_rng,
     jam_pos, facings, signs, half_width, max_slew, turn, repeat_prob, aim_prob, follow_distance,
     region, step_length, noise_std, team_reward,
     out_bearings, out_rewards, out_jammed, out_jammed_any, out_actions, out_kinds,
 ):
-    E, M = pos.shape[0], pos.shape[1]
-    W = jam_pos.shape[0]
-    for e in range(E):
-        # 1. beams: add the (slew-limited) action, clip to the front half-plane
-        for w in range(W):
-            d = deltas[e, w]
-            if d != d:  # NaN action: hold the beam
-                d = 0.0
-            if d > max_slew:
-                d = max_slew
-            elif d < -max_slew:
-                d = -max_slew
-            b = beams[e, w] + d
-            beams[e, w] = min(max(b, -1.5707963267948966), 1.5707963267948966)
-        # 2. adversary decisions, all taken on the state at time t
-        lx, ly, lh = pos[e, 0, 0], pos[e, 0, 1], heading[e, 0]
-        tx = lx - follow_distance * math.cos(lh)
-        ty = ly - follow_distance * math.sin(lh)
-        for i in range(M):
-            if uniform(world_rng[e], 0) < repeat_prob:
-                a, kind = prev_action[e, i], 0
-            elif i > 0 and uniform(world_rng[e], 0) < aim_prob:
-                a, kind = _aim_action(pos[e, i, 0], pos[e, i, 1], heading[e, i], tx, ty, turn), 1
-            else:
-                a, kind = min(int(uniform(world_rng[e], 0) * 3.0), 2), 2
-            out_actions[e, i] = a
-            out_kinds[e, i] = kind
-        # 3. motion, clipped to the region
-        for i in range(M):
-            a = out_actions[e, i]
-            prev_action[e, i] = a
-            h = heading[e, i] + (0.0 if a == 0 else (turn if a == 1 else -turn))
-            h = wrap_scalar(h)
-            heading[e, i] = h
-            pos[e, i, 0] = min(max(pos[e, i, 0] + step_length * math.cos(h), 0.0), region)
-            pos[e, i, 1] = min(max(pos[e, i, 1] + step_length * math.sin(h), 0.0), region)
-    # 4. jam condition (paper eq. 1) in body frames, rewards (paper Table I)
+    _move_beams(beams, deltas, max_slew)
+    for e in range(pos.shape[0]):  # each environment's own world stream: the order across e is free
+        _move_adversaries(e, pos, heading, prev_action, world_rng, turn, repeat_prob, aim_prob, follow_distance,
+                          region, step_length, out_actions, out_kinds)
     _true_bearings(pos, jam_pos, facings, signs, out_bearings)
-    for e in range(E):
-        n_any = 0
-        for i in range(M):
-            hit = False
-            for w in range(W):
-                j = abs(wrap_scalar(out_bearings[e, w, i] - beams[e, w])) <= half_width
-                out_jammed[e, w, i] = j
-                hit = hit or j
-            out_jammed_any[e, i] = hit
-            n_any += 1 if hit else 0
-        for w in range(W):
-            if team_reward:
-                k = n_any
-            else:
-                k = 0
-                for i in range(M):
-                    k += 1 if out_jammed[e, w, i] else 0
-            out_rewards[e, w] = float(k) if k >= 1 else -float(M)
-    # 5. the next observation
-    if noise_std > 0.0:
-        for e in range(E):
-            for w in range(W):
-                for i in range(M):
-                    out_bearings[e, w, i] = wrap_scalar(out_bearings[e, w, i] + noise_std * normal(sense_rng[e], 0))
+    _jam_and_reward(out_bearings, beams, half_width, team_reward, out_rewards, out_jammed, out_jammed_any)
+    if noise_std > 0.0:  # the next observation
+        _add_noise(out_bearings, noise_std, sense_rng)
 
 
 class BatchedWorld:
