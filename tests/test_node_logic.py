@@ -65,3 +65,13 @@ def test_agent_latency_statistics_stay_bounded(cfg):
     stats = core.stats()["latency_ms"]
     assert len(core.latencies_ns) == LATENCY_WINDOW and stats["n"] == LATENCY_WINDOW
     assert np.isclose(stats["max"], (LATENCY_WINDOW + 499) / 1e6)  # the newest decisions are kept
+
+
+def test_agent_counts_bearings_that_state_another_noise_than_its_own(cfg):
+    from jam_contract.records import Observation
+
+    core = AgentCore(cfg, 0, 0)
+    p_m = cfg.sensing.bearing_noise_std
+    core.decide(Observation(0, 0, 0, 0.0, np.array([0.1, -0.2]), p_m))
+    core.decide(Observation(0, 1, 0, 0.0, np.array([0.1, -0.2]), p_m * 2))
+    assert core.counters["noise_std_mismatch"] == 1 and core.counters["decisions"] == 2

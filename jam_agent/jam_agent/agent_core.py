@@ -2,6 +2,7 @@
 ``jam_agent.agent_node`` only turns messages into calls of this class."""
 from __future__ import annotations
 
+import math
 from collections import deque
 from typing import Optional
 
@@ -36,7 +37,9 @@ class AgentCore:
         self.pending = None  # (actor, version, acting mode) to take over at the next step
         self.episode = None
         self.last_step = -1
-        self.counters = {"received": 0, "decisions": 0, "missing_bearings": 0, "swaps": 0}
+        # noise_std_mismatch: Bearings whose stated p_m differs from this agent's configuration (its
+        # filters use its own p_m; a different one means simulator and agent disagree on the scenario)
+        self.counters = {"received": 0, "decisions": 0, "missing_bearings": 0, "swaps": 0, "noise_std_mismatch": 0}
         self.rejected: dict[str, int] = {}
         self.latencies_ns: deque[int] = deque(maxlen=LATENCY_WINDOW)  # the newest decisions only
 
@@ -83,6 +86,8 @@ class AgentCore:
             self.pending = None
             self.counters["swaps"] += 1
         self.last_step = obs.step
+        if not math.isclose(obs.noise_std, self.cfg.sensing.bearing_noise_std, rel_tol=1e-6, abs_tol=1e-12):
+            self.counters["noise_std_mismatch"] += 1
         if np.isnan(obs.bearings).any():
             self.counters["missing_bearings"] += int(np.isnan(obs.bearings).sum())
         d = self.team.decide(obs.bearings.reshape(1, 1, -1), np.array([[obs.beam_angle]]))

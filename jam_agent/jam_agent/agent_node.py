@@ -47,6 +47,7 @@ class AgentNode(LifecycleNode):
         self.core = None
         self.failed = None  # why configure failed (autostart exits with it)
         self._subscription = None
+        self._mismatches_warned = 0
         try:
             self._declare_parameters()
         except ParameterError as err:
@@ -153,6 +154,11 @@ class AgentNode(LifecycleNode):
                      throttle_duration_sec=5.0)
             return
         delta, beam, d = out
+        if core.counters["noise_std_mismatch"] > self._mismatches_warned:
+            self._mismatches_warned = core.counters["noise_std_mismatch"]
+            log.warn(f"Bearings say p_m = {obs.noise_std:g}, this agent's filters assume "
+                     f"{core.cfg.sensing.bearing_noise_std:g} (counted: noise_std_mismatch); start both "
+                     "with the same scenario and overrides", throttle_duration_sec=10.0)
         self.pub_cmd.publish(codecs.command_to_msg(
             records.BeamCommand(obs.episode, obs.step, obs.stamp_ns, delta, beam), core.jammer))
         core.latencies_ns.append(time.perf_counter_ns() - t0)
