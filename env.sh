@@ -1,6 +1,6 @@
 # Source this file (bash or zsh) to use the project:   . ./env.sh
 # - activates .venv (ROS 2 Jazzy from PyPI wheels + the pinned Python packages)
-# - sources the colcon install space ros_ws/install (jam_interfaces, jam_sim, jam_agent, jam_training)
+# - sources the colcon install space ros_ws/install (jam_interfaces, jam_sim, jam_agent, jam_bag, jam_training)
 # - puts the repo's bin/ (the `jam` command) on PATH
 # - ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST unless already set (keeps DDS traffic on this host)
 # Run scripts/setup.sh first (and again after changing packages; it is a no-op when nothing changed).

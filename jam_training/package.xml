@@ -3,7 +3,7 @@
 <package format="3">
   <name>jam_training</name>
   <version>0.1.0</version>
-  <description>MAPPO training, evaluation, experiments, bag recorder/player and the jam command-line tool.</description>
+  <description>MAPPO training, evaluation, experiments and the jam command-line tool.</description>
   <maintainer email="dev@jammer-project.org">Jammer Project</maintainer>
   <license>Apache-2.0</license>
 
@@ -12,6 +12,7 @@
   <exec_depend>jam_interfaces</exec_depend>
   <exec_depend>jam_sim</exec_depend>
   <exec_depend>jam_agent</exec_depend>
+  <exec_depend>jam_bag</exec_depend>
 
   <export>
     <build_type>ament_python</build_type>

@@ -28,13 +28,11 @@ setup(
     zip_safe=False,
     maintainer='Jammer Project',
     maintainer_email='dev@jammer-project.org',
-    description='MAPPO training, evaluation, experiments, bag recorder/player and the jam command-line tool.',
+    description='MAPPO training, evaluation, experiments and the jam command-line tool.',
     license='Apache-2.0',
     entry_points={
         'console_scripts': [
             'jam = jam_training.cli:main',
-            'recorder = jam_training.recorder_node:main',
-            'player = jam_training.player_node:main',
         ],
     },
 )

@@ -15,7 +15,7 @@ cd "$ROOT"
 VENV="$ROOT/.venv"
 PY="$VENV/bin/python"
 WS="$ROOT/ros_ws"
-PACKAGES=(jam_interfaces jam_sim jam_agent jam_training)
+PACKAGES=(jam_interfaces jam_sim jam_agent jam_bag jam_training)
 
 log() { printf '[setup] %s\n' "$*" >&2; }
 

@@ -17,8 +17,8 @@ from pathlib import Path
 import pytest
 import yaml
 
-from jam_training.bag import (BagError, BagWriter, bag_info, bag_schemas, iter_messages, message_definition,
-                              recover, type_hash)
+from jam_bag import (BagError, BagWriter, bag_info, bag_schemas, iter_messages, message_definition,
+                     recover, type_hash)
 from rosutil import PYTHON, executable, processes, ros_env, start, stop, wait_for
 
 rclpy = pytest.importorskip("rclpy")
@@ -322,7 +322,7 @@ def test_errors_are_bag_errors(tmp_path):
 def test_cli_info_and_recover(tmp_path, capsys):
     import argparse
 
-    from jam_training.bag_cli import add_bag_commands
+    from jam_bag.cli import add_bag_commands
     parser = argparse.ArgumentParser()
     add_bag_commands(parser.add_subparsers(dest="command", required=True))
     live = tmp_path / "live"
@@ -379,7 +379,7 @@ PUBLISHER = textwrap.dedent("""
 
 
 def _start_recording(procs, tmp_path, env, out, chunk_size, *extra):
-    rec = start([executable("jam_training", "recorder"), "--ros-args", "-p", f"output:={out}",
+    rec = start([executable("jam_bag", "recorder"), "--ros-args", "-p", f"output:={out}",
                  "-p", f"chunk_size:={chunk_size}", *extra], env, tmp_path / "recorder.log")
     procs.append(rec)
     pub = start([PYTHON, "-c", PUBLISHER], env, tmp_path / "publisher.log")
@@ -518,7 +518,7 @@ def test_player_rate_order_topics_clock_and_pause(tmp_path):
             w.write(BEARINGS_TOPIC, serialize_message(bearings(i)), T0 + i * spacing, msg_type=BEARINGS)
             w.write("/other", serialize_message(String(data=f"o{i}")), T0 + i * spacing + 1, msg_type="std_msgs/String")
     env = ros_env()
-    player = executable("jam_training", "player")
+    player = executable("jam_bag", "player")
     listener = _Listener(env, {BEARINGS_TOPIC: Bearings, "/other": String, "/clock": Clock})
     try:
         with processes() as procs:
@@ -563,3 +563,108 @@ def test_player_rate_order_topics_clock_and_pause(tmp_path):
                 assert T0 + i * spacing in clock
     finally:
         listener.close()
+
+
+# =================================================================================================
+# schemas and hashes from rosbags' type system; unfinished bags read in log-time order
+# =================================================================================================
+SYSTEM_TYPES = ["jam_interfaces/msg/" + n for n in ("Bearings", "BeamCommand", "BeamState", "DecisionRecord",
+                                                    "JamStatus", "EpisodeEvent", "GroundTruth")] + [
+    "rosgraph_msgs/msg/Clock", "visualization_msgs/msg/MarkerArray", "std_msgs/msg/String"]
+
+
+@pytest.mark.parametrize("type_name", SYSTEM_TYPES)
+def test_type_hash_and_schema_agree_with_rosidl(type_name):
+    """The hash is what rosidl generated for the installed type (and what publishers announce), and
+    the schema text alone gives it back to an independent reader."""
+    from ament_index_python.packages import get_package_share_directory
+    from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+
+    pkg, sub, name = type_name.split("/")
+    generated = json.loads((Path(get_package_share_directory(pkg)) / sub / f"{name}.json").read_text())
+    assert type_hash(type_name) == next(h["hash_string"] for h in generated["type_hashes"]
+                                        if h["type_name"] == type_name)
+    store = get_typestore(Stores.EMPTY)
+    text = message_definition(type_name)
+    for block in text.split("=" * 80 + "\n"):
+        head, _, body = block.partition("\n")
+        own = head.startswith("MSG: ")
+        sub_name = head[5:].replace("/", "/msg/") if own else type_name
+        store.register(get_types_from_msg(body if own else block, sub_name))
+    assert store.hash_rihs01(type_name) == type_hash(type_name)
+
+
+def test_unfinished_bag_reads_in_log_time_order(tmp_path):
+    """Chunk by chunk, across split files, with chunks that overlap in time: the order of a bag its
+    writer never closed is the order of the same bag finalized."""
+    live = tmp_path / "live"
+    w = BagWriter(live, max_bag_size_bytes=3000, chunk_size=400)
+    times = [(k * 7919) % 1000 for k in range(600)]  # a permutation: every chunk spans the whole range
+    for k, t in enumerate(times):
+        w.write("/a" if k % 3 else "/b", serialize_message(String(data=str(k))), T0 + t * 1000 + k % 5,
+                msg_type="std_msgs/msg/String")
+    snap = tmp_path / "snap"
+    shutil.copytree(live, snap)
+    w.close()
+    it = iter_messages(snap)
+    got = list(it)
+    assert not it.finalized and len(got) == it.message_count > 300 and len(list(snap.glob("*.mcap"))) >= 3
+    assert [t for _, _, t, _ in got] == sorted(t for _, _, t, _ in got)
+    readable = set(got)  # the finalized bag holds these and the messages written after the snapshot
+    assert got == [m for m in iter_messages(live) if m in readable]
+    only_b = list(iter_messages(snap, ["/b"]))
+    assert {t for t, *_ in only_b} == {"/b"} and only_b == [m for m in got if m[0] == "/b"]
+
+
+# =================================================================================================
+# the nodes' parameters are typed, checked and read-only; the recorder stamps with the node clock
+# =================================================================================================
+@pytest.mark.ros
+@pytest.mark.parametrize("bad", ["max_bag_size:=-1", "chunk_size:=big", "flush_interval:=true"])
+def test_recorder_refuses_bad_parameters(tmp_path, bad):
+    out = tmp_path / "never"
+    with processes() as procs:
+        rec = start([executable("jam_bag", "recorder"), "--ros-args", "-p", f"output:={out}", "-p", bad],
+                    ros_env(), tmp_path / "recorder.log")
+        procs.append(rec)
+        assert rec.wait(30) == 1
+    log = _log(tmp_path, "recorder.log")
+    assert bad.split(":=")[0] in log and "Traceback" not in log, log
+    assert not out.exists()  # nothing is created before the parameters are known to be good
+
+
+@pytest.mark.ros
+def test_recorder_parameters_are_read_only_and_stamps_follow_sim_time(tmp_path):
+    from rcl_interfaces.srv import SetParameters
+    from rclpy.parameter import Parameter
+
+    env = ros_env()
+    out = tmp_path / "sim"
+    sim_start = 5_000_000_000_000  # 5000 s of simulated time: far from the wall clock
+    listener = _Listener(env, {})
+    clock_pub = listener.node.create_publisher(Clock, "/clock", 10)
+    chatter = listener.node.create_publisher(String, "/chatter", 10)
+    try:
+        with processes() as procs:
+            rec = start([executable("jam_bag", "recorder"), "--ros-args", "-p", f"output:={out}", "-p",
+                         "use_sim_time:=true", "-p", 'topics:=["/chatter:std_msgs/msg/String"]'], env,
+                        tmp_path / "recorder.log")
+            procs.append(rec)
+            request = SetParameters.Request(parameters=[Parameter("output", value="elsewhere").to_parameter_msg()])
+            result = listener.call(SetParameters, "/recorder/set_parameters", request).results[0]
+            assert not result.successful and "read-only" in result.reason
+            wait_for(lambda: chatter.get_subscription_count() > 0 and clock_pub.get_subscription_count() > 0, 20,
+                     what="the recorder to subscribe")
+            for k in range(40):
+                stamp = Clock()
+                stamp.clock.sec, stamp.clock.nanosec = divmod(sim_start + k * 10_000_000, 1_000_000_000)
+                clock_pub.publish(stamp)
+                time.sleep(0.02)
+                if k >= 10:  # the recorder's clock has had time to follow /clock
+                    chatter.publish(String(data=str(k)))
+            time.sleep(0.5)
+            assert stop(rec, signal.SIGTERM) == 0, _log(tmp_path, "recorder.log")
+    finally:
+        listener.close()
+    stamps = [t for _, _, t, _ in iter_messages(out, ["/chatter"])]
+    assert len(stamps) == 30 and all(sim_start <= t <= sim_start + 400_000_000 for t in stamps), stamps

@@ -57,8 +57,8 @@ def test_installed_executables_resolve_through_the_ament_index():
     out = subprocess.run([jam, "presets"], env=ros_env(), capture_output=True, text=True, timeout=120)
     assert out.returncode == 0, out.stderr
     assert "paper_2v2" in out.stdout.split()
-    for pkg, exe in (("jam_sim", "simulator"), ("jam_agent", "agent"), ("jam_training", "recorder"),
-                     ("jam_training", "player")):
+    for pkg, exe in (("jam_sim", "simulator"), ("jam_agent", "agent"), ("jam_bag", "recorder"),
+                     ("jam_bag", "player")):
         executable(pkg, exe)
     from ament_index_python.packages import get_package_share_directory
     from pathlib import Path

@@ -37,7 +37,7 @@ def _bag_arrays(bag, cfg):
 
     from jam_contract import codecs
     from jam_interfaces.msg import Bearings, GroundTruth, JamStatus
-    from jam_training.bag import iter_messages
+    from jam_bag import iter_messages
 
     W, M = cfg.num_jammers, cfg.num_adversaries
     shape = (EPISODES, STEPS)
@@ -88,7 +88,7 @@ def test_bag_reads_back_with_rosbags_and_counts_match(recorded):
     from rosbags.highlevel import AnyReader
     from rosbags.typesys import Stores, get_typestore, get_types_from_msg
 
-    from jam_training.bag import bag_info, bag_schemas
+    from jam_bag import bag_info, bag_schemas
 
     cfg, _, bag = recorded
     info = bag_info(bag)

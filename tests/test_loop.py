@@ -47,7 +47,7 @@ def test_jam_up_sigint_stops_everything_and_finalizes_the_bag(tmp_path):
     p = subprocess.Popen([jam, "up", "--record", str(bag), "--log-dir", str(tmp_path / "run"), "--json"], env=env,
                          stdout=subprocess.PIPE, stderr=subprocess.PIPE, start_new_session=True, text=True)
     try:
-        from jam_training.bag import BagError, bag_info
+        from jam_bag import BagError, bag_info
 
         def recording():
             try:

@@ -92,7 +92,7 @@ def bench_ros(cfg: ScenarioConfig, scenario: str, episodes: int = 3, seed: int =
     """The live system in lockstep with the recorder on: throughput, decision latency, losses."""
     from jam_contract import topics
 
-    from .bag import bag_info
+    from jam_bag import bag_info
     from .launcher import run_up
 
     run_dir = Path(tempfile.mkdtemp(prefix="jam_bench_ros_"))

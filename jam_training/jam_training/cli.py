@@ -538,7 +538,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_swap)
 
-    from jam_training.bag_cli import add_bag_commands
+    from jam_bag.cli import add_bag_commands
 
     add_bag_commands(sub)
 

@@ -20,7 +20,7 @@ from jam_contract import topics
 from jam_sim.config import ScenarioConfig
 from jam_sim.world import BatchedWorld, global_state, global_state_dim
 
-from .bag import iter_messages
+from jam_bag import iter_messages
 from .rollouts import RolloutBatch
 
 

@@ -62,7 +62,7 @@ def system_plan(cfg: ScenarioConfig, scenario: str, overrides: list[str], seed: 
     plan: list[NodeSpec] = []
     if record:
         typed = [f"{t}:{_topic_type(t)}" for t in topics.system_topics(cfg.num_jammers)]
-        plan.append(NodeSpec("jam_training", "recorder", "recorder", "/", {"output": record, "topics": typed}))
+        plan.append(NodeSpec("jam_bag", "recorder", "recorder", "/", {"output": record, "topics": typed}))
     for w in range(cfg.num_jammers):
         params = {"scenario": scenario, "overrides": ov, "seed": seed, "policy_path": policy,
                   "deterministic": deterministic}

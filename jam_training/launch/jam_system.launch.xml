@@ -13,7 +13,7 @@
   <arg name="command_timeout" default="1.0" description="lockstep: seconds before a missing beam holds"/>
   <arg name="record" default="" description="bag directory; empty = no recording"/>
 
-  <node pkg="jam_training" exec="recorder" name="recorder" output="screen"
+  <node pkg="jam_bag" exec="recorder" name="recorder" output="screen"
         unless="$(eval '\'$(var record)\' == \'\'')">
     <param name="output" value="$(var record)"/>
     <param name="topics" value="['/clock:rosgraph_msgs/msg/Clock', '/world/ground_truth:jam_interfaces/msg/GroundTruth', '/world/jam_status:jam_interfaces/msg/JamStatus', '/world/episode:jam_interfaces/msg/EpisodeEvent', '/world/markers:visualization_msgs/msg/MarkerArray', '/jammer_0/bearings:jam_interfaces/msg/Bearings', '/jammer_0/beam_command:jam_interfaces/msg/BeamCommand', '/jammer_0/decision:jam_interfaces/msg/DecisionRecord', '/jammer_0/beam_state:jam_interfaces/msg/BeamState', '/jammer_1/bearings:jam_interfaces/msg/Bearings', '/jammer_1/beam_command:jam_interfaces/msg/BeamCommand', '/jammer_1/decision:jam_interfaces/msg/DecisionRecord', '/jammer_1/beam_state:jam_interfaces/msg/BeamState']"/>

@@ -1,4 +1,4 @@
-"""`jam bag ...`: info / play / recover for rosbag2 bags.  Hook into the jam CLI with
+"""`jam bag ...`: info / play / recover.  Hook into a command line with
 ``add_bag_commands(subparsers)`` (each subcommand sets ``func``, which returns an exit code)."""
 from __future__ import annotations
 
@@ -7,7 +7,10 @@ import json
 import os
 import subprocess
 import sys
-from typing import List, Optional
+import time
+from typing import Optional
+
+from jam_bag import BagError, bag_info, recover
 
 
 def _error(err) -> int:
@@ -15,22 +18,64 @@ def _error(err) -> int:
     return 1
 
 
+def _size(n: float) -> str:
+    for unit in ("B", "KiB", "MiB"):
+        if n < 1024:
+            return f"{n:.0f} {unit}" if unit == "B" else f"{n:.1f} {unit}"
+        n /= 1024.0
+    return f"{n:.1f} GiB"
+
+
+def _time(ns: Optional[int]) -> str:
+    if ns is None:
+        return "-"
+    sec, nsec = divmod(ns, 1_000_000_000)
+    return f"{time.strftime('%b %d %Y %H:%M:%S', time.localtime(sec))}.{nsec:09d} ({sec}.{nsec:09d})"
+
+
+def _status(info: dict) -> str:
+    if info["finalized"]:
+        return "finalized"
+    why = [] if info["metadata_present"] else ["no metadata.yaml"]
+    if info["unlisted_files"]:
+        why.append("files missing from metadata.yaml: " + ", ".join(info["unlisted_files"]))
+    unfinished = [f["path"] for f in info["files"] if not f["finalized"]]
+    if unfinished:
+        why.append("no summary/footer: " + ", ".join(unfinished))
+    if info["truncated"]:
+        why.append(f"{info['dropped_bytes']} bytes of an incomplete last record dropped")
+    return f"NOT finalized ({'; '.join(why)}) - `jam bag recover` finalizes it"
+
+
+def format_info(info: dict) -> str:
+    """What `ros2 bag info` prints, and whether the bag is finalized."""
+    lines = [f"Files:             {', '.join(f['path'] for f in info['files'])}",
+             f"Bag size:          {_size(info['size'])}",
+             f"Storage id:        {info['storage_identifier']}",
+             f"ROS Distro:        {info.get('ros_distro') or '-'}",
+             f"Duration:          {info['duration_ns'] / 1e9:.9f}s",
+             f"Start:             {_time(info['start_ns'])}",
+             f"End:               {_time(info['end_ns'])}",
+             f"Messages:          {info['message_count']}",
+             f"Status:            {_status(info)}"]
+    for k, (name, t) in enumerate(info["topics"].items()):
+        lines.append(f"{'Topic information: ' if k == 0 else ' ' * 19}Topic: {name} | Type: {t['type']} | "
+                     f"Count: {t['count']} | Serialization Format: {t['serialization_format']}")
+    return "\n".join(lines if info["topics"] else lines + ["Topic information: "])
+
+
 def cmd_bag_info(args) -> int:
-    from jam_training.bag import BagError, bag_info, format_info
     try:
         info = bag_info(args.bag)
     except BagError as err:
         return _error(err)
-    if args.json:
-        print(json.dumps(info))
-    else:
-        print(format_info(info))
+    print(json.dumps(info) if args.json else format_info(info))
     return 0
 
 
-def player_arguments(bag: str, rate: float = 1.0, topics: Optional[List[str]] = None, clock: bool = False,
+def player_arguments(bag: str, rate: float = 1.0, topics: Optional[list] = None, clock: bool = False,
                      loop: bool = False, start_paused: bool = False, delay: float = 0.0,
-                     wait_for_subscribers: int = 0) -> List[str]:
+                     wait_for_subscribers: int = 0) -> list:
     """The --ros-args of the player node for these settings."""
     params = {"bag": os.path.abspath(bag), "rate": float(rate), "clock": bool(clock), "loop": bool(loop),
               "start_paused": bool(start_paused), "delay": float(delay),
@@ -38,26 +83,24 @@ def player_arguments(bag: str, rate: float = 1.0, topics: Optional[List[str]] = 
     if topics:
         params["topics"] = list(topics)
     out = ["--ros-args"]
-    for k, v in params.items():
-        out += ["-p", f"{k}:={json.dumps(v)}"]  # JSON is valid YAML for rcl's parameter parser
+    for name, value in params.items():
+        out += ["-p", f"{name}:={json.dumps(value)}"]  # JSON is YAML to rcl's parameter parser, typed alike
     return out
 
 
 def _installed_player() -> Optional[str]:
+    """<prefix>/lib/jam_bag/player, as `ros2 run jam_bag player` runs it (None if not installed)."""
     try:
         from ament_index_python.packages import PackageNotFoundError, get_package_prefix
-        path = os.path.join(get_package_prefix("jam_training"), "lib", "jam_training", "player")
-        return path if os.access(path, os.X_OK) else None
-    except (ImportError, PackageNotFoundError):
+        path = os.path.join(get_package_prefix("jam_bag"), "lib", "jam_bag", "player")
+    except (ImportError, PackageNotFoundError, ValueError):
         return None
-    except Exception:
-        return None
+    return path if os.access(path, os.X_OK) else None
 
 
 def cmd_bag_play(args) -> int:
-    from jam_training.bag import BagError, bag_info
     try:
-        bag_info(args.bag)  # fail early with a clear message
+        bag_info(args.bag)  # fail early, with a clear message
     except BagError as err:
         return _error(err)
     if args.rate <= 0:
@@ -72,12 +115,11 @@ def cmd_bag_play(args) -> int:
         except KeyboardInterrupt:
             proc.wait()
             return 130
-    from jam_training.player_node import main as player_main
+    from jam_bag.player import main as player_main
     return int(player_main(["player"] + ros_args) or 0)
 
 
 def cmd_bag_recover(args) -> int:
-    from jam_training.bag import BagError, recover
     try:
         result = recover(args.bag)
     except BagError as err:
@@ -125,7 +167,7 @@ def add_bag_commands(subparsers) -> argparse.ArgumentParser:
 
 
 def main(argv=None) -> int:
-    """Stand-alone entry (python -m jam_training.bag_cli bag info BAG)."""
+    """Stand-alone entry: python -m jam_bag.cli bag info BAG."""
     parser = argparse.ArgumentParser(prog="jam")
     add_bag_commands(parser.add_subparsers(dest="command", required=True))
     args = parser.parse_args(argv)

@@ -1,0 +1,189 @@
+"""`recorder`: records topics into a bag, as `ros2 bag record` does, without rosbag2.
+
+Parameters (read-only: the bag is opened with them at start)
+    output          bag directory (default bags/jam_<YYYY_MM_DD-HH_MM_SS>); must not exist yet, or be empty
+    topics          topics to record; empty = every topic discovered except /rosout and /parameter_events.
+                    'name:pkg/msg/Type' is subscribed at once, before any publisher exists, so that a system
+                    started after the recorder loses nothing
+    max_bag_size    bytes per .mcap file before the bag is split (0 = never)
+    chunk_size      MCAP chunk size in bytes (a chunk is what survives a SIGKILL)
+    flush_interval  seconds; > 0 ends the chunk in progress at least that often (0 = never)
+
+Topics are discovered every 0.5 s; subscriptions are raw (the CDR bytes as received), with QoS
+adapted to the publishers' offers; messages are stamped with the node's clock (use_sim_time works).
+Service ~/ready (std_srvs/Trigger) succeeds once every publisher on a recorded topic is matched.
+SIGINT and SIGTERM finalize the bag (summary, footer, metadata.yaml).
+"""
+from __future__ import annotations
+
+import importlib
+import os
+import signal
+import sys
+import time
+
+import rclpy
+from rcl_interfaces.msg import ParameterDescriptor, ParameterType
+from rclpy.exceptions import ParameterException
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
+from std_srvs.srv import Trigger
+
+from jam_bag import DEFAULT_CHUNK_SIZE, BagError, BagWriter, normalize_type, type_hash
+from jam_contract.executors import make_executor, spin
+from jam_contract.params import declare
+
+EXCLUDED_TOPICS = ("/rosout", "/parameter_events")
+DISCOVERY_PERIOD_S = 0.5
+RECEIVE_DEPTH = 10000  # a recorder briefly starved of CPU must not lose samples
+
+
+def message_class(type_name: str):
+    """The Python message class of 'pkg/msg/Type' (ImportError, AttributeError if not installed)."""
+    pkg, sub, name = normalize_type(type_name).split("/")
+    return getattr(importlib.import_module(f"{pkg}.{sub}"), name)
+
+
+def offered_qos(profile) -> Qos:
+    """An rclpy QoSProfile as rosbags' Qos (the enums share rmw's values)."""
+    def time(duration) -> QosTime:
+        return QosTime(*divmod(duration.nanoseconds, 1_000_000_000))
+    return Qos(QosHistory(int(profile.history)), profile.depth, QosReliability(int(profile.reliability)),
+               QosDurability(int(profile.durability)), time(profile.deadline), time(profile.lifespan),
+               QosLiveliness(int(profile.liveliness)), time(profile.liveliness_lease_duration),
+               profile.avoid_ros_namespace_conventions)
+
+
+class Recorder(Node):
+    def __init__(self):
+        super().__init__("recorder")
+        output = declare(self, "output", "", "bag directory; empty = bags/jam_<time>")
+        self.declare_parameter("topics", Parameter.Type.STRING_ARRAY, ParameterDescriptor(
+            type=ParameterType.PARAMETER_STRING_ARRAY, read_only=True,
+            description="topics to record ('name' or 'name:pkg/msg/Type'); unset = all"))
+        max_bag_size = declare(self, "max_bag_size", 0, "bytes per .mcap file before splitting; 0 = never",
+                               low=0, high=2**62)
+        chunk_size = declare(self, "chunk_size", DEFAULT_CHUNK_SIZE, "MCAP chunk size in bytes", low=1)
+        flush_interval = declare(self, "flush_interval", 0.0, "seconds between forced chunk ends; 0 = never",
+                                 low=0.0, high=3600.0)
+        self.output = output or os.path.join("bags", time.strftime("jam_%Y_%m_%d-%H_%M_%S"))
+        self.writer = BagWriter(self.output, max_bag_size_bytes=max_bag_size, chunk_size=chunk_size)
+        entries = self.get_parameter_or("topics", Parameter("topics", value=[])).value
+        self.wanted = {self._absolute(t.partition(":")[0]): t.partition(":")[2] for t in entries} or None
+        self.get_logger().info(f"recording {', '.join(self.wanted or ['all topics'])} to {os.path.abspath(self.output)}")
+        self._recording: dict = {}
+        self._warned: set = set()
+        for topic, type_name in (self.wanted or {}).items():
+            if type_name:  # reliable and volatile, which matches either durability of a later publisher
+                self._subscribe(topic, type_name, [])
+        self.create_service(Trigger, "~/ready", self._on_ready)
+        self.create_timer(DISCOVERY_PERIOD_S, self._discover)
+        if flush_interval > 0:
+            self.create_timer(flush_interval, self.writer.flush)
+        self._discover()
+
+    def _absolute(self, topic: str) -> str:
+        return topic if topic.startswith("/") else "/" + topic
+
+    def _warn_once(self, topic: str, text: str) -> None:
+        if topic not in self._warned:
+            self._warned.add(topic)
+            self.get_logger().warning(text)
+
+    def _wants(self, topic: str) -> bool:
+        if self.wanted is None:
+            return topic not in EXCLUDED_TOPICS
+        return topic in self.wanted
+
+    def _discover(self) -> None:
+        for topic, types in self.get_topic_names_and_types():
+            if topic in self._recording or not self._wants(topic):
+                continue
+            if len(types) != 1:
+                self._warn_once(topic, f"{topic} has several types {types}; not recorded")
+                continue
+            publishers = self.get_publishers_info_by_topic(topic)
+            if publishers:  # with only subscribers so far there is no offer to adapt the QoS to
+                self._subscribe(topic, types[0], publishers)
+
+    def _subscribe(self, topic: str, type_name: str, publishers) -> None:
+        try:
+            cls = message_class(type_name)
+        except (ImportError, AttributeError, ValueError) as err:
+            self._warn_once(topic, f"{topic}: message type {type_name} is not installed ({err}); not recorded")
+            return
+        reliable = all(p.qos_profile.reliability == ReliabilityPolicy.RELIABLE for p in publishers)
+        transient = bool(publishers) and all(
+            p.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL for p in publishers)
+        offered = [offered_qos(p.qos_profile) for p in publishers] or None
+        try:
+            self.writer.add_topic(topic, type_name, offered)
+        except BagError as err:
+            self.get_logger().warning(f"{err}; recording {topic} without a schema")
+            self.writer.add_topic(topic, type_name, offered, definition="")
+        installed = type_hash(type_name)
+        announced = {str(p.topic_type_hash) for p in publishers if str(p.topic_type_hash).startswith("RIHS01_")}
+        if installed and announced - {installed}:  # the bag keeps the installed definition and its hash
+            self.get_logger().warning(f"{topic}: publishers announce type hash(es) {sorted(announced)}, the "
+                                      f"installed {normalize_type(type_name)} has {installed}")
+        qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=RECEIVE_DEPTH,
+                         reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
+                         durability=DurabilityPolicy.TRANSIENT_LOCAL if transient else DurabilityPolicy.VOLATILE)
+        self._recording[topic] = self.create_subscription(
+            cls, topic, lambda data, t=topic: self.writer.write(t, data, self.get_clock().now().nanoseconds), qos,
+            raw=True)
+        self.get_logger().info(f"subscribed to {topic} [{normalize_type(type_name)}] "
+                               f"({qos.reliability.name.lower()}, {qos.durability.name.lower()})")
+
+    def _on_ready(self, request, response):
+        """Success once every publisher the graph shows on a recorded topic is matched with our
+        subscription: from then on nothing those publishers send is lost."""
+        pending = sorted(t for t, s in self._recording.items() if s.get_publisher_count() < self.count_publishers(t))
+        response.success = not pending
+        response.message = "waiting for " + ", ".join(pending) if pending else "all matched"
+        return response
+
+    def close_bag(self) -> str:
+        """Finalize the bag; returns what it holds."""
+        counts = self.writer.counts()
+        self.writer.close()
+        detail = ", ".join(f"{t}: {n}" for t, n in counts.items()) or "no topics"
+        return (f"bag finalized: {os.path.abspath(self.output)} - {sum(counts.values())} messages in "
+                f"{len(self.writer.file_paths)} file(s) ({detail})")
+
+
+def main(args=None) -> int:
+    # rclpy's handlers end the spin on SIGINT and SIGTERM alike (they shut the context down, between
+    # callbacks); SIGINT's KeyboardInterrupt on top could stop a message callback half-way through a write.
+    signal.signal(signal.SIGINT, lambda *_: None)
+    rclpy.init(args=args)
+    try:
+        recorder = Recorder()
+    except (BagError, ValueError, ParameterException) as err:
+        print(f"recorder: error: {err}", file=sys.stderr)
+        rclpy.try_shutdown()
+        return 1
+    code = 0
+    executor = make_executor()  # the EventsExecutor: a fraction of the CPU time per message
+    executor.add_node(recorder)
+    try:
+        spin(executor)
+    except ExternalShutdownException:
+        pass
+    except Exception as err:  # still finalize what was recorded
+        print(f"recorder: error: {type(err).__name__}: {err}", file=sys.stderr)
+        code = 1
+    finally:
+        summary = recorder.close_bag()
+        executor.shutdown()  # releases the node: destroying it then detaches its logger from /rosout,
+        recorder.destroy_node()  # whose context a signal has shut down
+        recorder.get_logger().info(summary)
+        rclpy.try_shutdown()
+    return code
+
+
+if __name__ == "__main__":
+    sys.exit(main())
