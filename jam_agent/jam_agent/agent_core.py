@@ -15,6 +15,10 @@ from .checkpoint import load_policy, untrained_version
 from .team import JammerTeam, make_actor
 
 LATENCY_WINDOW = 10_000  # decisions kept for the latency percentiles: memory stays bounded in long runs
+# How far one Bearings may move the agent's episode forward. A new simulator run starts at a higher
+# episode (jam loop: by its episodes per iteration), not thousands ahead; a message that claims so
+# (a corrupt or hostile one, e.g. episode 2**32-1) would otherwise silence the agent for good.
+MAX_EPISODE_ADVANCE = 1000
 
 
 class AgentCore:
@@ -67,6 +71,12 @@ class AgentCore:
     def decide(self, obs):
         """An Observation -> (delta, new beam angle, Decision) or None when the input is rejected."""
         self.counters["received"] += 1
+        if not 0 <= obs.step < self.cfg.world.episode_steps:
+            self.reject("step out of range")  # adopting it would drop the rest of the episode as stale
+            return None
+        if self.episode is not None and obs.episode > self.episode + MAX_EPISODE_ADVANCE:
+            self.reject("episode out of range")
+            return None
         if self.episode is not None and obs.episode < self.episode:
             self.reject("stale episode")
             return None
