@@ -131,7 +131,8 @@ def cmd_bag_recover(args) -> int:
     else:
         print(f"{result['path']}: recovered {result['message_count']} messages "
               f"(rewrote {', '.join(result['rewritten']) or 'no files'}; "
-              f"{result['dropped_bytes']} bytes of incomplete records dropped); metadata.yaml written")
+              f"{result['dropped_bytes']} bytes of incomplete records dropped; originals kept as "
+              f"{', '.join(result['kept']) or '-'}); metadata.yaml written")
     return 0
 
 

@@ -295,8 +295,9 @@ def iter_messages(path, topics: Optional[Iterable[str]] = None) -> MessageIterat
     return MessageIterator(path, topics)
 
 
-def _rewrite(file: _File, chunk_size: int) -> None:
-    """Rewrite an unfinished file as a finalized one holding every whole record of it."""
+def _rewrite(file: _File, chunk_size: int) -> Path:
+    """Rewrite an unfinished file as a finalized one holding every whole record of it; the original
+    stays beside it as <name>.unrecovered (returned), so that recover never destroys bytes."""
     tmp = file.path.with_name(file.path.name + ".recover.tmp")
     with open(file.path, "rb") as f, open(tmp, "wb") as out:
         writer = Writer(out, chunk_size=chunk_size, compression=CompressionType.ZSTD)
@@ -313,12 +314,19 @@ def _rewrite(file: _File, chunk_size: int) -> None:
         writer.finish()
         out.flush()
         os.fsync(out.fileno())
+    if _index_file(tmp, file.name).message_count < file.message_count:  # never fewer than were readable
+        tmp.unlink()
+        raise BagError(file.path, "recovery would lose messages; the file is left as it was")
+    kept = file.path.with_name(file.path.name + ".unrecovered")
+    os.replace(file.path, kept)
     os.replace(tmp, file.path)
+    return kept
 
 
 def recover(path, chunk_size: int = DEFAULT_CHUNK_SIZE) -> dict:
     """Finalize a bag whose recorder was killed: every file without summary and footer is rewritten
-    keeping every complete chunk, then metadata.yaml is written from the files.  A finalized bag is
+    keeping every complete chunk (the original kept as <name>.unrecovered), then metadata.yaml is
+    written from the files.  A finalized bag is
     left as it is.  Returns what was done."""
     bag = _open_bag(path)
     if bag.directory is None:
@@ -327,12 +335,11 @@ def recover(path, chunk_size: int = DEFAULT_CHUNK_SIZE) -> dict:
         return {"path": str(bag.path), "already_finalized": True, "rewritten": [], "dropped_bytes": 0,
                 "message_count": sum(f.message_count for f in bag.files)}
     rewritten = [f for f in bag.files if not f.finalized]
-    for file in rewritten:
-        _rewrite(file, chunk_size)
+    kept = [_rewrite(file, chunk_size).name for file in rewritten]
     fixed = _Bag(bag.path, bag.directory, bag.metadata, [_index_file(f.path, f.name) for f in bag.files], [])
     write_metadata(bag.directory, build_metadata(
         [file_information(f.name, f.start, f.end, f.message_count) for f in fixed.files],
         [{"name": name, **row} for name, row in _topic_table(fixed).items()], (bag.metadata or {}).get("custom_data")))
-    return {"path": str(bag.path), "already_finalized": False, "rewritten": [f.name for f in rewritten],
+    return {"path": str(bag.path), "already_finalized": False, "rewritten": [f.name for f in rewritten], "kept": kept,
             "message_count": sum(f.message_count for f in fixed.files),
             "dropped_bytes": sum(f.dropped_bytes for f in rewritten)}
