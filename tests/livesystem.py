@@ -19,7 +19,7 @@ def live_system(tmp_path: Path, scenario="paper_2v2", overrides=(), seed=0, epis
     pytest.importorskip("rclpy")
     from jam_sim.config import load_scenario
     from jam_sim.config import parse_overrides
-    from jam_training.launcher import System, system_plan
+    from jam_training.live.launcher import System, system_plan
 
     cfg = load_scenario(scenario, parse_overrides(list(overrides)))
     plan = system_plan(cfg, scenario, list(overrides), seed, episodes, policy, record, mode, rate,

@@ -56,7 +56,7 @@ def start(cmd: list[str], env: dict, log: Path | None = None, **kw) -> subproces
 
 def stop(p: subprocess.Popen, sig=signal.SIGINT, timeout: float = 10.0) -> int:
     """Signal the process group, wait, then SIGKILL whatever is left (the launcher's own routine)."""
-    from jam_training.launcher import stop_group
+    from jam_training.live.launcher import stop_group
 
     return stop_group(p, sig, timeout)
 

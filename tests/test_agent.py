@@ -8,7 +8,7 @@ import torch
 from jam_agent.actor import Actor, PolicyRunner, apply_action
 from jam_agent.team import JammerTeam, make_actor
 from jam_sim.world import BatchedWorld
-from jam_training.rollout import run_episode_batch
+from jam_agent.episodes import run_episode_batch
 
 
 def test_actor_gaussian_head(cfg):

@@ -11,9 +11,10 @@ import psutil
 import pytest
 
 from jam_sim.config import load_scenario
-from jam_training.evaluate import evaluate
-from jam_training.sweep import run_sweep
-from jam_training.train import train_run
+from jam_training.evaluation.evaluate import evaluate
+from jam_training.experiments.evaluations import evaluate_on_ray
+from jam_training.experiments.sweep import run_sweep
+from jam_training.learning.train import train_run
 
 TINY = {"world.episode_steps": 40, "filter.num_particles": 64, "training.episodes_per_update": 2,
         "training.checkpoint_every": 1}
@@ -22,7 +23,7 @@ ROOT = Path(__file__).resolve().parents[1]
 
 @pytest.fixture(scope="module")
 def local_ray():
-    from jam_training.cluster import Cluster
+    from jam_training.experiments.cluster import Cluster
 
     saved = dict(os.environ)
     with Cluster(num_cpus=2) as cluster:  # the project's own local set-up: single node, on loopback
@@ -85,7 +86,7 @@ def test_an_invalid_cell_fails_alone_with_its_error_in_the_summary(local_ray, tm
 def test_evaluation_on_ray_gives_the_same_numbers(local_ray):
     cfg = load_scenario("paper_2v2", {"world.episode_steps": 30})
     here = evaluate(cfg, "heuristic", 3, 2, progress=False)
-    there = evaluate(cfg, "heuristic", 3, 2, progress=False, workers=2)
+    there = evaluate_on_ray(cfg, "heuristic", 3, 2, progress=False, workers=2)
     assert here["per_seed"] == there["per_seed"] and here["all_jammed_pct"] == there["all_jammed_pct"]
 
 
@@ -169,6 +170,6 @@ def test_ctrl_c_stops_the_sweep_and_keeps_finished_cells(tmp_path):
 
 
 def test_the_nodes_and_jam_up_never_import_ray():
-    code = ("import sys, jam_training.cli, jam_training.launcher, jam_training.sweep, jam_agent.agent_node, "
-            "jam_sim.simulator_node; sys.exit(1 if 'ray' in sys.modules else 0)")
+    code = ("import sys, jam_training.cli, jam_training.live.launcher, jam_training.experiments.sweep, "
+            "jam_agent.agent_node, jam_sim.simulator_node; sys.exit(1 if 'ray' in sys.modules else 0)")
     assert subprocess.run([sys.executable, "-c", code], env=_env()).returncode == 0

@@ -7,7 +7,7 @@ pytest.importorskip("rclpy")
 from jam_contract import codecs, records as rec, topics  # noqa: E402
 from jam_sim.config import load_scenario  # noqa: E402
 from jam_bag import BagWriter  # noqa: E402
-from jam_training.dataset import read_rollouts  # noqa: E402
+from jam_training.data.dataset import read_rollouts  # noqa: E402
 
 T = 5
 CFG = load_scenario("paper_2v2", {"world.episode_steps": T})

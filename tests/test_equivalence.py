@@ -59,7 +59,7 @@ def _bag_arrays(bag, cfg):
 
 def test_live_trajectory_equals_in_process(recorded):
     from jam_agent.team import JammerTeam
-    from jam_training.rollout import run_episode_batch
+    from jam_agent.episodes import run_episode_batch
 
     cfg, actor, bag = recorded
     live = _bag_arrays(bag, cfg)
@@ -72,8 +72,8 @@ def test_live_trajectory_equals_in_process(recorded):
 
 def test_bag_and_collector_give_the_same_training_batch(recorded):
     from jam_agent.team import JammerTeam, actor_input_dim
-    from jam_training.dataset import read_rollouts
-    from jam_training.rollouts import collect
+    from jam_training.data.dataset import read_rollouts
+    from jam_training.learning.rollouts import collect
 
     cfg, actor, bag = recorded
     from_bag, report = read_rollouts([bag], cfg, actor_input_dim(cfg))
@@ -122,7 +122,8 @@ def test_live_evaluation_of_the_default_policy_equals_the_in_process_one(tmp_pat
 
     from jam_agent.policies import default_policy_path
     from jam_sim.config import load_scenario
-    from jam_training.evaluate import evaluate, evaluate_live
+    from jam_training.evaluation.evaluate import evaluate
+    from jam_training.experiments.evaluations import evaluate_live
 
     cfg = load_scenario("paper_2v2", {"world.episode_steps": STEPS})
     env = ros_env()

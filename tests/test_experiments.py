@@ -5,9 +5,9 @@ import math
 import pytest
 
 from jam_sim.config import load_scenario
-from jam_training.evaluate import evaluate, mean_ci
-from jam_training.report import write_report
-from jam_training.sweep import run_sweep
+from jam_training.evaluation.evaluate import evaluate, mean_ci
+from jam_training.experiments.report import write_report
+from jam_training.experiments.sweep import run_sweep
 
 
 def test_mean_ci_uses_student_t():

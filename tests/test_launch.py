@@ -8,7 +8,7 @@ import pytest
 import yaml
 
 from jam_sim.config import load_scenario
-from jam_training.launcher import system_plan
+from jam_training.live.launcher import system_plan
 
 LAUNCH = Path(__file__).resolve().parents[1] / "jam_training" / "launch" / "jam_system.launch.xml"
 RUN_LOCAL = {"stats_path", "summary_path", "overrides"}  # jam up's own bookkeeping / defaults

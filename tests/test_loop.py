@@ -17,7 +17,7 @@ def test_loop_trains_on_real_bags(tmp_path):
     clipped surrogate on the iteration's own recorded batch (a wrong log-prob join, sign or critic
     input would not) within a small KL."""
     from jam_sim.config import load_scenario
-    from jam_training.loop import run_loop
+    from jam_training.live.loop import run_loop
 
     cfg = load_scenario("paper_2v2", recipe="best")
     env = ros_env()

@@ -284,8 +284,8 @@ def test_the_nodes_core_and_cli_never_import_the_marl_libraries():
     import subprocess
     import sys
 
-    code = ("import sys, jam_training.cli, jam_training.launcher, jam_training.train, jam_agent.agent_node, "
-            "jam_agent.env, jam_sim.simulator_node\n"
+    code = ("import sys, jam_training.cli, jam_training.live.launcher, jam_training.learning.train, "
+            "jam_agent.agent_node, jam_agent.env, jam_sim.simulator_node\n"
             "loaded = [m for m in ('torchrl', 'tensordict', 'benchmarl') if m in sys.modules]\n"
             "sys.exit(f'imported {loaded}' if loaded else 0)")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)

@@ -11,9 +11,9 @@ from jam_agent.checkpoint import load_policy
 from jam_agent.team import JammerTeam, make_actor
 from jam_sim.config import ConfigError, load_scenario, recipe_names
 from jam_sim.world import team_rewards
-from jam_training.evaluate import evaluate
-from jam_training.mappo import RunningMeanStd, explained_variance
-from jam_training.train import train_run
+from jam_training.evaluation.evaluate import evaluate
+from jam_training.learning.mappo import RunningMeanStd, explained_variance
+from jam_training.learning.train import train_run
 
 ROOT = Path(__file__).resolve().parents[1]
 COMMITTED = ROOT / "results" / "runs" / "paper_2v2" / "mappo" / "seed0" / "curve.csv"
@@ -76,7 +76,7 @@ def test_running_mean_std_is_exact_over_batches():
 def test_any_recipe_resumes_bit_identically(tmp_path, overrides, monkeypatch):
     """Interrupted after its second update (as by Ctrl-C), then resumed: the same policy as a run
     never interrupted, schedules (LR annealing) and running statistics included."""
-    import jam_training.train as train_mod
+    import jam_training.learning.train as train_mod
 
     cfg = load_scenario("paper_2v2", {**SMALL, **overrides}, recipe="best")
     full = train_run(cfg, "mappo", 2, tmp_path / "full", episodes=8, progress=False)

@@ -9,9 +9,9 @@ import torch
 from jam_agent.checkpoint import CheckpointError, load_policy, read_metadata, save_policy
 from jam_agent.team import JammerTeam, make_actor
 from jam_sim.config import load_scenario
-from jam_training.mappo import Learner, gae
-from jam_training.rollouts import collect
-from jam_training.train import load_learner, save_learner, train_run
+from jam_training.learning.mappo import Learner, gae
+from jam_training.learning.rollouts import collect
+from jam_training.learning.train import load_learner, save_learner, train_run
 
 
 def test_gae_hand_computed():
@@ -46,7 +46,7 @@ def small():
 
 def _losses(learner, batch, cfg):
     """The PPO objective (clip + value) on the whole batch, without updating."""
-    from jam_training.mappo import gae as _gae
+    from jam_training.learning.mappo import gae as _gae
     values = learner.values(batch)
     adv, ret = _gae(batch.rewards.mean(-1), values, cfg.training.discount, cfg.training.gae_lambda)
     with torch.no_grad():

@@ -1,38 +1,22 @@
-"""Every strategy behind one interface: reset(seeds) and decide(bearings, beams, world) -> actions.
+"""The baseline controllers: random (beam uniform in the front half-plane each step), fixed (beam
+straight ahead), heuristic (hand-written, decentralized, on its own particle filters), and oracle -
+CENTRALIZED: it sees the true positions of every adversary and sets all beams jointly; an upper
+bound, not a decentralized strategy.
 
-Trained (decentralized): mappo, mappo_det (the mean action of a MAPPO policy), ippo, nopf.
-Baselines: random (beam uniform in the front half-plane each step), fixed (beam straight ahead),
-heuristic (hand-written, decentralized), and oracle - CENTRALIZED: it sees the true positions of
-every adversary and sets all beams jointly; an upper bound, not a decentralized strategy.
+Each has the interface of a JammerTeam, as jam_agent.episodes.run_episode_batch drives it:
+reset(seeds) and decide(bearings, beams, world) -> actions. They need the world and the filters
+only; which strategy is which (and its label) is jam_training.strategies.
 """
 from __future__ import annotations
 
 from dataclasses import dataclass
-from pathlib import Path
-from typing import Optional
 
 import numpy as np
 
-from jam_agent.checkpoint import load_policy
 from jam_agent.particle_filter import BatchedParticleFilter
-from jam_agent.team import JammerTeam
 from jam_sim.angles import BEAM_LIMIT, wrap
 from jam_sim.config import ScenarioConfig
 from jam_sim.rng import STREAM_POLICY, stream_seed, uniform
-
-TRAINED = {"mappo": ("mappo", "belief", False), "mappo_det": ("mappo", "belief", True),
-           "ippo": ("ippo", "belief", False), "nopf": ("nopf", "raw", False)}
-BASELINES = ("random", "fixed", "heuristic", "oracle")
-ALL_STRATEGIES = tuple(TRAINED) + BASELINES
-LABELS = {"mappo": "MAPPO (stochastic)", "mappo_det": "MAPPO (deterministic)", "ippo": "IPPO",
-          "nopf": "MAPPO without particle filter", "random": "random beam", "fixed": "fixed beam",
-          "heuristic": "decentralized heuristic", "oracle": "centralized oracle (not decentralized)"}
-
-
-def trained_dir_name(strategy: str, recipe: str = "paper") -> str:
-    """results/runs/<key>/<this>/: the trained strategy, suffixed by its recipe unless it is the paper's."""
-    trained = TRAINED[strategy][0]
-    return trained if recipe == "paper" else f"{trained}_{recipe}"
 
 
 @dataclass
@@ -100,6 +84,8 @@ class Oracle:
     """CENTRALIZED upper bound: true positions, extrapolated one step straight ahead, and a joint
     search over candidate beams (at each adversary, and at the middle of each pair that fits)."""
 
+    centralized = True  # decide() reads the world's true state
+
     def __init__(self, cfg: ScenarioConfig, num_envs: int):
         self.cfg, self.E, self.W, self.M = cfg, num_envs, cfg.num_jammers, cfg.num_adversaries
         self.hw = cfg.beam.half_width
@@ -137,36 +123,9 @@ class Oracle:
         return _to_beam(target, beams)
 
 
-def policy_files(policy: Optional[str], strategy: str, scenario: str, seeds: int,
-                 recipe: str = "paper") -> list[list[Path]]:
-    """Per training seed, the checkpoint(s) to act with: one shared file, or one per jammer (IPPO).
-
-    ``policy`` is a file (used for every seed), a run directory (policy.safetensors), or a root
-    holding seed*/ run directories; default: results/runs/<scenario>/<trained strategy>[_<recipe>]/.
-    """
-    trained = TRAINED[strategy][0]
-    root = Path(policy) if policy else Path("results/runs") / scenario / trained_dir_name(strategy, recipe)
-    if root.is_file():
-        return [[root]] * seeds
-    runs = [root] if (root / "policy.safetensors").exists() else sorted(
-        (d for d in root.glob("seed*") if (d / "policy.safetensors").exists()), key=lambda d: int(d.name[4:]))
-    if not runs:
-        raise FileNotFoundError(f"no trained '{trained}' policy under {root} (train one with `jam train`)")
-    if len(runs) < seeds:
-        raise FileNotFoundError(f"{seeds} seeds asked, {len(runs)} trained '{trained}' runs under {root}")
-    out = []
-    for d in runs[:seeds]:
-        per_jammer = sorted(d.glob("policy_jammer_*.safetensors"))
-        out.append(per_jammer if trained == "ippo" and per_jammer else [d / "policy.safetensors"])
-    return out
+BASELINES = {"random": RandomBeam, "fixed": FixedBeam, "heuristic": Heuristic, "oracle": Oracle}
 
 
-def make_controller(strategy: str, cfg: ScenarioConfig, num_envs: int, files: Optional[list[Path]] = None):
-    if strategy in TRAINED:
-        _, observation, deterministic = TRAINED[strategy]
-        actors = [load_policy(f, cfg, observation).actor for f in files]
-        return JammerTeam(cfg, actors[0] if len(actors) == 1 else actors, num_envs, deterministic=deterministic,
-                          observation=observation)
-    return {"random": RandomBeam, "fixed": FixedBeam, "heuristic": Heuristic, "oracle": Oracle}[strategy](cfg, num_envs)
-
-
+def make_baseline(name: str, cfg: ScenarioConfig, num_envs: int):
+    """The baseline controller ``name`` for ``num_envs`` environments."""
+    return BASELINES[name](cfg, num_envs)

@@ -1,4 +1,8 @@
-"""The fast in-process path: world + decentralized team stepped together for E environments."""
+"""The fast in-process path: world + decentralized team stepped together for E environments.
+
+Training, evaluation and `jam sim` step their episodes through run_episode_batch; it needs the world and a controller only (a JammerTeam, or a baseline of
+jam_agent.baselines).
+"""
 from __future__ import annotations
 
 from dataclasses import dataclass, field

@@ -1,19 +1,22 @@
 """`jam`: the one command-line entry point (subcommands; `jam --help` lists them).
 
 Subcommands that print figures accept --json and then print exactly one JSON object on stdout.
+This module parses arguments and calls into the parts of jam_training (learning, data, evaluation,
+live, experiments, marl); what is shown is shaped there and printed through jam_training.console.
 """
 from __future__ import annotations
 
 import argparse
 import contextlib
-import json
-import math
 import sys
 import tempfile
+from pathlib import Path
 from typing import Optional, Sequence
 
-
 from jam_sim.config import ConfigError, ScenarioConfig, load_scenario, parse_overrides, preset_names, recipe_names
+
+from .console import emit, err, note, print_json
+from .strategies import ALL_STRATEGIES, TRAINING_STRATEGIES
 
 
 def _scenario(args) -> ScenarioConfig:
@@ -36,35 +39,18 @@ def _add_ray_args(p: argparse.ArgumentParser) -> None:
                         "(default: a local Ray sized to this machine)")
 
 
-def _json_safe(obj):
-    if isinstance(obj, float) and not math.isfinite(obj):
-        return None
-    if isinstance(obj, dict):
-        return {k: _json_safe(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_json_safe(v) for v in obj]
-    return obj
+def _ints(text: str, flag: str) -> list[int]:
+    try:
+        return [int(v) for v in text.split(",")]
+    except ValueError as e:
+        raise ConfigError(f"{flag} takes comma-separated integers ({e})") from None
 
 
-def _emit(result: dict, as_json: bool, title: str) -> None:
-    if as_json:
-        print(json.dumps(_json_safe(result)))
-        return
-    from rich.console import Console
-    from rich.table import Table
-
-    table = Table(title=title)
-    table.add_column("metric")
-    table.add_column("value", justify="right")
-
-    def rows(prefix, d):
-        for k, v in d.items():
-            if isinstance(v, dict):
-                rows(f"{prefix}{k}.", v)
-            else:
-                table.add_row(f"{prefix}{k}", f"{v:,.3f}" if isinstance(v, float) else str(v))
-    rows("", result)
-    Console().print(table)
+def _floats_or_none(text: str, flag: str) -> list[Optional[float]]:
+    try:
+        return [None if v in ("", "default") else float(v) for v in text.split(",")]
+    except ValueError as e:
+        raise ConfigError(f"{flag} takes comma-separated numbers or 'default' ({e})") from None
 
 
 # -- subcommands ---------------------------------------------------------------------------------
@@ -79,36 +65,13 @@ def cmd_config(args) -> int:
     return 0
 
 
-def run_in_process(cfg: ScenarioConfig, episodes: int, envs: int, seed: int, deterministic: bool,
-                   policy_seed: int = 0, progress: bool = True) -> dict:
-    """Episodes in batches of ``envs`` on the fast in-process core; episode k uses seed ``seed + k``."""
-    import numpy as np
-    from tqdm import tqdm
-
-    from jam_agent.team import JammerTeam, make_actor
-    from jam_sim.metrics import JamMetrics
-    from jam_training.rollout import run_episode_batch
-
-    actor = make_actor(cfg, policy_seed)
-    metrics = JamMetrics(cfg.num_adversaries)
-    bar = tqdm(total=episodes, desc="episodes", unit="ep", disable=not progress, file=sys.stderr)
-    done = 0
-    while done < episodes:
-        n = min(envs, episodes - done)
-        team = JammerTeam(cfg, actor, n, deterministic=deterministic)
-        run_episode_batch(cfg, team, seed + done + np.arange(n), metrics=metrics)
-        done += n
-        bar.update(n)
-    bar.close()
-    return {"scenario": cfg.name, "policy": f"untrained actor (seed {policy_seed})",
-            "deterministic": deterministic, **metrics.summary()}
-
-
 def cmd_sim(args) -> int:
+    from .evaluation.evaluate import run_in_process
+
     cfg = _scenario(args)
     result = run_in_process(cfg, args.episodes, args.envs, args.seed, args.deterministic,
                             progress=not args.json and not args.no_progress)
-    _emit(result, args.json, f"in-process simulation: {cfg.name}")
+    emit(result, args.json, f"in-process simulation: {cfg.name}")
     return 0
 
 
@@ -120,271 +83,172 @@ def cmd_demo(args) -> int:
 
 
 def cmd_bench(args) -> int:
-    from jam_training.bench import bench_core
+    from .experiments import bench
 
     cfg = _scenario(args)
     if args.target == "core":
-        result = bench_core(cfg, quick=args.quick)
+        result = bench.bench_core(cfg, quick=args.quick)
     elif args.target == "sweep":
-        from jam_training.bench import bench_sweep
         with contextlib.redirect_stdout(sys.stderr):
-            result = bench_sweep(args.scenario, episodes=40 if args.quick else 200)
+            result = bench.bench_sweep(args.scenario, episodes=40 if args.quick else 200)
     elif args.target == "env":
-        from jam_training.marl.bench import bench_env
+        from .marl.bench import bench_env
         result = bench_env(cfg, num_envs=args.envs, quick=args.quick)
     elif args.target == "ros":
-        from jam_training.bench import bench_ros
-        result = bench_ros(cfg, args.scenario, episodes=1 if args.quick else 3)
+        result = bench.bench_ros(cfg, args.scenario, episodes=1 if args.quick else 3)
     else:
-        from jam_training.bench import bench_train
-        result = bench_train(cfg, args.scenario, loop_episodes=2 if args.quick else 10)
-    _emit(result, args.json, f"jam bench {args.target}")
+        result = bench.bench_train(cfg, args.scenario, loop_episodes=2 if args.quick else 10)
+    emit(result, args.json, f"jam bench {args.target}")
     return 0
 
 
 def cmd_up(args) -> int:
-    from jam_training.launcher import run_up
+    from .live.launcher import run_up, up_table
 
     cfg = _scenario(args)
     episodes = args.episodes if args.episodes is not None else 0
     if not args.json:
-        print(f"jam up: '{cfg.name}' {args.mode}, {cfg.num_jammers} agents in their own processes, "
-              f"{'until stopped (Ctrl-C)' if episodes == 0 else f'{episodes} episode(s)'}"
-              f"{', recording to ' + args.record if args.record else ''}", file=sys.stderr)
+        err(f"jam up: '{cfg.name}' {args.mode}, {cfg.num_jammers} agents in their own processes, "
+            f"{'until stopped (Ctrl-C)' if episodes == 0 else f'{episodes} episode(s)'}"
+            f"{', recording to ' + args.record if args.record else ''}")
     result = run_up(cfg, args.scenario, args.set, args.seed, episodes, args.policy or "", args.record or "",
                     args.mode, args.rate, args.deterministic, args.log_dir,
-                    progress=None if args.json else (lambda m: print(f"jam up: {m}", file=sys.stderr)))
-    _emit(_up_table(result) if not args.json else result, args.json, f"live system: {cfg.name}")
+                    progress=None if args.json else note("jam up"))
+    emit(result if args.json else up_table(result), args.json, f"live system: {cfg.name}")
     return 130 if result.get("interrupted") else 0
 
 
-def _up_table(result: dict) -> dict:
-    keys = ("leader_jammed_pct", "follower_jammed_pct", "all_jammed_pct", "mean_episode_reward", "episodes",
-            "steps", "missed_commands", "bag")
-    out = {k: result[k] for k in keys if k in result}
-    for a in result.get("agents", []):
-        out[f"{a['agent']}.decisions"] = a["decisions"]
-        out[f"{a['agent']}.policy"] = a["policy_version"]
-        out[f"{a['agent']}.latency_p99_ms"] = a["latency_ms"]["p99"]
-    return {k: (str(v) if isinstance(v, list) else v) for k, v in out.items()}
-
-
 def cmd_swap(args) -> int:
-    from jam_agent.checkpoint import CheckpointError, read_metadata
-    from jam_training.swap import swap_policy
+    from .live.swap import all_swapped, swap_checked
 
-    try:
-        read_metadata(args.policy)  # refuse an unreadable file before touching the agents
-    except CheckpointError as err:
-        raise ConfigError(str(err)) from None
-    results = swap_policy(args.policy, args.agent)
+    results = swap_checked(args.policy, args.agent)
     if args.json:
-        print(json.dumps(results))
+        print_json(results)
     else:
         for agent, r in results.items():
             print(f"{agent}: {'ok' if r['success'] else 'REFUSED'} {r['reason']}".rstrip())
-    return 0 if results and all(r["success"] for r in results.values()) else 1
+    return 0 if all_swapped(results) else 1
 
 
 def cmd_train(args) -> int:
-    from jam_training.train import train_run
+    from .learning.train import train_run
 
     cfg = _scenario(args)
     result = train_run(cfg, args.strategy, args.seed, args.out, episodes=args.episodes,
                        progress=not args.no_progress, tensorboard=args.tensorboard, num_threads=args.threads)
-    _emit(result, args.json, f"training run: {args.strategy} seed {args.seed}")
+    emit(result, args.json, f"training run: {args.strategy} seed {args.seed}")
     return 0
 
 
-def _default_strategy_and_policy(args) -> tuple[str, str]:
-    """No --strategy: a policy (--policy, else the shipped default) in the mode a live agent with
-    action_mode auto acts in - the mode recorded in the file."""
-    from jam_agent.checkpoint import CheckpointError, load_policy
-
-    policy = args.policy or _default_policy()
-    if not policy:
-        raise ConfigError("no --strategy, no --policy and no shipped default policy")
-    try:
-        mode = load_policy(policy).acting_mode
-    except CheckpointError as err:
-        raise ConfigError(str(err)) from None
-    return ("mappo_det" if mode == "deterministic" else "mappo"), policy
-
-
 def cmd_eval(args) -> int:
-    from jam_training.evaluate import METRICS, evaluate, evaluate_live
+    from .evaluation.evaluate import summary_table
+    from .evaluation.policies import default_strategy_and_policy
+    from .experiments.evaluations import evaluate_live, run_evaluation
 
     overrides = parse_overrides(args.set)
     if args.noise is not None:
         overrides["sensing.bearing_noise_std"] = args.noise
     cfg = load_scenario(args.scenario, overrides, recipe=args.recipe)
-    strategy, policy = (args.strategy, args.policy) if args.strategy else _default_strategy_and_policy(args)
+    strategy, policy = (args.strategy, args.policy) if args.strategy else default_strategy_and_policy(args.policy)
     if args.live:
         if args.strategy:
             raise ConfigError("--live evaluates a policy as the agents run it: give --policy or nothing, no --strategy")
         result = evaluate_live(cfg, args.scenario, args.set, policy, args.episodes,
-                               progress=None if args.json else (lambda m: print(f"jam eval --live: {m}",
-                                                                                 file=sys.stderr)))
-        _emit(result, args.json, "live evaluation (ROS nodes, lockstep)")
+                               progress=None if args.json else note("jam eval --live"))
+        emit(result, args.json, "live evaluation (ROS nodes, lockstep)")
         return 0
     try:
         with contextlib.redirect_stdout(sys.stderr):
-            result = evaluate(cfg, strategy, args.episodes, args.seeds, policy, progress=not args.json,
-                              workers=args.workers, address=args.address)
-    except FileNotFoundError as err:
-        raise ConfigError(str(err)) from None
-    if args.json:
-        print(json.dumps(_json_safe(result)))
-        return 0
-    table = {"strategy": result["label"], "scenario": cfg.name, "p_m": cfg.sensing.bearing_noise_std,
-             "episodes x seeds": f"{args.episodes} x {args.seeds}"}
-    for k in METRICS:
-        m = result[k]
-        table[k] = f"{m['mean']:.2f} +- {m['ci95']:.2f}" if m["n"] > 1 else f"{m['mean']:.2f}"
-    _emit(table, False, "evaluation (mean +- 95 % interval over seeds)")
+            result = run_evaluation(cfg, strategy, args.episodes, args.seeds, policy, args.workers, args.address,
+                                    progress=not args.json)
+    except FileNotFoundError as e:
+        raise ConfigError(str(e)) from None
+    emit(result if args.json else summary_table(result, cfg), args.json,
+         "evaluation (mean +- 95 % interval over seeds)")
     return 0
 
 
 def cmd_loop(args) -> int:
-    from jam_agent.checkpoint import CheckpointError, read_metadata
-    from jam_training.loop import run_loop
+    from .live.loop import iteration_line, loop_table, run_loop, starting_point
 
-    policy = args.policy if args.policy is not None else _default_policy()
-    if args.recipe is None and policy:  # go on training a policy with the recipe that made it
-        try:
-            args.recipe = read_metadata(policy).get("recipe")
-        except CheckpointError as err:
-            raise ConfigError(str(err)) from None
+    policy, args.recipe = starting_point(args.policy, args.recipe)
     cfg = _scenario(args)
     out = args.out or tempfile.mkdtemp(prefix="jam_loop_")
     if not args.json:
-        print(f"jam loop: {args.iterations} iteration(s) x {args.episodes} lockstep episode(s) of '{cfg.name}', "
-              f"starting from {policy or 'an untrained actor'}; output in {out}", file=sys.stderr)
-
-    def report(row):
-        if not args.json:
-            print(f"iteration {row['iteration']}: leader {row['leader_jammed_pct']:.1f} %  follower "
-                  f"{row['follower_jammed_pct']:.1f} %  all {row['all_jammed_pct']:.1f} %  reward "
-                  f"{row['mean_episode_reward']:.1f}  [{row['dataset']}; missed {row['missed_commands']}; "
-                  f"acted {row['acted_with']} -> swapped in {row['new_version']}; {row['iteration_s']:.1f} s]",
-                  file=sys.stderr, flush=True)
-
-    rows = run_loop(cfg, args.scenario, args.set, args.seed, args.iterations, args.episodes, out, policy, report)
-    if args.json:
-        print(json.dumps(_json_safe({"iterations": rows, "out": out})))
-    else:
-        _emit({f"iteration {r['iteration']}": f"all {r['all_jammed_pct']:.1f} %, reward {r['mean_episode_reward']:.1f}"
-               for r in rows}, False, "jam loop: jamming per iteration")
+        err(f"jam loop: {args.iterations} iteration(s) x {args.episodes} lockstep episode(s) of '{cfg.name}', "
+            f"starting from {policy or 'an untrained actor'}; output in {out}")
+    rows = run_loop(cfg, args.scenario, args.set, args.seed, args.iterations, args.episodes, out, policy,
+                    (lambda row: None) if args.json else (lambda row: err(iteration_line(row))))
+    emit({"iterations": rows, "out": out} if args.json else loop_table(rows), args.json,
+         "jam loop: jamming per iteration")
     return 0
 
 
 def cmd_ship(args) -> int:
-    from jam_training.evaluate import ship_policy
+    from .evaluation.evaluate import ship_policy
 
     result = ship_policy(_scenario(args), args.policy, args.out, args.episodes, progress=not args.json)
-    _emit(result, args.json, "shipped policy")
+    emit(result, args.json, "shipped policy")
     return 0
 
 
-def _default_policy() -> str:
-    from jam_agent.policies import default_policy_path
-
-    p = default_policy_path()
-    return str(p) if p else ""
-
-
-def _floats_or_none(text: str):
-    return [None if v in ("", "default") else float(v) for v in text.split(",")]
-
-
 def cmd_sweep(args) -> int:
-    from pathlib import Path
+    from .experiments.cluster import SweepInterrupted
+    from .experiments.sweep import check_sweep, run_sweep
 
-    from jam_training.cluster import SweepInterrupted, placement
-    from jam_training.strategies import ALL_STRATEGIES
-    from jam_training.sweep import run_sweep
-
-    try:
-        noises = _floats_or_none(args.noise)
-        seeds = [int(s) for s in args.seeds.split(",")]
-        placement(args.place)
-    except ValueError as err:
-        raise ConfigError(f"--noise and --seeds take comma-separated numbers, --place PATTERN=RESOURCE ({err})") from None
-    strategies = args.strategies.split(",")
-    unknown = [s for s in strategies if s not in ALL_STRATEGIES]
-    if unknown:
-        raise ConfigError(f"unknown strategies {unknown}; choose from {', '.join(ALL_STRATEGIES)}")
-    if args.workers is not None and args.workers < 1:
-        raise ConfigError(f"--workers must be >= 1, got {args.workers}")
+    noises, seeds = _floats_or_none(args.noise, "--noise"), _ints(args.seeds, "--seeds")
+    scenarios, strategies = args.scenarios.split(","), args.strategies.split(",")
     overrides = parse_overrides(args.set)
-    for sc in args.scenarios.split(","):
-        load_scenario(sc, overrides, recipe=args.recipe)  # an unknown preset or recipe fails before anything starts
+    check_sweep(scenarios, strategies, overrides, args.recipe, args.workers, args.place)
     try:
         with contextlib.redirect_stdout(sys.stderr):  # Ray's own messages too: stdout is for the result
-            result = run_sweep(args.scenarios.split(","), noises, strategies, seeds, args.episodes,
-                               args.eval_episodes, args.workers, root=Path(args.results), recipe=args.recipe or "paper",
-                               address=args.address, overrides=overrides, place=args.place, progress=not args.json)
+            result = run_sweep(scenarios, noises, strategies, seeds, args.episodes, args.eval_episodes, args.workers,
+                               root=Path(args.results), recipe=args.recipe or "paper", address=args.address,
+                               overrides=overrides, place=args.place, progress=not args.json)
     except SweepInterrupted as stop:
-        print(f"jam sweep: interrupted; {sum(r.ok for r in stop.results)} job(s) had finished and are kept",
-              file=sys.stderr)
+        err(f"jam sweep: interrupted; {sum(r.ok for r in stop.results)} job(s) had finished and are kept")
         return 130
     if args.json:
-        print(json.dumps(_json_safe({"evaluations": result.evaluations, "trained": result.trained, "runs": result.runs,
-                                     "failures": [{"job": f.name, "error": f.error} for f in result.failures]})))
+        print_json(result.as_json())
     else:
-        for r in result.evaluations:
-            print(f"{r['key']:<24} {r['strategy']:<10} all jammed {r['all_jammed_pct']['mean']:6.1f} %  "
-                  f"reward {r['mean_episode_reward']['mean']:8.1f}")
-        for line in result.summary_lines():
-            print(line, file=sys.stderr)
+        for line in result.evaluation_lines():
+            print(line)
+        err(*result.summary_lines())
     return 1 if result.failures else 0
 
 
 def cmd_ablate(args) -> int:
-    from pathlib import Path
+    from .experiments.ablation import result_line, run_ablation
 
-    from jam_training.ablation import run_ablation
-
-    try:
-        seeds = [int(s) for s in args.seeds.split(",")]
-    except ValueError as err:
-        raise ConfigError(f"--seeds takes comma-separated integers ({err})") from None
+    seeds = _ints(args.seeds, "--seeds")
     with contextlib.redirect_stdout(sys.stderr):
         results = run_ablation(args.scenario, seeds, args.episodes, args.eval_episodes, args.workers,
                                Path(args.results), args.rows.split(",") if args.rows else None, address=args.address,
                                progress=not args.json)
     if args.json:
-        print(json.dumps(_json_safe(results)))
+        print_json(results)
     else:
         for r in results:
-            print(f"{r['row']:<72} all jammed {r['all_jammed_pct']['mean']:6.1f} %")
+            print(result_line(r))
     return 0
 
 
 def cmd_marl(args) -> int:
     """Train a BenchMARL algorithm on a scenario and evaluate it on `jam eval`'s episodes."""
-    from pathlib import Path
-
     try:
-        from jam_training.marl.run import run_marl
-    except ImportError as err:
-        raise ConfigError(f"jam marl needs the MARL extra ({err.name} is missing): "
+        from .marl.run import run_marl, summary_table
+    except ImportError as e:
+        raise ConfigError(f"jam marl needs the MARL extra ({e.name} is missing): "
                           "pip install -r requirements-marl.txt -c constraints.txt") from None
-    try:
-        seeds = [int(s) for s in args.seeds.split(",")]
-    except ValueError as err:
-        raise ConfigError(f"--seeds takes comma-separated integers ({err})") from None
-    result = run_marl(args.scenario, args.algorithm, seeds, args.episodes, Path(args.results), args.eval_episodes,
-                      parse_overrides(args.set), parse_overrides(args.experiment), progress=not args.json)
-    _emit({k: result[k] for k in ("label", "scenario", "seeds", "training_episodes", "episodes", "all_jammed_pct",
-                                  "leader_jammed_pct", "follower_jammed_pct")}, args.json, "jam marl")
+    result = run_marl(args.scenario, args.algorithm, _ints(args.seeds, "--seeds"), args.episodes, Path(args.results),
+                      args.eval_episodes, parse_overrides(args.set), parse_overrides(args.experiment),
+                      progress=not args.json)
+    emit(summary_table(result), args.json, "jam marl")
     return 0
 
 
 def cmd_report(args) -> int:
-    from pathlib import Path
-
-    from jam_training.report import write_report
+    from .experiments.report import write_report
 
     print(write_report(Path(args.results), Path(args.docs), Path(args.ablation)))
     return 0
@@ -435,7 +299,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("train", help="train a policy on the fast in-process collector (resumable)")
     _add_scenario_args(p)
-    p.add_argument("--strategy", choices=["mappo", "ippo", "nopf"], default="mappo")
+    p.add_argument("--strategy", choices=TRAINING_STRATEGIES, default="mappo")
     p.add_argument("--seed", type=int, default=0, help="training seed")
     p.add_argument("--episodes", type=int, default=None, help="default: training.episodes (5000)")
     p.add_argument("--out", required=True, help="run directory; an unfinished run there is resumed")
@@ -446,8 +310,6 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-progress", action="store_true")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_train)
-
-    from jam_training.strategies import ALL_STRATEGIES
 
     p = sub.add_parser("eval", help="evaluate a strategy: jammed %% and reward with 95 %% intervals over seeds")
     _add_scenario_args(p)
@@ -487,7 +349,8 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("sweep", help="train + evaluate a grid of runs (resumable), saved under results/runs")
     p.add_argument("--scenarios", default="paper_2v2", help="comma-separated presets")
     p.add_argument("--noise", default="default", help="comma-separated p_m values ('default' = the scenario's)")
-    p.add_argument("--strategies", default="mappo,mappo_det,ippo,nopf,heuristic,fixed,random,oracle")
+    p.add_argument("--strategies", default="mappo,mappo_det,ippo,nopf,heuristic,fixed,random,oracle",
+                   help=f"comma-separated, of {', '.join(ALL_STRATEGIES)}")
     p.add_argument("--seeds", default="0,1,2,3")
     p.add_argument("--episodes", type=int, default=5000, help="training episodes per run")
     p.add_argument("--eval-episodes", type=int, default=100)

@@ -10,7 +10,7 @@ from __future__ import annotations
 from collections import defaultdict
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Iterable
+from typing import Iterable, Optional
 
 import numpy as np
 
@@ -21,7 +21,8 @@ from jam_sim.config import ScenarioConfig
 from jam_sim.world import BatchedWorld, global_state, global_state_dim
 
 from jam_bag import iter_messages
-from .rollouts import RolloutBatch
+
+from ..learning.rollouts import RolloutBatch
 
 
 @dataclass
@@ -73,80 +74,101 @@ def _states(cfg: ScenarioConfig, status: dict, truth: dict, T: int) -> np.ndarra
     return np.stack(out)
 
 
-def read_rollouts(bags: Iterable, cfg: ScenarioConfig, input_dim: int,
-                  states: bool = False) -> tuple[RolloutBatch, DatasetReport]:
-    """Every complete episode in ``bags`` (directories), as one RolloutBatch, and the report.
+@dataclass
+class _Records:
+    """What the bags hold, keyed by (bag index, episode): a bag restarts episode numbering only if a
+    run is repeated."""
 
-    With ``states``, the batch also holds the global state (from /world/ground_truth) for a
-    centralized critic on the true state; an episode without every ground-truth step is left out.
-    """
+    decisions: dict = field(default_factory=lambda: defaultdict(dict))  # key -> {(step, jammer): DecisionRecord}
+    status: dict = field(default_factory=lambda: defaultdict(dict))  # key -> {step: JamStatus}
+    events: dict = field(default_factory=lambda: defaultdict(dict))  # key -> {event: EpisodeEvent}
+    truth: dict = field(default_factory=lambda: defaultdict(dict))  # key -> {step: GroundTruth}
+
+    def episodes(self) -> list:
+        return sorted(set(self.decisions) | set(self.status) | set(self.events))
+
+
+def _message_readers(cfg: ScenarioConfig, input_dim: int, states: bool) -> dict:
+    """topic -> (add(records, bag index, raw message)): decode one message and file it."""
     from rclpy.serialization import deserialize_message
 
     from jam_contract import codecs
     from jam_interfaces.msg import DecisionRecord, EpisodeEvent, GroundTruth, JamStatus
 
-    W, M, T = cfg.num_jammers, cfg.num_adversaries, cfg.world.episode_steps
-    decision_topics = {topics.jammer_topic(w, topics.DECISION): w for w in range(W)}
-    wanted = list(decision_topics) + [topics.JAM_STATUS, topics.EPISODE] + ([topics.GROUND_TRUTH] if states else [])
-    report = DatasetReport()
-    # keyed by (bag index, episode): a bag restarts episode numbering only if a run is repeated
-    decisions: dict = defaultdict(dict)
-    status: dict = defaultdict(dict)
-    events: dict = defaultdict(dict)
-    truth: dict = defaultdict(dict)
+    W, M = cfg.num_jammers, cfg.num_adversaries
+
+    def decision(w: int):
+        def add(r: _Records, b: int, data: bytes) -> None:
+            d = codecs.msg_to_decision(deserialize_message(data, DecisionRecord), input_dim)
+            r.decisions[(b, d.episode)][(d.step, w)] = d
+        return add
+
+    def jam_status(r: _Records, b: int, data: bytes) -> None:
+        s = codecs.msg_to_jam_status(deserialize_message(data, JamStatus), W, M)
+        r.status[(b, s.episode)][s.step] = s
+
+    def ground_truth(r: _Records, b: int, data: bytes) -> None:
+        g = codecs.msg_to_ground_truth(deserialize_message(data, GroundTruth), M)
+        r.truth[(b, g.episode)][g.step] = g
+
+    def episode_event(r: _Records, b: int, data: bytes) -> None:
+        e = codecs.msg_to_episode_event(deserialize_message(data, EpisodeEvent))
+        r.events[(b, e.episode)][e.event] = e
+
+    readers = {topics.jammer_topic(w, topics.DECISION): decision(w) for w in range(W)}
+    readers[topics.JAM_STATUS] = jam_status
+    readers[topics.EPISODE] = episode_event
+    if states:
+        readers[topics.GROUND_TRUTH] = ground_truth
+    return readers
+
+
+def _read_bags(bags: Iterable, readers: dict, report: DatasetReport) -> _Records:
+    """Every message of the wanted topics in ``bags``; malformed ones and truncated bags are counted."""
+    from jam_contract import codecs
+
+    records = _Records()
     for b, bag in enumerate(bags):
         report.bags.append(str(bag))
-        it = iter_messages(Path(bag), wanted)
+        it = iter_messages(Path(bag), list(readers))
         for topic, _type, _t, data in it:
             try:
-                if topic in decision_topics:
-                    d = codecs.msg_to_decision(deserialize_message(data, DecisionRecord), input_dim)
-                    decisions[(b, d.episode)][(d.step, decision_topics[topic])] = d
-                elif topic == topics.JAM_STATUS:
-                    s = codecs.msg_to_jam_status(deserialize_message(data, JamStatus), W, M)
-                    status[(b, s.episode)][s.step] = s
-                elif topic == topics.GROUND_TRUTH:
-                    g = codecs.msg_to_ground_truth(deserialize_message(data, GroundTruth), M)
-                    truth[(b, g.episode)][g.step] = g
-                else:
-                    e = codecs.msg_to_episode_event(deserialize_message(data, EpisodeEvent))
-                    events[(b, e.episode)][e.event] = e
+                readers[topic](records, b, data)
             except (codecs.CodecError, ValueError, TypeError):
                 report.malformed_messages += 1
         if getattr(it, "truncated", False):
             report.truncated_bags += 1
-    keys = sorted(set(decisions) | set(status) | set(events))
-    report.episodes_seen = len(keys)
-    rows = []
-    for key in keys:
-        ev, st, de = events.get(key, {}), status.get(key, {}), decisions.get(key, {})
-        if rec.EPISODE_START not in ev:
-            report.leave_out("without a START event")
-            continue
-        if rec.EPISODE_END not in ev:
-            report.leave_out("aborted" if rec.EPISODE_ABORT in ev else "without an END event")
-            continue
-        if len(st) != T or set(st) != set(range(T)):
-            report.leave_out("missing jam status")
-            continue
-        if set(de) != {(t, w) for t in range(T) for w in range(W)}:
-            report.leave_out("missing decision records")
-            continue
-        if not _commands_applied(st, de, cfg, T, W):
-            report.leave_out("with commands not applied (timeouts)")
-            continue
-        if states and set(truth.get(key, {})) != set(range(T)):
-            report.leave_out("missing ground truth")
-            continue
-        rows.append((key, st, de))
-    report.episodes_used = len(rows)
-    N = len(rows)
-    D = input_dim
+    return records
+
+
+def _incomplete(key, records: _Records, cfg: ScenarioConfig, states: bool) -> Optional[str]:
+    """Why the episode ``key`` cannot be used (the report's reason), or None when it is complete."""
+    W, T = cfg.num_jammers, cfg.world.episode_steps
+    ev, st, de = records.events.get(key, {}), records.status.get(key, {}), records.decisions.get(key, {})
+    if rec.EPISODE_START not in ev:
+        return "without a START event"
+    if rec.EPISODE_END not in ev:
+        return "aborted" if rec.EPISODE_ABORT in ev else "without an END event"
+    if len(st) != T or set(st) != set(range(T)):
+        return "missing jam status"
+    if set(de) != {(t, w) for t in range(T) for w in range(W)}:
+        return "missing decision records"
+    if not _commands_applied(st, de, cfg, T, W):
+        return "with commands not applied (timeouts)"
+    if states and set(records.truth.get(key, {})) != set(range(T)):
+        return "missing ground truth"
+    return None
+
+
+def _batch(rows: list, records: _Records, cfg: ScenarioConfig, input_dim: int, states: bool) -> RolloutBatch:
+    """The complete episodes ``rows`` [(key, jam status, decisions)] as one RolloutBatch."""
+    W, M, T = cfg.num_jammers, cfg.num_adversaries, cfg.world.episode_steps
+    N, D = len(rows), input_dim
     batch = RolloutBatch(
         inputs=np.zeros((N, T, W, D), np.float32), actions=np.zeros((N, T, W)), log_probs=np.zeros((N, T, W)),
         rewards=np.zeros((N, T, W)), jammed=np.zeros((N, T, M), bool), episodes=np.zeros(N, np.int64), versions=[])
     if states:
-        batch.states = np.stack([_states(cfg, st, truth[key], T) for key, st, _ in rows]) if rows else \
+        batch.states = np.stack([_states(cfg, st, records.truth[key], T) for key, st, _ in rows]) if rows else \
             np.zeros((0, T, global_state_dim(cfg)), np.float32)
     for n, ((_, ep), st, de) in enumerate(rows):
         batch.episodes[n] = ep
@@ -159,4 +181,26 @@ def read_rollouts(bags: Iterable, cfg: ScenarioConfig, input_dim: int,
                 batch.actions[n, t, w] = d.action
                 batch.log_probs[n, t, w] = d.log_prob
         batch.versions.append(de[(0, 0)].policy_version)
-    return batch, report
+    return batch
+
+
+def read_rollouts(bags: Iterable, cfg: ScenarioConfig, input_dim: int,
+                  states: bool = False) -> tuple[RolloutBatch, DatasetReport]:
+    """Every complete episode in ``bags`` (directories), as one RolloutBatch, and the report.
+
+    With ``states``, the batch also holds the global state (from /world/ground_truth) for a
+    centralized critic on the true state; an episode without every ground-truth step is left out.
+    """
+    report = DatasetReport()
+    records = _read_bags(bags, _message_readers(cfg, input_dim, states), report)
+    keys = records.episodes()
+    report.episodes_seen = len(keys)
+    rows = []
+    for key in keys:
+        reason = _incomplete(key, records, cfg, states)
+        if reason is not None:
+            report.leave_out(reason)
+            continue
+        rows.append((key, records.status[key], records.decisions[key]))
+    report.episodes_used = len(rows)
+    return _batch(rows, records, cfg, input_dim, states), report

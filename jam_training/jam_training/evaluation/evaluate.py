@@ -1,4 +1,9 @@
-"""Evaluation: jamming metrics of a strategy over evaluation episodes, mean and 95 % interval over seeds."""
+"""Evaluation: jamming metrics of a strategy over evaluation episodes, mean and 95 % interval over seeds.
+
+In this process, episode batch by episode batch on the fast core (jam_agent.episodes); the same
+evaluation with its seeds as Ray tasks, or through the live ROS nodes, is
+jam_training.experiments.evaluations.
+"""
 from __future__ import annotations
 
 import math
@@ -7,11 +12,12 @@ from typing import Optional
 
 import numpy as np
 
+from jam_agent.episodes import run_episode_batch
 from jam_sim.config import ScenarioConfig
 from jam_sim.metrics import JamMetrics
 
-from .rollout import run_episode_batch
-from .strategies import LABELS, TRAINED, make_controller, policy_files
+from ..strategies import get_strategy
+from .policies import make_controller, policy_files
 
 METRICS = ("leader_jammed_pct", "follower_jammed_pct", "all_jammed_pct", "mean_episode_reward")
 # Student t quantiles t_{0.975, n-1} for small n (the paper uses 4 seeds)
@@ -55,51 +61,80 @@ def evaluate_seed(cfg: ScenarioConfig, strategy: str, seed_index: int, episodes:
     return m.summary()
 
 
-def _evaluate_seed_task(config: dict, strategy: str, seed_index: int, episodes: int, files) -> dict:
+def evaluate_seed_task(config: dict, strategy: str, seed_index: int, episodes: int, files) -> dict:
     """evaluate_seed as a Ray task: the configuration travels as a plain dict."""
     from jam_sim.config import from_dict
 
     return evaluate_seed(from_dict(config), strategy, seed_index, episodes, files)
 
 
-def evaluate(cfg: ScenarioConfig, strategy: str, episodes: int, seeds: int, policy: Optional[str] = None,
-             envs: int = 50, progress: bool = True, workers: Optional[int] = None,
-             address: Optional[str] = None) -> dict:
-    """Per seed: a trained strategy's policy of that training seed (baselines: a fresh seed set).
+def seed_policies(cfg: ScenarioConfig, strategy: str, seeds: int, policy: Optional[str] = None) -> list:
+    """Per seed, the policy files of a trained strategy's training seed; None for a baseline."""
+    if not get_strategy(strategy).trained:
+        return [None] * seeds
+    return policy_files(policy, strategy, cfg.name, seeds, cfg.training.recipe)
 
-    With ``workers`` or ``address``, the seeds run as Ray tasks; the result is the same."""
+
+def summarize(cfg: ScenarioConfig, strategy: str, episodes: int, per_seed: list[dict], files: list) -> dict:
+    """The evaluation record (eval.json): each metric's mean and 95 % interval over the seeds."""
+    s = get_strategy(strategy)
+    out = {"strategy": strategy, "label": s.label, "scenario": cfg.name,
+           "bearing_noise_std": cfg.sensing.bearing_noise_std, "beamwidth_deg": cfg.beam.beamwidth_deg,
+           "adversaries": cfg.num_adversaries, "episodes": episodes, "seeds": len(per_seed),
+           "decentralized": not s.centralized}
+    for k in METRICS:
+        out[k] = mean_ci([r[k] for r in per_seed])
+    out["per_seed"] = [{k: r[k] for k in METRICS} for r in per_seed]
+    if s.trained:
+        out["policies"] = [[str(f) for f in fs] for fs in files]
+        out["recipe"] = cfg.training.recipe
+    return out
+
+
+def evaluate(cfg: ScenarioConfig, strategy: str, episodes: int, seeds: int, policy: Optional[str] = None,
+             envs: int = 50, progress: bool = True) -> dict:
+    """Per seed: a trained strategy's policy of that training seed (baselines: a fresh seed set), in
+    this process (jam_training.experiments.evaluations runs the seeds as Ray tasks: the same result)."""
     from tqdm import tqdm
 
-    recipe = cfg.training.recipe
-    files = policy_files(policy, strategy, cfg.name, seeds, recipe) if strategy in TRAINED else [None] * seeds
-    if workers is not None or address is not None:
-        from .cluster import Cluster, Job
+    files = seed_policies(cfg, strategy, seeds, policy)
+    bar = tqdm(total=episodes * seeds, desc=f"eval {strategy}", unit="ep", disable=not progress, file=sys.stderr)
+    per_seed = [evaluate_seed(cfg, strategy, j, episodes, files[j], envs, bar.update) for j in range(seeds)]
+    bar.close()
+    return summarize(cfg, strategy, episodes, per_seed, files)
 
-        config = cfg.model_dump(mode="json")
-        jobs = [Job(f"{strategy}/seed{j}", _evaluate_seed_task, dict(
-            config=config, strategy=strategy, seed_index=j, episodes=episodes,
-            files=None if files[j] is None else [str(f) for f in files[j]])) for j in range(seeds)]
-        with Cluster(address) as cluster:
-            results = cluster.run(jobs, workers, progress, unit="seed")
-        failed = [r for r in results if not r.ok]
-        if failed:
-            raise RuntimeError("; ".join(f"{r.name}: {r.error}" for r in failed))
-        per_seed = [r.value for r in results]
-    else:
-        bar = tqdm(total=episodes * seeds, desc=f"eval {strategy}", unit="ep", disable=not progress, file=sys.stderr)
-        per_seed = [evaluate_seed(cfg, strategy, j, episodes, files[j], envs, bar.update) for j in range(seeds)]
-        bar.close()
-    out = {"strategy": strategy, "label": LABELS[strategy], "scenario": cfg.name,
-           "bearing_noise_std": cfg.sensing.bearing_noise_std, "beamwidth_deg": cfg.beam.beamwidth_deg,
-           "adversaries": cfg.num_adversaries, "episodes": episodes, "seeds": seeds,
-           "decentralized": strategy != "oracle"}
+
+def summary_table(result: dict, cfg: ScenarioConfig) -> dict:
+    """`jam eval`'s table of an evaluation: each metric as mean +- 95 % interval."""
+    table = {"strategy": result["label"], "scenario": cfg.name, "p_m": cfg.sensing.bearing_noise_std,
+             "episodes x seeds": f"{result['episodes']} x {result['seeds']}"}
     for k in METRICS:
-        out[k] = mean_ci([s[k] for s in per_seed])
-    out["per_seed"] = [{k: s[k] for k in METRICS} for s in per_seed]
-    if strategy in TRAINED:
-        out["policies"] = [[str(f) for f in fs] for fs in files]
-        out["recipe"] = recipe
-    return out
+        m = result[k]
+        table[k] = f"{m['mean']:.2f} +- {m['ci95']:.2f}" if m["n"] > 1 else f"{m['mean']:.2f}"
+    return table
+
+
+def run_in_process(cfg: ScenarioConfig, episodes: int, envs: int, seed: int, deterministic: bool,
+                   policy_seed: int = 0, progress: bool = True) -> dict:
+    """`jam sim`: an untrained actor's episodes in batches of ``envs`` on the fast in-process core;
+    episode k uses seed ``seed + k``."""
+    from tqdm import tqdm
+
+    from jam_agent.team import JammerTeam, make_actor
+
+    actor = make_actor(cfg, policy_seed)
+    metrics = JamMetrics(cfg.num_adversaries)
+    bar = tqdm(total=episodes, desc="episodes", unit="ep", disable=not progress, file=sys.stderr)
+    done = 0
+    while done < episodes:
+        n = min(envs, episodes - done)
+        team = JammerTeam(cfg, actor, n, deterministic=deterministic)
+        run_episode_batch(cfg, team, seed + done + np.arange(n), metrics=metrics)
+        done += n
+        bar.update(n)
+    bar.close()
+    return {"scenario": cfg.name, "policy": f"untrained actor (seed {policy_seed})",
+            "deterministic": deterministic, **metrics.summary()}
 
 
 def ship_policy(cfg: ScenarioConfig, policy: str, out: Optional[str], episodes: int = 100,
@@ -122,16 +157,3 @@ def ship_policy(cfg: ScenarioConfig, policy: str, out: Optional[str], episodes: 
                                                                         "shipped_from": str(policy)})
     return {"policy": str(target), "version": version, "acting_mode": mode,
             **{f"all_jammed_pct_{m}": v for m, v in scores.items()}, "episodes": episodes}
-
-
-def evaluate_live(cfg: ScenarioConfig, scenario: str, overrides: list, policy: str, episodes: int,
-                  progress=None) -> dict:
-    """``episodes`` lockstep episodes through the ROS nodes (agents in action_mode auto), seeded as
-    evaluation seed set 0: the same episodes as ``evaluate``'s first seed set."""
-    from .launcher import run_up
-
-    result = run_up(cfg, scenario, overrides, evaluation_seed(0, 0), episodes, policy, "", "lockstep", 10.0,
-                    False, None, progress=progress)
-    return {"policy": policy, "episodes": result.get("episodes"), "seed_set": 0,
-            **{k: result.get(k) for k in METRICS}, "missed_commands": result.get("missed_commands"),
-            "agents": [{k: a.get(k) for k in ("agent", "policy_version", "decisions")} for a in result.get("agents", [])]}

@@ -16,8 +16,8 @@ from typing import Any, Optional
 
 from jam_sim.config import ScenarioConfig, load_scenario
 
+from ..evaluation.evaluate import evaluate, mean_ci
 from .cluster import Cluster, Job
-from .evaluate import evaluate
 from .sweep import train_cell
 
 ABLATION_RESULTS = Path("results/ablation")
@@ -112,10 +112,13 @@ def run_ablation(scenario: str, seeds: list[int], episodes: int, eval_episodes: 
     return results
 
 
+def result_line(r: dict) -> str:
+    """One row's evaluation in a line (`jam ablate` without --json)."""
+    return f"{r['row']:<72} all jammed {r['all_jammed_pct']['mean']:6.1f} %"
+
+
 def ablation_table(root: Path = ABLATION_RESULTS, scenario: str = "paper_2v2") -> list[str]:
     """Markdown lines of the ablation table (empty when no row was run)."""
-    from .evaluate import mean_ci
-
     evals = {}
     for f in sorted((root / scenario).glob("*/eval.json")):
         r = json.loads(f.read_text())

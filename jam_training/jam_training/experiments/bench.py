@@ -93,7 +93,8 @@ def bench_ros(cfg: ScenarioConfig, scenario: str, episodes: int = 3, seed: int =
     from jam_contract import topics
 
     from jam_bag import bag_info
-    from .launcher import run_up
+
+    from ..live.launcher import run_up
 
     run_dir = Path(tempfile.mkdtemp(prefix="jam_bench_ros_"))
     bag = run_dir / "bag"
@@ -123,8 +124,8 @@ def bench_ros(cfg: ScenarioConfig, scenario: str, episodes: int = 3, seed: int =
 def _collect_seconds(cfg: ScenarioConfig, episodes: int, parallel: bool = False) -> float:
     """Collection alone: the first ``episodes`` training episodes of seed 0, in the recipe's batches,
     with its untrained actor (the same episodes the training benchmark runs)."""
-    from .rollouts import collect
-    from .train import new_learner, training_seed
+    from ..learning.rollouts import collect
+    from ..learning.train import new_learner, training_seed
 
     actor = new_learner(cfg, "mappo", 0).acting()
     n = cfg.training.episodes_per_update
@@ -140,10 +141,10 @@ def bench_train(cfg: ScenarioConfig, scenario: str, loop_episodes: int = 10) -> 
     """Paper-scale training speed (fast collector + updates) and one live-loop iteration."""
     import csv
 
-    from .loop import run_loop
-    from .train import train_run
-
     from jam_sim.config import apply_recipe, from_dict
+
+    from ..learning.train import train_run
+    from ..live.loop import run_loop
 
     tmp = Path(tempfile.mkdtemp(prefix="jam_bench_train_"))
 

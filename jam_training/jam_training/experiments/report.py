@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .strategies import BASELINES, LABELS
+from ..strategies import BASELINES, STRATEGIES
 
 PAPER_TABLE_III = {"mappo": {"leader_jammed_pct": 70, "follower_jammed_pct": 38, "all_jammed_pct": 25},
                    "mappo_det": {"leader_jammed_pct": 74, "follower_jammed_pct": 27, "all_jammed_pct": 20}}
@@ -24,11 +24,11 @@ def strategy_id(strategy: str, recipe) -> str:
 def label(sid: str, row: dict | None = None) -> str:
     """The row's name; strategies trained outside the project (BenchMARL) carry their own label."""
     base, _, recipe = sid.partition("@")
-    if base not in LABELS:
+    if base not in STRATEGIES:
         return row["label"] if row and "label" in row else base
     if recipe and base in BASELINES:  # a baseline under a recipe differs only by what the recipe tunes
-        return LABELS[base] + f", with the {recipe} recipe's filter"
-    return LABELS[base] + (f", {recipe} recipe" if recipe else "")
+        return STRATEGIES[base].label + f", with the {recipe} recipe's filter"
+    return STRATEGIES[base].label + (f", {recipe} recipe" if recipe else "")
 
 
 def load_evals(root: Path) -> dict:

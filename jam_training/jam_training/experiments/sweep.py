@@ -1,6 +1,6 @@
 """Sweeps: one command over a grid (strategies x seeds x scenarios x p_m) that trains, evaluates
 and saves each run under results/runs/<key>/<strategy>/seed<k>/, resuming where it stopped.
-Every training run and every cell's evaluation is a Ray task (jam_training.cluster).
+Every training run and every cell's evaluation is a Ray task (jam_training.experiments.cluster).
 
 <key> is the scenario name, plus _pm<p_m> when the bearing noise is not the scenario's own.
 A run directory keeps: curve.csv, policy.safetensors (small), done.json, eval.json; the resumable
@@ -16,11 +16,11 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Optional
 
-from jam_sim.config import load_scenario
+from jam_sim.config import ConfigError, load_scenario
 
+from ..evaluation.evaluate import evaluate
+from ..strategies import ALL_STRATEGIES, Strategy, get_strategy
 from .cluster import Cluster, Job, JobResult, placement
-from .evaluate import evaluate
-from .strategies import TRAINED, trained_dir_name
 
 RESULTS = Path("results/runs")
 
@@ -39,21 +39,42 @@ class Cell:
     def overrides(self) -> dict:
         return {} if self.noise is None else {"sensing.bearing_noise_std": float(self.noise)}
 
+    @property
+    def spec(self) -> Strategy:
+        return get_strategy(self.strategy)
 
-def baseline_dir_name(strategy: str, recipe: str) -> str:
-    return strategy if recipe == "paper" else f"{strategy}_{recipe}"
+    @property
+    def dir(self) -> str:
+        """<key>/<run or baseline>[_<recipe>]: where the cell's runs or its baseline evaluation go."""
+        return f"{self.key}/{self.spec.dir_name(self.recipe)}"
 
 
 def run_dir(cell: Cell, seed: int, root: Path = RESULTS) -> Path:
-    trained = trained_dir_name(cell.strategy, cell.recipe) if cell.strategy in TRAINED else cell.strategy
-    return root / cell.key / trained / f"seed{seed}"
+    return root / cell.dir / f"seed{seed}"
+
+
+def check_sweep(scenarios: list[str], strategies: list[str], overrides: dict, recipe: Optional[str],
+                workers: Optional[int], place: Optional[list[str]]) -> None:
+    """ConfigError for a sweep that cannot run, before anything starts: an unknown strategy, preset
+    or recipe, a --place that is not PATTERN=RESOURCE, fewer than one worker."""
+    unknown = [s for s in strategies if s not in ALL_STRATEGIES]
+    if unknown:
+        raise ConfigError(f"unknown strategies {unknown}; choose from {', '.join(ALL_STRATEGIES)}")
+    if workers is not None and workers < 1:
+        raise ConfigError(f"--workers must be >= 1, got {workers}")
+    try:
+        placement(place)
+    except ValueError as err:
+        raise ConfigError(str(err)) from None
+    for sc in scenarios:
+        load_scenario(sc, overrides, recipe=recipe)
 
 
 def train_cell(scenario: str, overrides: dict, recipe: str, strategy: str, seed: int, out_dir: str,
                episodes: int) -> dict:
     """One training run: a pure function of its configuration, seed and output directory (a Ray task).
     Resumes from the checkpoint in ``out_dir``; a finished run returns at once."""
-    from .train import train_run
+    from ..learning.train import train_run
 
     cfg = load_scenario(scenario, overrides, recipe=recipe)  # an invalid cell fails here, alone
     summary = dict(train_run(cfg, strategy, seed, out_dir, episodes=episodes, progress=False))
@@ -85,6 +106,14 @@ class SweepResult:
     trained: int
     runs: list = None  # [{"job", "node_ip", "seconds"}] of the training runs done now
 
+    def as_json(self) -> dict:
+        return {"evaluations": self.evaluations, "trained": self.trained, "runs": self.runs,
+                "failures": [{"job": f.name, "error": f.error} for f in self.failures]}
+
+    def evaluation_lines(self) -> list[str]:
+        return [f"{r['key']:<24} {r['strategy']:<10} all jammed {r['all_jammed_pct']['mean']:6.1f} %  "
+                f"reward {r['mean_episode_reward']['mean']:8.1f}" for r in self.evaluations]
+
     def summary_lines(self) -> list[str]:
         out = [f"sweep: {self.trained} training run(s) done, {len(self.evaluations)} cell(s) evaluated, "
                f"{len(self.failures)} failed"]
@@ -114,7 +143,7 @@ def run_sweep(scenarios: list[str], noises: list[Optional[float]], strategies: l
     # 1. training, resumable: train_run resumes from a checkpoint and skips finished runs
     train_jobs, seen = [], set()
     for cell in cells:
-        if cell.strategy not in TRAINED:
+        if not cell.spec.trained:
             continue
         for seed in seeds:
             out = run_dir(cell, seed, root)
@@ -124,7 +153,7 @@ def run_sweep(scenarios: list[str], noises: list[Optional[float]], strategies: l
             seen.add(out)
             name = str(out.relative_to(root))
             train_jobs.append(Job(name, train_cell, dict(scenario=cell.scenario, overrides=cell_overrides(cell),
-                                                         recipe=recipe, strategy=TRAINED[cell.strategy][0],
+                                                         recipe=recipe, strategy=cell.spec.run_name,
                                                          seed=seed, out_dir=str(out), episodes=episodes),
                                   where(name)))
     failures: list[JobResult] = []
@@ -138,9 +167,9 @@ def run_sweep(scenarios: list[str], noises: list[Optional[float]], strategies: l
         # 2. evaluation of each cell: per seed for trained strategies, K seed sets for baselines
         eval_jobs = []
         for cell in cells:
-            extra = {"training_episodes": episodes if cell.strategy in TRAINED else 0, "key": cell.key,
+            extra = {"training_episodes": episodes if cell.spec.trained else 0, "key": cell.key,
                      "recipe": recipe}
-            if cell.strategy in TRAINED:
+            if cell.spec.trained:
                 runs = [run_dir(cell, s, root) for s in seeds]
                 if any(r in failed_dirs for r in runs) or not all((r / "policy.safetensors").exists() for r in runs):
                     log(f"  skip eval {cell.key} {cell.strategy}: not every seed trained")
@@ -148,7 +177,7 @@ def run_sweep(scenarios: list[str], noises: list[Optional[float]], strategies: l
                 target = runs[0].parent / f"eval_{cell.strategy}.json"
                 policy = str(runs[0].parent)
             else:
-                target = root / cell.key / baseline_dir_name(cell.strategy, recipe) / "eval.json"
+                target = root / cell.dir / "eval.json"
                 policy = None
             if target.exists():
                 prev = json.loads(target.read_text())

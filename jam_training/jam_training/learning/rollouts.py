@@ -1,6 +1,7 @@
 """Rollout batches: what the trainer consumes, from a bag or from the fast in-process collector.
 
-Both sources give the same arrays for the same seed and policy (tests/test_training_data.py).
+Both sources give the same arrays for the same seed and policy
+(tests/test_equivalence.py::test_bag_and_collector_give_the_same_training_batch).
 Shapes: N episodes, T steps, W jammers, M adversaries, D actor inputs.
 """
 from __future__ import annotations
@@ -10,11 +11,11 @@ from typing import Optional
 
 import numpy as np
 
+from jam_agent.episodes import run_episode_batch
 from jam_agent.team import JammerTeam
 from jam_sim.config import ScenarioConfig
 from jam_sim.metrics import JamMetrics
 
-from .rollout import run_episode_batch
 
 
 @dataclass

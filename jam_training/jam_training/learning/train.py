@@ -24,11 +24,10 @@ from jam_agent.team import JammerTeam, actor_input_dim
 from jam_sim.config import ScenarioConfig
 from jam_sim.world import global_state_dim
 
+from ..strategies import training_strategy
 from .mappo import Learner
 from .rollouts import RolloutBatch, collect
 
-# strategy -> (learner mode, observation)
-TRAINED_STRATEGIES = {"mappo": ("mappo", "belief"), "ippo": ("ippo", "belief"), "nopf": ("mappo", "raw")}
 METRIC_FIELDS = ["leader_jammed_pct", "follower_jammed_pct", "all_jammed_pct", "mean_episode_reward"]
 STAT_FIELDS = ["actor_loss", "value_loss", "entropy", "approx_kl", "clip_frac", "explained_variance",
                "actor_grad_norm", "critic_grad_norm", "policy_std", "surrogate_gain"]
@@ -65,9 +64,9 @@ class RunPaths:
 
 
 def new_learner(cfg: ScenarioConfig, strategy: str, seed: int) -> Learner:
-    mode, observation = TRAINED_STRATEGIES[strategy]
-    return Learner.create(mode, actor_input_dim(cfg, observation), cfg.num_jammers, cfg.policy, cfg.training, seed,
-                          encoding=cfg.filter.encoding, state_dim=global_state_dim(cfg),
+    s = training_strategy(strategy)
+    return Learner.create(s.trainer, actor_input_dim(cfg, s.observation), cfg.num_jammers, cfg.policy, cfg.training,
+                          seed, encoding=cfg.filter.encoding, state_dim=global_state_dim(cfg),
                           process_noise_std=cfg.filter.process_noise_std)
 
 
@@ -84,8 +83,7 @@ def save_learner(path: Path, learner: Learner, cfg: ScenarioConfig, strategy: st
 
 def load_learner(path: Path, cfg: ScenarioConfig, strategy: str, seed: int) -> Learner:
     """Resume state; refused when the checkpoint was made with another configuration."""
-    _, observation = TRAINED_STRATEGIES[strategy]
-    ckpt = load_policy(path, cfg, observation)
+    ckpt = load_policy(path, cfg, training_strategy(strategy).observation)
     if ckpt.metadata.get("strategy", strategy) != strategy:
         raise CheckpointError(f"{path} is a '{ckpt.metadata['strategy']}' run, not '{strategy}'")
     saved = ckpt.metadata.get("config")
@@ -127,8 +125,7 @@ def _truncate_curve(path: Path, updates: int) -> None:
 def train_run(cfg: ScenarioConfig, strategy: str, seed: int, out_dir, episodes: Optional[int] = None,
               progress: bool = True, tensorboard: bool = False, num_threads: int = 1) -> dict:
     """Train (or resume) one run; returns the final summary. Safe to interrupt at any point."""
-    if strategy not in TRAINED_STRATEGIES:
-        raise ValueError(f"strategy '{strategy}' is not trained; trained strategies: {sorted(TRAINED_STRATEGIES)}")
+    observation = training_strategy(strategy).observation  # ValueError for a strategy that is not trained
     # Torch stays on one thread whatever num_threads: a multi-threaded GEMM sums in another order, and
     # a run's result must not depend on the machine it ran on. num_threads > 1 (a run alone on the
     # machine) runs the collector's filters in parallel instead: bit-identical, every owner has its own
@@ -138,7 +135,6 @@ def train_run(cfg: ScenarioConfig, strategy: str, seed: int, out_dir, episodes: 
     if parallel_filters:
         import numba
         numba.set_num_threads(min(num_threads, numba.config.NUMBA_NUM_THREADS))
-    mode, observation = TRAINED_STRATEGIES[strategy]
     tcfg = cfg.training
     total = int(episodes if episodes is not None else tcfg.episodes)
     paths = RunPaths(Path(out_dir))

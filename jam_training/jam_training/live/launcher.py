@@ -213,6 +213,18 @@ def wait_for_recorder_ready(wanted_publishers: list[str], timeout: float) -> boo
         rclpy.shutdown(context=ctx)
 
 
+def up_table(result: dict) -> dict:
+    """`jam up`'s table of a run's result: jamming, counts and each agent's decisions, policy, latency."""
+    keys = ("leader_jammed_pct", "follower_jammed_pct", "all_jammed_pct", "mean_episode_reward", "episodes",
+            "steps", "missed_commands", "bag")
+    out = {k: result[k] for k in keys if k in result}
+    for a in result.get("agents", []):
+        out[f"{a['agent']}.decisions"] = a["decisions"]
+        out[f"{a['agent']}.policy"] = a["policy_version"]
+        out[f"{a['agent']}.latency_p99_ms"] = a["latency_ms"]["p99"]
+    return {k: (str(v) if isinstance(v, list) else v) for k, v in out.items()}
+
+
 def run_up(cfg: ScenarioConfig, scenario: str, overrides: list[str], seed: int, episodes: int, policy: str,
            record: str, mode: str, rate: float, deterministic: bool, log_dir: Optional[str] = None,
            progress=None) -> dict:

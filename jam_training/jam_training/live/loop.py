@@ -11,14 +11,41 @@ import time
 from pathlib import Path
 from typing import Callable, Optional
 
-from jam_agent.checkpoint import CheckpointError, load_policy
-from jam_sim.config import ScenarioConfig
+from jam_agent.checkpoint import CheckpointError, load_policy, read_metadata
+from jam_agent.policies import default_policy_path
+from jam_sim.config import ConfigError, ScenarioConfig
 
-from .dataset import read_rollouts
+from ..data.dataset import read_rollouts
+from ..learning.mappo import Learner
+from ..learning.train import load_learner, new_learner, save_learner, train_on_batch
 from .launcher import System, system_plan
-from .mappo import Learner
 from .swap import swap_policy
-from .train import load_learner, new_learner, save_learner, train_on_batch
+
+
+def starting_point(policy: Optional[str], recipe: Optional[str]) -> tuple[str, Optional[str]]:
+    """The policy a loop starts from (None: the shipped default; "": an untrained actor) and its
+    recipe: without one given, go on training a policy with the recipe that made it."""
+    policy = policy if policy is not None else str(default_policy_path() or "")
+    if recipe is None and policy:
+        try:
+            recipe = read_metadata(policy).get("recipe")
+        except CheckpointError as err:
+            raise ConfigError(str(err)) from None
+    return policy, recipe
+
+
+def iteration_line(row: dict) -> str:
+    """One iteration of the loop in a line (the progress of `jam loop`)."""
+    return (f"iteration {row['iteration']}: leader {row['leader_jammed_pct']:.1f} %  follower "
+            f"{row['follower_jammed_pct']:.1f} %  all {row['all_jammed_pct']:.1f} %  reward "
+            f"{row['mean_episode_reward']:.1f}  [{row['dataset']}; missed {row['missed_commands']}; "
+            f"acted {row['acted_with']} -> swapped in {row['new_version']}; {row['iteration_s']:.1f} s]")
+
+
+def loop_table(rows: list[dict]) -> dict:
+    """Jamming per iteration, `jam loop`'s closing table."""
+    return {f"iteration {r['iteration']}": f"all {r['all_jammed_pct']:.1f} %, reward {r['mean_episode_reward']:.1f}"
+            for r in rows}
 
 
 def initial_learner(cfg: ScenarioConfig, policy: Optional[str], seed: int) -> Learner:

@@ -23,6 +23,22 @@ def find_agents(node, timeout: float = 3.0) -> list[str]:
     return found
 
 
+def swap_checked(policy: str, agents: Optional[list[str]] = None) -> dict[str, dict]:
+    """`jam swap`: ConfigError for an unreadable policy file before any agent is touched, else swap_policy."""
+    from jam_agent.checkpoint import CheckpointError, read_metadata
+    from jam_sim.config import ConfigError
+
+    try:
+        read_metadata(policy)
+    except CheckpointError as err:
+        raise ConfigError(str(err)) from None
+    return swap_policy(policy, agents)
+
+
+def all_swapped(results: dict[str, dict]) -> bool:
+    return bool(results) and all(r["success"] for r in results.values())
+
+
 def swap_policy(policy: str, agents: Optional[list[str]] = None, timeout: float = 10.0) -> dict[str, dict]:
     """Set policy_path on each agent; returns {agent: {"success": bool, "reason": str}}."""
     import rclpy

@@ -10,7 +10,7 @@ from jam_agent.actor import PolicyRunner
 from jam_agent.team import make_actor
 from jam_sim.config import ScenarioConfig
 
-from ..bench import env_steps_per_s
+from ..experiments.bench import env_steps_per_s
 
 
 def torchrl_env_steps_per_s(cfg: ScenarioConfig, num_envs: int, steps: int = 100) -> float:

@@ -25,7 +25,7 @@ from safetensors.torch import load_file, save_file
 from jam_sim.config import ConfigError, ScenarioConfig, load_scenario
 from jam_sim.metrics import JamMetrics
 
-from ..evaluate import METRICS, evaluation_seed, mean_ci
+from ..evaluation.evaluate import METRICS, evaluation_seed, mean_ci
 
 CONTINUOUS_ALGORITHMS = ("mappo", "ippo", "masac", "isac", "maddpg", "iddpg")
 
@@ -193,3 +193,9 @@ def run_marl(scenario: str, algorithm: str, seeds, episodes: int, results: Path,
         train_one(scenario, algorithm, int(seed), episodes, root / f"seed{seed}", eval_episodes, overrides,
                   experiment_overrides, progress)
     return aggregate(root, scenario, algorithm)
+
+
+def summary_table(result: dict) -> dict:
+    """`jam marl`'s table: what ran, and the jamming metrics over its seeds."""
+    return {k: result[k] for k in ("label", "scenario", "seeds", "training_episodes", "episodes", "all_jammed_pct",
+                                   "leader_jammed_pct", "follower_jammed_pct")}

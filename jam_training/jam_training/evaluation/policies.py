@@ -1,0 +1,67 @@
+"""Which policy files a strategy acts with, and the controller that acts with them.
+
+A trained strategy (jam_training.strategies) acts through a JammerTeam on checkpoints found under
+results/runs (or given); a baseline is a controller of jam_agent.baselines.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Optional
+
+from jam_agent.baselines import make_baseline
+from jam_agent.checkpoint import CheckpointError, load_policy
+from jam_agent.policies import default_policy_path
+from jam_agent.team import JammerTeam
+from jam_sim.config import ConfigError, ScenarioConfig
+
+from ..strategies import get_strategy
+
+RUNS = Path("results/runs")
+
+
+def policy_files(policy: Optional[str], strategy: str, scenario: str, seeds: int,
+                 recipe: str = "paper") -> list[list[Path]]:
+    """Per training seed, the checkpoint(s) to act with: one shared file, or one per jammer (IPPO).
+
+    ``policy`` is a file (used for every seed), a run directory (policy.safetensors), or a root
+    holding seed*/ run directories; default: results/runs/<scenario>/<trained strategy>[_<recipe>]/.
+    """
+    s = get_strategy(strategy)
+    root = Path(policy) if policy else RUNS / scenario / s.dir_name(recipe)
+    if root.is_file():
+        return [[root]] * seeds
+    runs = [root] if (root / "policy.safetensors").exists() else sorted(
+        (d for d in root.glob("seed*") if (d / "policy.safetensors").exists()), key=lambda d: int(d.name[4:]))
+    if not runs:
+        raise FileNotFoundError(f"no trained '{s.run_name}' policy under {root} (train one with `jam train`)")
+    if len(runs) < seeds:
+        raise FileNotFoundError(f"{seeds} seeds asked, {len(runs)} trained '{s.run_name}' runs under {root}")
+    out = []
+    for d in runs[:seeds]:
+        per_jammer = sorted(d.glob("policy_jammer_*.safetensors"))
+        out.append(per_jammer if s.trainer == "ippo" and per_jammer else [d / "policy.safetensors"])
+    return out
+
+
+def make_controller(strategy: str, cfg: ScenarioConfig, num_envs: int, files: Optional[list[Path]] = None):
+    """A controller for ``num_envs`` environments: a JammerTeam on ``files`` (a trained strategy) or
+    the baseline."""
+    s = get_strategy(strategy)
+    if not s.trained:
+        return make_baseline(strategy, cfg, num_envs)
+    actors = [load_policy(f, cfg, s.observation).actor for f in files]
+    return JammerTeam(cfg, actors[0] if len(actors) == 1 else actors, num_envs, deterministic=s.deterministic,
+                      observation=s.observation)
+
+
+def default_strategy_and_policy(policy: Optional[str]) -> tuple[str, str]:
+    """No strategy given: ``policy`` (else the shipped default) in the mode a live agent with
+    action_mode auto acts in - the mode recorded in the file."""
+    policy = policy or str(default_policy_path() or "")
+    if not policy:
+        raise ConfigError("no --strategy, no --policy and no shipped default policy")
+    try:
+        mode = load_policy(policy).acting_mode
+    except CheckpointError as err:
+        raise ConfigError(str(err)) from None
+    return ("mappo_det" if mode == "deterministic" else "mappo"), policy

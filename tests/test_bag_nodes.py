@@ -1,0 +1,298 @@
+"""Bag tooling as real processes: the recorder (signals, SIGKILL and recovery, typed read-only
+parameters, sim-time stamps) and the player (rate, topics, /clock, pause). Offline: tests/test_bag.py."""
+from __future__ import annotations
+
+import os
+import signal
+import statistics
+import textwrap
+import threading
+import time
+from pathlib import Path
+
+import pytest
+
+from jam_bag import BagError, BagWriter, bag_info, iter_messages, recover, type_hash
+from rosutil import PYTHON, executable, processes, ros_env, start, stop, wait_for
+
+rclpy = pytest.importorskip("rclpy")
+from rclpy.serialization import deserialize_message, serialize_message  # noqa: E402
+
+from bagutil import BEARINGS, BEARINGS_TOPIC, T0, bearings, metadata, read_rosbags  # noqa: E402
+from jam_interfaces.msg import Bearings  # noqa: E402
+from rosgraph_msgs.msg import Clock  # noqa: E402
+from std_msgs.msg import String  # noqa: E402
+
+
+# =================================================================================================
+# real processes: recorder and player
+# =================================================================================================
+PUBLISHER = textwrap.dedent("""
+    import sys, time, rclpy
+    from rclpy.node import Node
+    from jam_interfaces.msg import Bearings
+    from std_msgs.msg import String
+    rclpy.init()
+    node = Node("bearings_pub")
+    pub = node.create_publisher(Bearings, "/jammer_0/bearings", 10)
+    noise = node.create_publisher(String, "/noise", 10)
+    while pub.get_subscription_count() < 1:   # start at step 0 only once the recorder listens
+        time.sleep(0.01)
+    time.sleep(0.5)
+    period, step, nxt = 1 / 200.0, 0, time.monotonic()
+    try:
+        while rclpy.ok():
+            m = Bearings()
+            m.step = step
+            m.header.frame_id = "jammer_0/body"
+            m.bearings = [0.1 * step, 0.2]
+            pub.publish(m)
+            if step % 20 == 0:
+                noise.publish(String(data=str(step)))
+            step += 1
+            nxt += period
+            time.sleep(max(0.0, nxt - time.monotonic()))
+    except KeyboardInterrupt:
+        pass
+""")
+
+
+def _start_recording(procs, tmp_path, env, out, chunk_size, *extra):
+    rec = start([executable("jam_bag", "recorder"), "--ros-args", "-p", f"output:={out}",
+                 "-p", f"chunk_size:={chunk_size}", *extra], env, tmp_path / "recorder.log")
+    procs.append(rec)
+    pub = start([PYTHON, "-c", PUBLISHER], env, tmp_path / "publisher.log")
+    procs.append(pub)
+    return rec, pub
+
+
+def _recorded(out: Path) -> int:
+    """Messages readable so far in a bag being recorded (0 while it is still being created)."""
+    try:
+        return bag_info(out)["message_count"]
+    except BagError:
+        return 0
+
+
+def _log(tmp_path, name):
+    p = tmp_path / name
+    return p.read_text(errors="replace") if p.exists() else ""
+
+
+@pytest.mark.ros
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT-all-topics", "SIGTERM-topic-list"])
+def test_recorder_process_signal_finalizes(tmp_path, sig):
+    env = ros_env()
+    out = tmp_path / "recorded"
+    # SIGINT case: record everything (-a); SIGTERM case: an explicit topic list (without /noise)
+    extra = [] if sig == signal.SIGINT else ["-p", f"topics:=[{BEARINGS_TOPIC}]"]
+    with processes() as procs:
+        rec, pub = _start_recording(procs, tmp_path, env, out, 4096, *extra)
+        wait_for(lambda: _recorded(out) >= 300, 30,
+                 what="the recorder to write 300 messages")
+        assert stop(rec, sig) == 0, _log(tmp_path, "recorder.log")
+        stop(pub)
+    log = _log(tmp_path, "recorder.log")
+    assert "bag finalized" in log, log
+    info = bag_info(out)
+    md = metadata(out)
+    assert info["finalized"], info
+    counts = {t["topic_metadata"]["name"]: t["message_count"] for t in md["topics_with_message_count"]}
+    assert info["message_count"] == md["message_count"] == sum(counts.values())
+    assert {k: v["count"] for k, v in info["topics"].items()} == counts
+    assert ("/noise" in counts) == (sig == signal.SIGINT) and "/rosout" not in counts
+    assert info["topics"][BEARINGS_TOPIC]["type"] == BEARINGS
+    tm = next(t["topic_metadata"] for t in md["topics_with_message_count"] if t["topic_metadata"]["name"] == BEARINGS_TOPIC)
+    assert tm["type_description_hash"] == type_hash(BEARINGS)
+    assert tm["offered_qos_profiles"][0]["reliability"] == "reliable"
+    rb = read_rosbags(out)
+    assert len(rb) == md["message_count"]
+    steps = [d.step for t, _, _, d, _ in rb if t == BEARINGS_TOPIC]
+    assert steps == list(range(steps[0], steps[0] + len(steps)))  # contiguous: nothing lost
+    assert steps[0] == 0 and len(steps) >= 250
+    times = [t for _, _, t, _, _ in rb]
+    assert times == sorted(times)
+
+
+@pytest.mark.ros
+def test_recorder_sigkill_keeps_completed_chunks_and_recovers(tmp_path):
+    env = ros_env()
+    out = tmp_path / "killed"
+    with processes() as procs:
+        rec, pub = _start_recording(procs, tmp_path, env, out, 2048)
+        wait_for(lambda: _recorded(out) >= 150, 30,
+                 what="the recorder to complete a few chunks")
+        os.killpg(rec.pid, signal.SIGKILL)
+        rec.wait(5)
+        stop(pub)
+    info = bag_info(out)
+    assert not info["finalized"] and not info["files"][0]["finalized"]
+    total = iter_messages(out).message_count  # all topics (/noise too)
+    it = iter_messages(out, [BEARINGS_TOPIC])
+    steps = [deserialize_message(data, Bearings).step for _, _, _, data in it]
+    k = len(steps) - 1
+    assert k > 0 and steps == list(range(k + 1)), steps[:5]
+    assert it.message_count == len(steps) >= 120 and total > len(steps)
+    result = recover(out)
+    assert result["message_count"] == total
+    assert bag_info(out)["finalized"] and metadata(out)["message_count"] == total
+    from rosbags.highlevel import AnyReader
+    with AnyReader([out]) as reader:  # the bag's own schemas are enough for rosbags
+        conns = [c for c in reader.connections if c.topic == BEARINGS_TOPIC]
+        got = [reader.deserialize(raw, c.msgtype).step for c, _, raw in reader.messages(connections=conns)]
+        assert sum(1 for _ in reader.messages()) == total
+    assert got == steps
+
+
+class _Listener:
+    """A subscriber node in this test process, on its own rclpy context, spun in a thread."""
+
+    def __init__(self, env, topics):
+        from rclpy.context import Context
+        from rclpy.executors import SingleThreadedExecutor
+        from rclpy.node import Node
+        self.ctx = Context()
+        rclpy.init(context=self.ctx, domain_id=int(env["ROS_DOMAIN_ID"]))
+        self.node = Node("bag_test_listener", context=self.ctx)
+        self.got = []
+        self.lock = threading.Lock()
+        for topic, cls in topics.items():
+            self.node.create_subscription(cls, topic, lambda m, t=topic: self._on(t, m), 100)
+        self.executor = SingleThreadedExecutor(context=self.ctx)
+        self.executor.add_node(self.node)
+        self.thread = threading.Thread(target=self.executor.spin, daemon=True)
+        self.thread.start()
+
+    def _on(self, topic, msg):
+        with self.lock:
+            self.got.append((topic, msg, time.monotonic()))
+
+    def messages(self, topic=None):
+        with self.lock:
+            return [(t, m, at) for t, m, at in self.got if topic is None or t == topic]
+
+    def call(self, srv_type, name, request, timeout=10.0):
+        client = self.node.create_client(srv_type, name)
+        assert client.wait_for_service(timeout_sec=timeout), f"service {name} not available"
+        fut = client.call_async(request)
+        deadline = time.monotonic() + timeout
+        while not fut.done() and time.monotonic() < deadline:
+            time.sleep(0.01)
+        assert fut.done(), f"no response from {name}"
+        return fut.result()
+
+    def close(self):
+        self.executor.shutdown(timeout_sec=2)
+        self.node.destroy_node()
+        rclpy.try_shutdown(context=self.ctx)
+        self.thread.join(2)
+
+
+@pytest.mark.ros
+def test_player_rate_order_topics_clock_and_pause(tmp_path):
+    src = tmp_path / "to_play"
+    spacing = 50_000_000
+    with BagWriter(src) as w:
+        for i in range(20):
+            w.write(BEARINGS_TOPIC, serialize_message(bearings(i)), T0 + i * spacing, msg_type=BEARINGS)
+            w.write("/other", serialize_message(String(data=f"o{i}")), T0 + i * spacing + 1, msg_type="std_msgs/String")
+    env = ros_env()
+    player = executable("jam_bag", "player")
+    listener = _Listener(env, {BEARINGS_TOPIC: Bearings, "/other": String, "/clock": Clock})
+    try:
+        with processes() as procs:
+            # rate 2.0, only the bearings topic
+            p = start([player, "--ros-args", "-p", f"bag:={src}", "-p", "rate:=2.0",
+                       "-p", f"topics:=[{BEARINGS_TOPIC}]", "-p", "wait_for_subscribers:=1"],
+                      env, tmp_path / "player1.log")
+            procs.append(p)
+            assert p.wait(30) == 0, _log(tmp_path, "player1.log")
+            wait_for(lambda: len(listener.messages(BEARINGS_TOPIC)) >= 20, 5, what="20 bearings")
+            got = listener.messages(BEARINGS_TOPIC)
+            assert [m.step for _, m, _ in got] == list(range(20)), _log(tmp_path, "player1.log")
+            gaps = [b[2] - a[2] for a, b in zip(got, got[1:])]
+            assert abs(statistics.median(gaps) - 0.025) < 0.25 * 0.025, gaps
+            assert 0.8 * 19 * 0.025 < got[-1][2] - got[0][2] < 1.3 * 19 * 0.025, gaps
+            assert listener.messages("/other") == [] and listener.messages("/clock") == []
+
+            # all topics, /clock, start paused -> nothing until ~/resume
+            with listener.lock:
+                listener.got.clear()
+            p = start([player, "--ros-args", "-p", f"bag:={src}", "-p", "clock:=true",
+                       "-p", "start_paused:=true", "-p", "wait_for_subscribers:=1"], env, tmp_path / "player2.log")
+            procs.append(p)
+            from std_srvs.srv import SetBool, Trigger
+            listener.call(SetBool, "/player/pause", SetBool.Request(data=True))  # still paused
+            time.sleep(0.6)
+            assert listener.messages(BEARINGS_TOPIC) == [] and p.poll() is None
+            assert listener.call(Trigger, "/player/resume", Trigger.Request()).success
+            assert p.wait(30) == 0, _log(tmp_path, "player2.log")
+            wait_for(lambda: len(listener.messages(BEARINGS_TOPIC)) >= 20 and len(listener.messages("/other")) >= 20,
+                     5, what="both topics")
+            order = [(t, m.step if t == BEARINGS_TOPIC else int(m.data[1:]))
+                     for t, m, _ in listener.messages() if t != "/clock"]
+            # DDS orders messages per topic; two topics published 1 ns apart may arrive either way round
+            for topic in (BEARINGS_TOPIC, "/other"):
+                assert [i for t, i in order if t == topic] == list(range(20)), order
+            pos = {x: k for k, x in enumerate(order)}
+            assert all(abs(pos[(BEARINGS_TOPIC, i)] - pos[("/other", i)]) <= 2 for i in range(20)), order
+            clock = [m.clock.sec * 1_000_000_000 + m.clock.nanosec for _, m, _ in listener.messages("/clock")]
+            assert clock == sorted(clock) and clock[0] >= T0 and clock[-1] == T0 + 19 * spacing + 1
+            for i in range(20):
+                assert T0 + i * spacing in clock
+    finally:
+        listener.close()
+
+
+# =================================================================================================
+# the nodes' parameters are typed, checked and read-only; the recorder stamps with the node clock
+# =================================================================================================
+@pytest.mark.ros
+@pytest.mark.parametrize("bad", ["max_bag_size:=-1", "chunk_size:=big", "flush_interval:=true"])
+def test_recorder_refuses_bad_parameters(tmp_path, bad):
+    out = tmp_path / "never"
+    with processes() as procs:
+        rec = start([executable("jam_bag", "recorder"), "--ros-args", "-p", f"output:={out}", "-p", bad],
+                    ros_env(), tmp_path / "recorder.log")
+        procs.append(rec)
+        assert rec.wait(30) == 1
+    log = _log(tmp_path, "recorder.log")
+    assert bad.split(":=")[0] in log and "Traceback" not in log, log
+    assert not out.exists()  # nothing is created before the parameters are known to be good
+
+
+@pytest.mark.ros
+def test_recorder_parameters_are_read_only_and_stamps_follow_sim_time(tmp_path):
+    from rcl_interfaces.srv import SetParameters
+    from rclpy.parameter import Parameter
+
+    env = ros_env()
+    out = tmp_path / "sim"
+    sim_start = 5_000_000_000_000  # 5000 s of simulated time: far from the wall clock
+    listener = _Listener(env, {})
+    clock_pub = listener.node.create_publisher(Clock, "/clock", 10)
+    chatter = listener.node.create_publisher(String, "/chatter", 10)
+    try:
+        with processes() as procs:
+            rec = start([executable("jam_bag", "recorder"), "--ros-args", "-p", f"output:={out}", "-p",
+                         "use_sim_time:=true", "-p", 'topics:=["/chatter:std_msgs/msg/String"]'], env,
+                        tmp_path / "recorder.log")
+            procs.append(rec)
+            request = SetParameters.Request(parameters=[Parameter("output", value="elsewhere").to_parameter_msg()])
+            result = listener.call(SetParameters, "/recorder/set_parameters", request).results[0]
+            assert not result.successful and "read-only" in result.reason
+            wait_for(lambda: chatter.get_subscription_count() > 0 and clock_pub.get_subscription_count() > 0, 20,
+                     what="the recorder to subscribe")
+            for k in range(40):
+                stamp = Clock()
+                stamp.clock.sec, stamp.clock.nanosec = divmod(sim_start + k * 10_000_000, 1_000_000_000)
+                clock_pub.publish(stamp)
+                time.sleep(0.02)
+                if k >= 10:  # the recorder's clock has had time to follow /clock
+                    chatter.publish(String(data=str(k)))
+            time.sleep(0.5)
+            assert stop(rec, signal.SIGTERM) == 0, _log(tmp_path, "recorder.log")
+    finally:
+        listener.close()
+    stamps = [t for _, _, t, _ in iter_messages(out, ["/chatter"])]
+    assert len(stamps) == 30 and all(sim_start <= t <= sim_start + 400_000_000 for t in stamps), stamps
