@@ -11,7 +11,9 @@ from jam_sim.config import load_scenario
 from jam_training.live.launcher import system_plan
 
 LAUNCH = Path(__file__).resolve().parents[1] / "jam_training" / "launch" / "jam_system.launch.xml"
-RUN_LOCAL = {"stats_path", "summary_path", "overrides"}  # jam up's own bookkeeping / defaults
+# jam up's own bookkeeping / defaults; autostart: jam up drives the agents' lifecycle itself, a
+# plain `ros2 launch` (no lifecycle manager) lets them configure and activate themselves
+RUN_LOCAL = {"stats_path", "summary_path", "overrides", "autostart"}
 
 
 def launch_nodes(args: dict) -> list[tuple]:

@@ -69,3 +69,34 @@ def test_agent_without_autostart_waits_unconfigured_and_follows_the_transitions(
         finally:
             probe.close()
         assert stop(agent) == 0, log.read_text()
+
+
+def test_while_the_system_runs_every_agent_offers_the_lifecycle_services_and_is_active(tmp_path):
+    """jam up's start-up: agents with autostart false, taken to active by the launcher through
+    change_state; their parameters come from one params file."""
+    from livesystem import live_system, start_simulator
+
+    with live_system(tmp_path, episodes=0) as (system, env, plan):
+        params = (tmp_path / "logs" / "params.yaml").read_text()
+        assert "/jammer_0/agent:" in params and "autostart: false" in params
+        sim = start_simulator(system, plan)
+        probe = Probe(env)
+        try:
+            wait_for(lambda: probe.node.count_publishers("/jammer_0/beam_command") > 0, 20, what="agents publish")
+            for w in range(2):
+                assert _state(probe, f"/jammer_{w}") == "active"
+            assert sim.poll() is None
+        finally:
+            probe.close()
+
+
+def test_an_agent_that_cannot_configure_stops_the_start_up_at_once_naming_it(tmp_path):
+    from livesystem import live_system
+
+    bad = tmp_path / "broken.safetensors"
+    bad.write_bytes(b"not a checkpoint")
+    t0 = time.monotonic()
+    with pytest.raises(RuntimeError, match=r"/jammer_0/agent.*(refused to configure|exited)"):
+        with live_system(tmp_path, policy=str(bad)):
+            pass
+    assert time.monotonic() - t0 < 45  # not the 60 s start-up timeout

@@ -213,6 +213,9 @@ class PolicyRunner:
 
 def apply_action(beam: np.ndarray, action: np.ndarray, max_slew: float = math.inf) -> np.ndarray:
     """New beam angle: beam + action (slew-limited), clipped to [-pi/2, pi/2]; NaN holds the beam."""
+    if np.ndim(action) == 0 and np.ndim(beam) == 0:  # one agent's decision: the same rule in scalars
+        a = 0.0 if math.isnan(action) else min(max(float(action), -max_slew), max_slew)
+        return np.float64(min(max(float(beam) + a, -BEAM_LIMIT), BEAM_LIMIT))
     a = np.nan_to_num(np.asarray(action, dtype=np.float64), nan=0.0)
     a = np.clip(a, -max_slew, max_slew)
     return np.clip(np.asarray(beam, dtype=np.float64) + a, -BEAM_LIMIT, BEAM_LIMIT)

@@ -101,6 +101,7 @@ class ObservationBuilder:
         # per owner jammer, the adversary order of its input: own (w mod M) first, or index order
         self._order = None if fmt.adversary_order == "fixed" else \
             np.array([[(j + i) % self.M for i in range(self.M)] for j in self.jammer_ids])
+        self._owner_rows = np.arange(self.W)[:, None]  # with _order: a gather, per owner jammer
         self.dim = observation_dim(fmt.encoding, self.M, self.observation, fmt.index_size, fmt.belief_velocity)
 
     def reset(self, seeds) -> None:
@@ -139,4 +140,4 @@ class ObservationBuilder:
         """(E, W, M) in index order -> each jammer's own order."""
         if self._order is None:
             return per_adversary
-        return np.take_along_axis(per_adversary, np.broadcast_to(self._order[None], per_adversary.shape), axis=-1)
+        return per_adversary[:, self._owner_rows, self._order]

@@ -48,6 +48,31 @@ def system_topics(num_jammers: int) -> list[str]:
     return out
 
 
+# The message type of every topic, by its last name component: the one table the launcher, the
+# recorder's topic list and the launch file (checked by tests/test_launch.py) take types from.
+TOPIC_TYPES = {
+    "clock": "rosgraph_msgs/msg/Clock",
+    BEARINGS: "jam_interfaces/msg/Bearings",
+    BEAM_COMMAND: "jam_interfaces/msg/BeamCommand",
+    DECISION: "jam_interfaces/msg/DecisionRecord",
+    BEAM_STATE: "jam_interfaces/msg/BeamState",
+    "ground_truth": "jam_interfaces/msg/GroundTruth",
+    "jam_status": "jam_interfaces/msg/JamStatus",
+    "episode": "jam_interfaces/msg/EpisodeEvent",
+    "markers": "visualization_msgs/msg/MarkerArray",
+}
+
+
+def topic_type(topic: str) -> str:
+    """'pkg/msg/Type' of a system topic (KeyError for a topic that is not one)."""
+    return TOPIC_TYPES[topic.rsplit("/", 1)[-1]]
+
+
+def system_topic_types(num_jammers: int) -> dict[str, str]:
+    """{topic: type} for every topic the system publishes, in the order of system_topics()."""
+    return {t: topic_type(t) for t in system_topics(num_jammers)}
+
+
 def qos(name: str):
     """The QoS profile of a topic (by its last name component)."""
     from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy

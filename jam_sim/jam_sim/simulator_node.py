@@ -151,21 +151,24 @@ class SimulatorNode(Node):
         self._publish_step(0)
 
     def _publish_step(self, t: int) -> None:
+        """Step t's observations first (the agents start deciding at once), then what only the
+        recorder and visualisation read: /clock and the beam states."""
         core, cfg = self.core, self.cfg
         core.begin_step(t)
-        self._publish_clock()
         stamp = core.stamp_ns()
         beams = core.world.beams[0]
-        world_angles = core.world.geometry.beam_world_angle(beams)
         for w in range(cfg.num_jammers):
             obs = records.Observation(core.episode, t, stamp, float(beams[w]), core.bearings[0, w],
                                       cfg.sensing.bearing_noise_std)
             self.pub_bearings[w].publish(codecs.observation_to_msg(obs, w))
+        if self.mode == "lockstep":
+            self._step_timer.reset()  # the timeout counts from this step's observations
+        self._publish_clock()
+        world_angles = core.world.geometry.beam_world_angle(beams)
+        for w in range(cfg.num_jammers):
             self.pub_beam[w].publish(codecs.beam_state_to_msg(records.BeamState(
                 core.episode, t, stamp, float(beams[w]), float(wrap(world_angles[w])),
                 math.radians(cfg.beam.beamwidth_deg), int(core.missed[w])), w))
-        if self.mode == "lockstep":
-            self._step_timer.reset()  # the timeout counts from this step's observations
 
     def _on_command(self, jammer: int, msg) -> None:
         if self.finished.done():
@@ -175,23 +178,28 @@ class SimulatorNode(Node):
             self._complete_step()
 
     def _complete_step(self) -> None:
-        """Lockstep: the last command came, or the timeout; realtime: the tick."""
+        """Lockstep: the last command came, or the timeout; realtime: the tick. The next step's
+        observations go out before this step's outcome: the agents decide while it is published."""
         if self.finished.done():
             return
         core, cfg = self.core, self.cfg
         t = core.step
         res = core.advance(core.take_deltas(self.mode))
         stamp = core.stamp_ns()
-        self.pub_status.publish(codecs.jam_status_to_msg(records.JamStatus(
-            core.episode, t, stamp, res.jammed_any[0], res.jammed[0].sum(axis=0), res.rewards[0], res.beams[0])))
-        self.pub_truth.publish(codecs.ground_truth_to_msg(records.GroundTruth(
-            core.episode, t, stamp, core.world.pos[0], core.world.heading[0])))
-        if self.marker_every > 0 and t % self.marker_every == 0:
-            self.pub_markers.publish(world_markers(cfg, core.world, stamp))
+        status = records.JamStatus(core.episode, t, stamp, res.jammed_any[0], res.jammed[0].sum(axis=0),
+                                   res.rewards[0], res.beams[0].copy())
+        truth = records.GroundTruth(core.episode, t, stamp, core.world.pos[0].copy(), core.world.heading[0].copy())
+        markers = world_markers(cfg, core.world, stamp) if self.marker_every > 0 and t % self.marker_every == 0 \
+            else None
         core.global_step += 1
-        if t + 1 < cfg.world.episode_steps:
+        more = t + 1 < cfg.world.episode_steps
+        if more:
             self._publish_step(t + 1)
-        else:
+        self.pub_status.publish(codecs.jam_status_to_msg(status))
+        self.pub_truth.publish(codecs.ground_truth_to_msg(truth))
+        if markers is not None:
+            self.pub_markers.publish(markers)
+        if not more:
             self._end_episode()
 
     def _end_episode(self) -> None:

@@ -29,7 +29,12 @@ class NodeSpec:
     namespace: str = "/"
     parameters: dict = field(default_factory=dict)
 
-    def command(self) -> list[str]:
+    @property
+    def fully_qualified_name(self) -> str:
+        return f"{self.namespace.rstrip('/')}/{self.name}"
+
+    def command(self, params_file: Optional[Path] = None) -> list[str]:
+        """What `ros2 run` would execute; the parameters come from ``params_file`` (write_params_file)."""
         from ament_index_python.packages import get_package_prefix
 
         exe = Path(get_package_prefix(self.package)) / "lib" / self.package / self.executable
@@ -38,19 +43,22 @@ class NodeSpec:
         args = [str(exe), "--ros-args", "-r", f"__node:={self.name}"]
         if self.namespace != "/":
             args += ["-r", f"__ns:={self.namespace}"]
-        for k, v in self.parameters.items():
-            args += ["-p", f"{k}:={_param_text(v)}"]
+        if params_file is not None:
+            args += ["--params-file", str(params_file)]
         return args
 
 
-def _param_text(v) -> str:
-    if isinstance(v, bool):
-        return "true" if v else "false"
-    if isinstance(v, (list, tuple)):
-        return "[" + ",".join(json.dumps(x) if isinstance(x, str) else str(x) for x in v) + "]"
-    if isinstance(v, str):
-        return json.dumps(v)  # YAML: always a string, and '' stays an empty string
-    return str(v)
+def write_params_file(plan: list[NodeSpec], path: Path) -> Path:
+    """Every node's parameters in one ROS 2 parameters file (YAML keyed by node name): typed
+    values, no shell quoting."""
+    import yaml
+
+    # a JSON round trip: every node gets its own copy of shared lists (rcl's parser refuses YAML aliases)
+    content = {spec.fully_qualified_name: {"ros__parameters": json.loads(json.dumps(spec.parameters))}
+               for spec in plan}
+    path = Path(path)
+    path.write_text(yaml.safe_dump(content, sort_keys=False))
+    return path
 
 
 def system_plan(cfg: ScenarioConfig, scenario: str, overrides: list[str], seed: int, episodes: int,
@@ -61,11 +69,12 @@ def system_plan(cfg: ScenarioConfig, scenario: str, overrides: list[str], seed: 
     ov = [o for o in overrides if o] or [""]
     plan: list[NodeSpec] = []
     if record:
-        typed = [f"{t}:{_topic_type(t)}" for t in topics.system_topics(cfg.num_jammers)]
+        typed = [f"{t}:{type_name}" for t, type_name in topics.system_topic_types(cfg.num_jammers).items()]
         plan.append(NodeSpec("jam_bag", "recorder", "recorder", "/", {"output": record, "topics": typed}))
     for w in range(cfg.num_jammers):
+        # autostart false: jam up configures and activates the agents through their lifecycle services
         params = {"scenario": scenario, "overrides": ov, "seed": seed, "policy_path": policy,
-                  "deterministic": deterministic}
+                  "deterministic": deterministic, "autostart": False}
         if run_dir:
             params["stats_path"] = f"{run_dir}/agent_{w}.json"
         plan.append(NodeSpec("jam_agent", "agent", "agent", topics.jammer_namespace(w), params))
@@ -78,17 +87,6 @@ def system_plan(cfg: ScenarioConfig, scenario: str, overrides: list[str], seed: 
         sim["summary_path"] = f"{run_dir}/simulator.json"
     plan.append(NodeSpec("jam_sim", "simulator", "simulator", "/", sim))
     return plan
-
-
-def _topic_type(topic: str) -> str:
-    base = topic.rsplit("/", 1)[-1]
-    return {
-        "clock": "rosgraph_msgs/msg/Clock", "bearings": "jam_interfaces/msg/Bearings",
-        "beam_command": "jam_interfaces/msg/BeamCommand", "decision": "jam_interfaces/msg/DecisionRecord",
-        "beam_state": "jam_interfaces/msg/BeamState", "ground_truth": "jam_interfaces/msg/GroundTruth",
-        "jam_status": "jam_interfaces/msg/JamStatus", "episode": "jam_interfaces/msg/EpisodeEvent",
-        "markers": "visualization_msgs/msg/MarkerArray",
-    }[base]
 
 
 def _die_with_parent():
@@ -123,11 +121,12 @@ class System:
         self.log_dir.mkdir(parents=True, exist_ok=True)
         self.env = dict(env or os.environ)
         self.procs: dict[str, subprocess.Popen] = {}
+        self.params_file = write_params_file(plan, self.log_dir / "params.yaml")
 
     def start(self, spec: NodeSpec) -> subprocess.Popen:
         key = f"{spec.namespace.strip('/') or 'root'}.{spec.name}"
         log = open(self.log_dir / f"{key}.log", "wb")
-        p = subprocess.Popen(spec.command(), env=self.env, stdout=log, stderr=subprocess.STDOUT,
+        p = subprocess.Popen(spec.command(self.params_file), env=self.env, stdout=log, stderr=subprocess.STDOUT,
                              stdin=subprocess.DEVNULL, start_new_session=True, preexec_fn=_die_with_parent)
         self.procs[key] = p
         return p
@@ -135,6 +134,16 @@ class System:
     def stop(self, key: str, sig=signal.SIGINT, timeout: float = 15.0) -> Optional[int]:
         p = self.procs.get(key)
         return None if p is None else stop_group(p, sig, timeout)
+
+    def start_agents(self, timeout: float = 60.0) -> None:
+        """Start the plan's agents (autostart false) and take each to ``active`` through its
+        lifecycle services: configure loads and checks the policy, activate subscribes."""
+        agents = [s for s in self.plan if s.executable == "agent"]
+        for s in agents:
+            self.start(s)
+        activate_lifecycle_nodes([s.fully_qualified_name for s in agents], timeout,
+                                 dead=lambda: [k for k, p in self.procs.items() if p.poll() is not None],
+                                 log_dir=self.log_dir)
 
     def start_before_simulator(self, num_jammers: int, timeout: float = 60.0) -> None:
         """Recorder (if planned) until it subscribes to every topic, the agents, then - when
@@ -145,9 +154,7 @@ class System:
             wanted = [t.split(":", 1)[0] for t in recorder.parameters["topics"]]
             if not wait_for_subscriptions("recorder", wanted, timeout):
                 raise RuntimeError(f"the recorder did not subscribe to every topic; see {self.log_dir}")
-        for s in self.plan:
-            if s.executable == "agent":
-                self.start(s)
+        self.start_agents(timeout)
         if recorder is not None:  # the agents' decision records must not be lost either
             decisions = [topics.jammer_topic(w, topics.DECISION) for w in range(num_jammers)]
             if not wait_for_recorder_ready(decisions, timeout):
@@ -158,6 +165,55 @@ class System:
         order = sorted(self.procs, key=lambda k: (0 if "simulator" in k else 2 if "recorder" in k else 1))
         for key in order:
             self.stop(key)
+
+
+def activate_lifecycle_nodes(names: list[str], timeout: float, dead=lambda: [], log_dir: Path = Path(".")) -> None:
+    """Configure, then activate, every lifecycle node in ``names`` through its standard services
+    (``<node>/change_state``), and check that each reports ``active`` (``<node>/get_state``).
+    RuntimeError naming the node when one does not come up, refuses a transition, or dies
+    (``dead()``: the processes that have exited)."""
+    import rclpy
+    from lifecycle_msgs.msg import State, Transition
+    from lifecycle_msgs.srv import ChangeState, GetState
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.node import Node
+
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx)
+    node = Node("jam_up_lifecycle", context=ctx)
+    executor = SingleThreadedExecutor(context=ctx)
+    executor.add_node(node)
+    deadline = time.monotonic() + timeout
+
+    def call(client, request, what: str):
+        while not client.wait_for_service(timeout_sec=0.2):
+            if dead():
+                raise RuntimeError(f"{', '.join(dead())} exited before {what}; see its log in {log_dir}")
+            if time.monotonic() > deadline:
+                raise RuntimeError(f"no {client.srv_name} service within {timeout:.0f} s; see {log_dir}")
+        future = client.call_async(request)
+        while not future.done():  # a configure loads the policy and compiles kernels: seconds
+            executor.spin_once(timeout_sec=0.2)
+            if dead() or time.monotonic() > deadline:
+                why = f"{', '.join(dead())} exited" if dead() else "no answer"
+                raise RuntimeError(f"{client.srv_name} ({what}): {why}; see {log_dir}")
+        return future.result()
+
+    try:
+        change = {n: node.create_client(ChangeState, f"{n}/change_state") for n in names}
+        for transition, label in ((Transition.TRANSITION_CONFIGURE, "configure"),
+                                  (Transition.TRANSITION_ACTIVATE, "activate")):
+            for name, client in change.items():
+                if not call(client, ChangeState.Request(transition=Transition(id=transition)), label).success:
+                    raise RuntimeError(f"{name} refused to {label}; its log in {log_dir} says why")
+        for name in names:
+            state = call(node.create_client(GetState, f"{name}/get_state"), GetState.Request(), "get_state")
+            if state.current_state.id != State.PRIMARY_STATE_ACTIVE:
+                raise RuntimeError(f"{name} is {state.current_state.label}, not active; see {log_dir}")
+    finally:
+        executor.shutdown()
+        node.destroy_node()
+        rclpy.shutdown(context=ctx)
 
 
 def wait_for_subscriptions(node_name: str, wanted: list[str], timeout: float) -> bool:

@@ -86,8 +86,7 @@ def run_loop(cfg: ScenarioConfig, scenario: str, overrides: list[str], seed: int
     system = System(agents, out / "logs", env)
     rows: list[dict] = []
     try:
-        for s in agents:
-            system.start(s)
+        system.start_agents()
         for k in range(iterations):
             t0 = time.perf_counter()
             it_dir = out / f"iter_{k + 1:03d}"
