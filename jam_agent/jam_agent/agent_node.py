@@ -28,7 +28,7 @@ from rclpy.executors import ExternalShutdownException
 from rclpy.lifecycle import LifecycleNode, TransitionCallbackReturn
 
 from jam_contract import codecs, records, topics
-from jam_contract.executors import make_executor, spin
+from jam_contract.executors import freeze_startup_heap, make_executor, spin
 from jam_contract.params import ParameterError, declare
 from jam_interfaces import msg as jm
 from jam_interfaces import srv as js
@@ -213,6 +213,7 @@ def main(argv=None) -> int:
         node.destroy_node()
         rclpy.try_shutdown()
         return 2
+    freeze_startup_heap()
     executor = make_executor()
     executor.add_node(node)
     try:

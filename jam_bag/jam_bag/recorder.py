@@ -33,7 +33,7 @@ from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, Qo
 from std_srvs.srv import Trigger
 
 from jam_bag import DEFAULT_CHUNK_SIZE, BagError, BagWriter, normalize_type, type_hash
-from jam_contract.executors import make_executor, spin
+from jam_contract.executors import freeze_startup_heap, make_executor, spin
 from jam_contract.params import declare
 
 EXCLUDED_TOPICS = ("/rosout", "/parameter_events")
@@ -167,6 +167,7 @@ def main(args=None) -> int:
         rclpy.try_shutdown()
         return 1
     code = 0
+    freeze_startup_heap()
     executor = make_executor()  # the EventsExecutor: a fraction of the CPU time per message
     executor.add_node(recorder)
     try:

@@ -20,6 +20,20 @@ def make_executor(context=None):
     return SingleThreadedExecutor(context=context)
 
 
+def freeze_startup_heap(gen0_threshold: int = 50_000) -> None:
+    """Call once a node is built, before it spins. Every message handled allocates dozens of Python
+    objects, so with the default gen-0 threshold (700) the cyclic collector runs several times per
+    lockstep step, and every tenth-of-a-tenth run walks the whole heap of imported modules (torch,
+    numba, rclpy): measured at 5-9 % of a node's CPU, and pauses of milliseconds. Freezing what
+    start-up allocated takes it out of every collection; the higher threshold makes collections rare.
+    Messages hold no reference cycles, so reference counting still frees them at once."""
+    import gc
+
+    gc.collect()
+    gc.freeze()
+    gc.set_threshold(gen0_threshold, 50, 100)
+
+
 def spin(executor, until=None, wake_s: float = 0.1) -> None:
     """Spin until the context shuts down (rclpy's SIGINT / SIGTERM handlers) or ``until`` (a Future)
     is done. Built on spin_once because the wheels' EventsExecutor.spin() delivers no callback and

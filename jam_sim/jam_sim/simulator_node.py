@@ -29,13 +29,13 @@ from rosgraph_msgs.msg import Clock
 from visualization_msgs.msg import MarkerArray
 
 from jam_contract import codecs, records, topics
-from jam_contract.executors import make_executor, spin
+from jam_contract.executors import freeze_startup_heap, make_executor, spin
 from jam_contract.params import ParameterError, declare
 from jam_interfaces import msg as jm
 
 from .angles import wrap
 from .config import ConfigError, load_scenario, parse_overrides
-from .markers import world_markers
+from .markers import WorldMarkers
 from .simulation import SimulatorCore
 
 MODES = ("lockstep", "realtime")
@@ -58,6 +58,7 @@ class SimulatorNode(Node):
             return
         cfg = self.cfg
         self.core = SimulatorCore(cfg, self.seed, int(round(1e9 / self.rate)))
+        self.markers = WorldMarkers(cfg, self.core.world)
         self.episode = self.first_episode
         self.aborted = False
         self.t_run = time.monotonic()
@@ -189,8 +190,7 @@ class SimulatorNode(Node):
         status = records.JamStatus(core.episode, t, stamp, res.jammed_any[0], res.jammed[0].sum(axis=0),
                                    res.rewards[0], res.beams[0].copy())
         truth = records.GroundTruth(core.episode, t, stamp, core.world.pos[0].copy(), core.world.heading[0].copy())
-        markers = world_markers(cfg, core.world, stamp) if self.marker_every > 0 and t % self.marker_every == 0 \
-            else None
+        markers = self.markers.update(stamp) if self.marker_every > 0 and t % self.marker_every == 0 else None
         core.global_step += 1
         more = t + 1 < cfg.world.episode_steps
         if more:
@@ -256,6 +256,7 @@ class SimulatorNode(Node):
 def main(argv=None) -> int:
     rclpy.init(args=argv if argv is not None else sys.argv)
     node = SimulatorNode()
+    freeze_startup_heap()
     executor = make_executor()
     executor.add_node(node)
     try:
