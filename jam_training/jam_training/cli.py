@@ -103,19 +103,31 @@ def cmd_bench(args) -> int:
 
 
 def cmd_up(args) -> int:
-    from .live.launcher import run_up, up_table
+    from .live.launcher import run_up, up_summary, up_table
+    from .live.supervisor import RestartPolicy, UpError
 
     cfg = _scenario(args)
     episodes = args.episodes if args.episodes is not None else 0
+    if not 0 <= args.flush_interval <= 3600 or args.max_restarts < 0:
+        raise ConfigError("--flush-interval must be in [0, 3600] s and --max-restarts >= 0")
     if not args.json:
         err(f"jam up: '{cfg.name}' {args.mode}, {cfg.num_jammers} agents in their own processes, "
             f"{'until stopped (Ctrl-C)' if episodes == 0 else f'{episodes} episode(s)'}"
             f"{', recording to ' + args.record if args.record else ''}")
-    result = run_up(cfg, args.scenario, args.set, args.seed, episodes, args.policy or "", args.record or "",
-                    args.mode, args.rate, args.deterministic, args.log_dir,
-                    progress=None if args.json else note("jam up"))
+    try:
+        result = run_up(cfg, args.scenario, args.set, args.seed, episodes, args.policy or "", args.record or "",
+                        args.mode, args.rate, args.deterministic, args.log_dir,
+                        progress=None if args.json else note("jam up"), flush_interval=args.flush_interval,
+                        restart_policy=RestartPolicy(max_restarts=args.max_restarts), warn=note("jam up"))
+        code = 130 if result.get("interrupted") else 0
+    except UpError as failure:  # the summary of what ran, then the cause: no traceback
+        result, code = failure.result, 1
     emit(result if args.json else up_table(result), args.json, f"live system: {cfg.name}")
-    return 130 if result.get("interrupted") else 0
+    if not args.json:
+        err(f"jam up: {up_summary(result)}")
+    if code == 1:
+        err(f"jam up: error: {result['error']}")
+    return code
 
 
 def cmd_swap(args) -> int:
@@ -294,6 +306,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--rate", type=float, default=10.0, help="steps per second of sim time (realtime: wall rate)")
     p.add_argument("--deterministic", action="store_true")
     p.add_argument("--log-dir", help="where node logs and summaries go (default: a temp dir)")
+    p.add_argument("--flush-interval", type=float, default=1.0, metavar="S",
+                   help="the recorder ends its bag chunk at least every S seconds: a killed recorder loses at "
+                        "most that much (default 1.0; 0 = at chunk size only)")
+    p.add_argument("--max-restarts", type=int, default=3, metavar="N",
+                   help="restarts per agent or recorder that dies, after 0.5, 1, 2 s (default 3)")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_up)
 

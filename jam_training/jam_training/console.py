@@ -31,7 +31,7 @@ def emit(result: dict, as_json: bool, title: str) -> None:
 
     table = Table(title=title)
     table.add_column("metric")
-    table.add_column("value", justify="right")
+    table.add_column("value", justify="right", overflow="fold")  # long paths wrap, never cut
 
     def rows(prefix, d):
         for k, v in d.items():

@@ -12,10 +12,12 @@
   <arg name="deterministic" default="false"/>
   <arg name="command_timeout" default="1.0" description="lockstep: seconds before a missing beam holds"/>
   <arg name="record" default="" description="bag directory; empty = no recording"/>
+  <arg name="flush_interval" default="1.0" description="recorder: seconds between forced chunk ends (a SIGKILL loses at most that)"/>
 
   <node pkg="jam_bag" exec="recorder" name="recorder" output="screen"
         unless="$(eval '\'$(var record)\' == \'\'')">
     <param name="output" value="$(var record)"/>
+    <param name="flush_interval" value="$(var flush_interval)"/>
     <param name="topics" value="['/clock:rosgraph_msgs/msg/Clock', '/world/ground_truth:jam_interfaces/msg/GroundTruth', '/world/jam_status:jam_interfaces/msg/JamStatus', '/world/episode:jam_interfaces/msg/EpisodeEvent', '/world/markers:visualization_msgs/msg/MarkerArray', '/jammer_0/bearings:jam_interfaces/msg/Bearings', '/jammer_0/beam_command:jam_interfaces/msg/BeamCommand', '/jammer_0/decision:jam_interfaces/msg/DecisionRecord', '/jammer_0/beam_state:jam_interfaces/msg/BeamState', '/jammer_1/bearings:jam_interfaces/msg/Bearings', '/jammer_1/beam_command:jam_interfaces/msg/BeamCommand', '/jammer_1/decision:jam_interfaces/msg/DecisionRecord', '/jammer_1/beam_state:jam_interfaces/msg/BeamState']"/>
   </node>
   <node pkg="jam_agent" exec="agent" name="agent" namespace="jammer_0" output="screen">

@@ -20,6 +20,9 @@ from typing import Optional
 from jam_contract import topics
 from jam_sim.config import ScenarioConfig
 
+from .supervisor import (RestartPolicy, StartupError, Supervisor, UpError, describe_exit, log_errors,
+                         output_dir_problem)
+
 
 @dataclass
 class NodeSpec:
@@ -33,8 +36,9 @@ class NodeSpec:
     def fully_qualified_name(self) -> str:
         return f"{self.namespace.rstrip('/')}/{self.name}"
 
-    def command(self, params_file: Optional[Path] = None) -> list[str]:
-        """What `ros2 run` would execute; the parameters come from ``params_file`` (write_params_file)."""
+    def command(self, params_file: Optional[Path] = None, overrides: Optional[dict] = None) -> list[str]:
+        """What `ros2 run` would execute; the parameters come from ``params_file`` (write_params_file),
+        then ``overrides`` (``-p name:=value`` after the file: they win)."""
         from ament_index_python.packages import get_package_prefix
 
         exe = Path(get_package_prefix(self.package)) / "lib" / self.package / self.executable
@@ -45,6 +49,8 @@ class NodeSpec:
             args += ["-r", f"__ns:={self.namespace}"]
         if params_file is not None:
             args += ["--params-file", str(params_file)]
+        for name, value in (overrides or {}).items():
+            args += ["-p", f"{name}:={json.dumps(value)}"]
         return args
 
 
@@ -64,13 +70,16 @@ def write_params_file(plan: list[NodeSpec], path: Path) -> Path:
 def system_plan(cfg: ScenarioConfig, scenario: str, overrides: list[str], seed: int, episodes: int,
                 policy: str = "", record: str = "", mode: str = "lockstep", rate: float = 10.0,
                 deterministic: bool = False, command_timeout: float = 1.0,
-                run_dir: Optional[str] = None, first_episode: int = 0) -> list[NodeSpec]:
-    """Recorder (optional), one agent per jammer, and the simulator."""
+                run_dir: Optional[str] = None, first_episode: int = 0,
+                flush_interval: float = 1.0) -> list[NodeSpec]:
+    """Recorder (optional), one agent per jammer, and the simulator.  The recorder ends its MCAP
+    chunk every ``flush_interval`` s, so a SIGKILL loses at most that much (0 = only at chunk size)."""
     ov = [o for o in overrides if o] or [""]
     plan: list[NodeSpec] = []
     if record:
         typed = [f"{t}:{type_name}" for t, type_name in topics.system_topic_types(cfg.num_jammers).items()]
-        plan.append(NodeSpec("jam_bag", "recorder", "recorder", "/", {"output": record, "topics": typed}))
+        plan.append(NodeSpec("jam_bag", "recorder", "recorder", "/",
+                             {"output": record, "topics": typed, "flush_interval": float(flush_interval)}))
     for w in range(cfg.num_jammers):
         # autostart false: jam up configures and activates the agents through their lifecycle services
         params = {"scenario": scenario, "overrides": ov, "seed": seed, "policy_path": policy,
@@ -121,15 +130,30 @@ class System:
         self.log_dir.mkdir(parents=True, exist_ok=True)
         self.env = dict(env or os.environ)
         self.procs: dict[str, subprocess.Popen] = {}
+        self.logs: dict[str, Path] = {}  # each node's current log (a restart gets <key>.<n>.log)
         self.params_file = write_params_file(plan, self.log_dir / "params.yaml")
 
-    def start(self, spec: NodeSpec) -> subprocess.Popen:
-        key = f"{spec.namespace.strip('/') or 'root'}.{spec.name}"
-        log = open(self.log_dir / f"{key}.log", "wb")
-        p = subprocess.Popen(spec.command(self.params_file), env=self.env, stdout=log, stderr=subprocess.STDOUT,
-                             stdin=subprocess.DEVNULL, start_new_session=True, preexec_fn=_die_with_parent)
+    @staticmethod
+    def key(spec: NodeSpec) -> str:
+        return f"{spec.namespace.strip('/') or 'root'}.{spec.name}"
+
+    def start(self, spec: NodeSpec, overrides: Optional[dict] = None, log_name: str = "") -> subprocess.Popen:
+        key = self.key(spec)
+        self.logs[key] = self.log_dir / (log_name or f"{key}.log")
+        log = open(self.logs[key], "wb")
+        p = subprocess.Popen(spec.command(self.params_file, overrides), env=self.env, stdout=log,
+                             stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, start_new_session=True,
+                             preexec_fn=_die_with_parent)
+        log.close()  # the child has its own descriptor
         self.procs[key] = p
         return p
+
+    def dead(self) -> list[str]:
+        return [k for k, p in self.procs.items() if p.poll() is not None]
+
+    def failure(self, key: str) -> str:
+        """Why the node ``key`` exited: its exit status and the last error lines of its log."""
+        return describe_exit(key, self.procs[key].returncode, self.logs.get(key))
 
     def stop(self, key: str, sig=signal.SIGINT, timeout: float = 15.0) -> Optional[int]:
         p = self.procs.get(key)
@@ -141,9 +165,14 @@ class System:
         agents = [s for s in self.plan if s.executable == "agent"]
         for s in agents:
             self.start(s)
-        activate_lifecycle_nodes([s.fully_qualified_name for s in agents], timeout,
-                                 dead=lambda: [k for k, p in self.procs.items() if p.poll() is not None],
-                                 log_dir=self.log_dir)
+        try:
+            activate_lifecycle_nodes([s.fully_qualified_name for s in agents], timeout,
+                                     dead=self.dead, log_dir=self.log_dir)
+        except RuntimeError as err:  # name the cause: a dead node's exit, or what a refusing agent logged
+            if self.dead():
+                raise StartupError(self._why(str(err))) from None
+            said = [f"{self.key(s)}: {line}" for s in agents for line in log_errors(self.logs.get(self.key(s)))]
+            raise StartupError("; ".join([str(err)] + said)) from None
 
     def start_before_simulator(self, num_jammers: int, timeout: float = 60.0) -> None:
         """Recorder (if planned) until it subscribes to every topic, the agents, then - when
@@ -152,13 +181,19 @@ class System:
         if recorder is not None:
             self.start(recorder)
             wanted = [t.split(":", 1)[0] for t in recorder.parameters["topics"]]
-            if not wait_for_subscriptions("recorder", wanted, timeout):
-                raise RuntimeError(f"the recorder did not subscribe to every topic; see {self.log_dir}")
+            if not wait_for_subscriptions("recorder", wanted, timeout, dead=self.dead):
+                raise StartupError(self._why("the recorder did not subscribe to every topic"))
         self.start_agents(timeout)
         if recorder is not None:  # the agents' decision records must not be lost either
             decisions = [topics.jammer_topic(w, topics.DECISION) for w in range(num_jammers)]
-            if not wait_for_recorder_ready(decisions, timeout):
-                raise RuntimeError(f"the recorder was not matched with every agent; see {self.log_dir}")
+            if not wait_for_recorder_ready(decisions, timeout, dead=self.dead):
+                raise StartupError(self._why("the recorder was not matched with every agent"))
+
+    def _why(self, what: str) -> str:
+        dead = self.dead()
+        if dead:  # a node that exited says why in its log
+            return "; ".join(self.failure(k) for k in dead)
+        return f"{what}; see {self.log_dir}"
 
     def stop_all(self) -> None:
         # simulator first (ends the episode, writes its summary), then agents, recorder last
@@ -216,8 +251,9 @@ def activate_lifecycle_nodes(names: list[str], timeout: float, dead=lambda: [], 
         rclpy.shutdown(context=ctx)
 
 
-def wait_for_subscriptions(node_name: str, wanted: list[str], timeout: float) -> bool:
-    """Until the node ``node_name`` (root namespace) subscribes to every topic in ``wanted``."""
+def wait_for_subscriptions(node_name: str, wanted: list[str], timeout: float, dead=lambda: []) -> bool:
+    """Until the node ``node_name`` (root namespace) subscribes to every topic in ``wanted``; False
+    after ``timeout``, or at once when ``dead()`` names a process that has exited."""
     import rclpy
     from rclpy.node import Node
 
@@ -226,7 +262,7 @@ def wait_for_subscriptions(node_name: str, wanted: list[str], timeout: float) ->
     node = Node("jam_up_observer", context=ctx)
     try:
         deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
+        while time.monotonic() < deadline and not dead():
             with contextlib.suppress(Exception):
                 subs = {t for t, _ in node.get_subscriber_names_and_types_by_node(node_name, "/")}
                 if all(t in subs for t in wanted):
@@ -238,9 +274,10 @@ def wait_for_subscriptions(node_name: str, wanted: list[str], timeout: float) ->
         rclpy.shutdown(context=ctx)
 
 
-def wait_for_recorder_ready(wanted_publishers: list[str], timeout: float) -> bool:
+def wait_for_recorder_ready(wanted_publishers: list[str], timeout: float, dead=lambda: []) -> bool:
     """Until every topic in ``wanted_publishers`` has a publisher and the recorder (its ~/ready
-    service) reports each discovered publisher matched with its subscription."""
+    service) reports each discovered publisher matched with its subscription (False as
+    wait_for_subscriptions)."""
     import rclpy
     from rclpy.node import Node
     from std_srvs.srv import Trigger
@@ -255,7 +292,7 @@ def wait_for_recorder_ready(wanted_publishers: list[str], timeout: float) -> boo
     client = node.create_client(Trigger, "/recorder/ready")
     try:
         deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
+        while time.monotonic() < deadline and not dead():
             if all(node.count_publishers(t) > 0 for t in wanted_publishers) and client.service_is_ready():
                 fut = client.call_async(Trigger.Request())
                 executor.spin_until_future_complete(fut, timeout_sec=2.0)
@@ -270,10 +307,12 @@ def wait_for_recorder_ready(wanted_publishers: list[str], timeout: float) -> boo
 
 
 def up_table(result: dict) -> dict:
-    """`jam up`'s table of a run's result: jamming, counts and each agent's decisions, policy, latency."""
-    keys = ("leader_jammed_pct", "follower_jammed_pct", "all_jammed_pct", "mean_episode_reward", "episodes",
-            "steps", "missed_commands", "bag")
-    out = {k: result[k] for k in keys if k in result}
+    """`jam up`'s table of a run's result (also after a failure: what ran): jamming, episodes done,
+    misses, restarts per node, bags, and each agent's decisions, policy, latency."""
+    keys = ("leader_jammed_pct", "follower_jammed_pct", "all_jammed_pct", "mean_episode_reward", "episodes_completed",
+            "steps", "missed_commands", "bags")
+    out = {("episodes" if k == "episodes_completed" else k): result[k] for k in keys if k in result}
+    out.update({f"restarts.{k}": n for k, n in result.get("restarts", {}).items()})
     for a in result.get("agents", []):
         out[f"{a['agent']}.decisions"] = a["decisions"]
         out[f"{a['agent']}.policy"] = a["policy_version"]
@@ -281,47 +320,83 @@ def up_table(result: dict) -> dict:
     return {k: (str(v) if isinstance(v, list) else v) for k, v in out.items()}
 
 
+def up_summary(result: dict) -> str:
+    """One line: episodes done, missed commands, restarts per node, bags (every exit path prints it)."""
+    restarts = ", ".join(f"{k} {n}" for k, n in result.get("restarts", {}).items()) or "none"
+    bags = ", ".join(result.get("bags", [])) or "none"
+    how = " (interrupted)" if result.get("interrupted") else " (failed)" if result.get("error") else ""
+    return (f"{result.get('episodes_completed', 0)} episode(s) done{how}; missed commands "
+            f"{result.get('missed_commands', 'unknown')}; restarts: {restarts}; bags: {bags}")
+
+
 def run_up(cfg: ScenarioConfig, scenario: str, overrides: list[str], seed: int, episodes: int, policy: str,
            record: str, mode: str, rate: float, deterministic: bool, log_dir: Optional[str] = None,
-           progress=None) -> dict:
-    """Run the live system; returns the simulator's summary plus the agents' stats."""
+           progress=None, flush_interval: float = 1.0, restart_policy: Optional[RestartPolicy] = None,
+           warn=None) -> dict:
+    """Run the live system, supervised (supervisor.Supervisor: a dead agent or recorder is restarted);
+    returns the simulator's summary plus the agents' stats, ``restarts`` per node, the deaths seen
+    (``node_failures``) and ``bags``; ``warn`` (default ``progress``) is told of every death and restart.
+    UpError (its ``result`` the same summary, with ``error``) when the system does not come up, the
+    simulator fails or stops early, or a node is out of restarts."""
     run_dir = Path(log_dir) if log_dir else Path(tempfile.mkdtemp(prefix="jam_up_"))
     run_dir.mkdir(parents=True, exist_ok=True)
-    plan = system_plan(cfg, scenario, overrides, seed, episodes, policy, record and str(Path(record).resolve()),
-                       mode, rate, deterministic, run_dir=str(run_dir))
+    for stale in ["simulator.json"] + [f"agent_{w}.json" for w in range(cfg.num_jammers)]:
+        (run_dir / stale).unlink(missing_ok=True)  # a reused --log-dir: only this run's summaries count
+    record = record and str(Path(record).resolve())
+    plan = system_plan(cfg, scenario, overrides, seed, episodes, policy, record, mode, rate, deterministic,
+                       run_dir=str(run_dir), flush_interval=flush_interval)
     system = System(plan, run_dir / "logs")
+    supervisor = Supervisor(system, restart_policy or RestartPolicy(), warn or progress)
     interrupted = {"sig": None}
 
     def on_signal(signum, frame):
         interrupted["sig"] = signum
 
     old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
-    result: dict = {}
+    error, sim_code = None, None
     try:
+        if record and (problem := output_dir_problem(Path(record))):
+            raise StartupError(problem)
         system.start_before_simulator(cfg.num_jammers)
         sim = system.start(next(s for s in plan if s.executable == "simulator"))
         if progress:
             progress(f"started {len(system.procs)} processes; logs in {run_dir / 'logs'}")
-        while sim.poll() is None:
-            if interrupted["sig"] is not None:
+        while (sim_code := sim.poll()) is None and interrupted["sig"] is None:
+            if (error := supervisor.check()) is not None:
                 break
-            dead = [k for k, p in system.procs.items() if p.poll() is not None and "simulator" not in k]
-            if dead:
-                raise RuntimeError(f"{', '.join(dead)} exited early; see {run_dir / 'logs'}")
             time.sleep(0.1)
+    except StartupError as err:
+        error = f"start-up failed: {err}"
     finally:
         system.stop_all()
         for s, h in old.items():
             signal.signal(s, h)
-    summary_file = run_dir / "simulator.json"
-    if summary_file.exists():
-        result = json.loads(summary_file.read_text())
-    result["agents"] = [json.loads(f.read_text()) for f in sorted(run_dir.glob("agent_*.json"))]
-    result["interrupted"] = interrupted["sig"] is not None
-    result["run_dir"] = str(run_dir)
-    if record:
-        result["bag"] = str(Path(record).resolve())
-    result["exit_codes"] = {k: p.returncode for k, p in system.procs.items()}
+    result = _collect(run_dir, system, supervisor, interrupted["sig"] is not None)
+    if error is None and sim_code is not None and (sim_code != 0 or result.get("aborted", True)):
+        error = (describe_exit("simulator", sim_code, system.logs.get("root.simulator")) if sim_code != 0 else
+                 f"the simulator stopped before its episodes were done; see {system.logs.get('root.simulator')}")
+    if error is not None:
+        result["error"] = error
+        raise UpError(error, result)
     return result
 
 
+def _collect(run_dir: Path, system: System, supervisor: Supervisor, interrupted: bool) -> dict:
+    """The run's summary: the simulator's (if it wrote one), the agents' stats, restarts and bags."""
+    summary_file = run_dir / "simulator.json"
+    result: dict = json.loads(summary_file.read_text()) if summary_file.exists() else {}
+    if "episodes_completed" not in result:  # no summary (a killed simulator): count its "episode N done: ..." lines
+        log = system.logs.get("root.simulator")
+        with contextlib.suppress(OSError, TypeError):
+            result["episodes_completed"] = Path(log).read_text(errors="replace").count(" done: leader ")
+    result.setdefault("episodes_completed", 0)
+    result["agents"] = [json.loads(f.read_text()) for f in sorted(run_dir.glob("agent_*.json"))]
+    result["interrupted"] = interrupted
+    result["run_dir"] = str(run_dir)
+    result["restarts"] = dict(supervisor.restarts)
+    result["node_failures"] = list(supervisor.failures)
+    if supervisor.bags and "root.recorder" in system.procs:  # the recorder did start: every bag it wrote
+        result["bag"] = supervisor.bags[0]
+        result["bags"] = list(supervisor.bags)
+    result["exit_codes"] = {k: p.returncode for k, p in system.procs.items()}
+    return result
