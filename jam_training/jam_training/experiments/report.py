@@ -68,9 +68,10 @@ def _fmt(m: dict, digits: int = 1) -> str:
 
 
 def _scale(r: dict) -> str:
+    seeds = f"{r['seeds']} seed{'' if r['seeds'] == 1 else 's'}" + (" (no interval)" if r['seeds'] == 1 else "")
     if r["strategy"] in BASELINES:
-        return f"not trained; {r['episodes']} eval episodes x {r['seeds']} seeds"
-    return f"{r.get('training_episodes', '?')} training episodes x {r['seeds']} seeds; {r['episodes']} eval episodes each"
+        return f"not trained; {r['episodes']} eval episodes x {seeds}"
+    return f"{r.get('training_episodes', '?')} training episodes x {seeds}; {r['episodes']} eval episodes each"
 
 
 def _plot_curves(ax, curves, label):
