@@ -29,7 +29,8 @@ def ns_to_stamp(ns: int) -> Time:
 
 
 def _header(msg, stamp_ns: int, frame: str):
-    msg.header.stamp = ns_to_stamp(stamp_ns)
+    # the fresh message's own stamp, set in place: one rosidl object fewer per message sent
+    msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(int(stamp_ns), 1_000_000_000)
     msg.header.frame_id = frame
     return msg
 

@@ -221,8 +221,10 @@ class SimulatorNode(Node):
     def _finish(self) -> None:
         self.destroy_timer(self._step_timer)
         # the last messages must reach every reliable subscriber before the publishers go away
+        # one budget for all: a reader that died (a killed recorder) must not cost a second per topic
+        deadline = time.monotonic() + ACK_TIMEOUT_S
         for p in [self.pub_episode, self.pub_status, self.pub_truth, self.pub_clock] + self.pub_bearings:
-            p.wait_for_all_acked(Duration(seconds=ACK_TIMEOUT_S))
+            p.wait_for_all_acked(Duration(nanoseconds=int(max(0.0, deadline - time.monotonic()) * 1e9)))
         self.write_summary()
         self.finished.set_result(0)
 
