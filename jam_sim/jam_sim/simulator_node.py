@@ -62,6 +62,7 @@ class SimulatorNode(Node):
         self.episode = self.first_episode
         self.aborted = False
         self.t_run = time.monotonic()
+        self.t_end = None
         self._make_endpoints()
         self._step_timer = None
         if self.wait_agents < 0:  # default: lockstep (or recording) waits; plain realtime starts at once
@@ -219,6 +220,7 @@ class SimulatorNode(Node):
             self._finish()
 
     def _finish(self) -> None:
+        self.t_end = time.monotonic()  # stepping is over: the handshake below is not part of steps_per_s
         self.destroy_timer(self._step_timer)
         # the last messages must reach every reliable subscriber before the publishers go away
         # one budget for all: a reader that died (a killed recorder) must not cost a second per topic
@@ -236,7 +238,7 @@ class SimulatorNode(Node):
             self.core.episode, event, steps, self.episode_seed, self.cfg.name, self.core.stamp_ns())))
 
     def summary(self) -> dict:
-        wall = time.monotonic() - self.t_run
+        wall = (self.t_end or time.monotonic()) - self.t_run
         return self.core.summary() | {
             "wall_s": wall, "steps_per_s": self.core.metrics.steps / wall if wall > 0 else None,
             "aborted": self.aborted, "episodes_completed": self.episode - self.first_episode, "mode": self.mode,
