@@ -133,7 +133,8 @@ def cmd_up(args) -> int:
 def cmd_swap(args) -> int:
     from .live.swap import all_swapped, swap_checked
 
-    results = swap_checked(args.policy, args.agent)
+    expected = 0 if args.agent else (args.agents or load_scenario(args.scenario).num_jammers)
+    results = swap_checked(args.policy, args.agent, expected=expected)
     if args.json:
         print_json(results)
     else:
@@ -414,7 +415,10 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("swap", help="hot-swap a policy checkpoint into running agents")
     p.add_argument("--policy", required=True, metavar="FILE")
-    p.add_argument("--agent", action="append", metavar="NAME", help="e.g. jammer_0 (default: every agent found)")
+    p.add_argument("--agent", action="append", metavar="NAME", help="e.g. jammer_0 (default: every agent)")
+    p.add_argument("--agents", type=int, default=0, metavar="N",
+                   help="agents to wait for (default: the scenario's jammer count)")
+    p.add_argument("--scenario", default="paper_2v2", help="preset name or YAML file (for the jammer count)")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_swap)
 
