@@ -254,3 +254,21 @@ def test_simulator_lockstep_with_one_agent_missing(tmp_path):
     assert beam1, "no beam state of jammer 1 received"
     assert len({round(b.beam_angle, 12) for b in beam1}) == 1, [b.beam_angle for b in beam1]
     assert [b.missed_commands for b in beam1] == [b.step for b in beam1]
+
+
+# -- a second simulator on the domain ------------------------------------------------------------
+def test_a_second_simulator_on_the_domain_refuses_to_start_naming_the_first(tmp_path):
+    env = ros_env()
+    with processes() as procs:
+        first = start(_sim_cmd("mode:=realtime", "rate:=50.0", "episodes:=0", "wait_for_agents:=0.0"), env,
+                      tmp_path / "first.log")
+        procs.append(first)
+        time.sleep(2.0)  # the first one runs its episodes
+        second = start(_sim_cmd("wait_for_agents:=20.0"), env, tmp_path / "second.log")
+        procs.append(second)
+        t0 = time.monotonic()
+        rc = second.wait(25)
+        text = _log(tmp_path / "second.log")
+        assert rc == 2 and time.monotonic() - t0 < 15, text
+        assert "another publisher of /world/episode" in text and "/simulator" in text, text
+        assert first.poll() is None, _log(tmp_path / "first.log")  # the first one goes on

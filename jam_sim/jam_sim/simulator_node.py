@@ -118,7 +118,24 @@ class SimulatorNode(Node):
             ok = ok and all(p.get_subscription_count() > 0 for p in world + self.pub_beam)
         return ok
 
+    def _refuse_if_another_simulator(self) -> bool:
+        """A second simulator on the domain would mix its episodes into the agents and the bag of the
+        first: the newcomer (still waiting for its participants) refuses, naming the other."""
+        infos = self.get_publishers_info_by_topic(topics.EPISODE)
+        if len(infos) <= 1:  # our own publisher only
+            return False
+        names = sorted({f"{i.node_namespace.rstrip('/')}/{i.node_name}" for i in infos})
+        self.error = (f"another publisher of {topics.EPISODE} is on this domain ({len(infos)} with ours; nodes: "
+                      f"{', '.join(names)}): another simulator, or a player replaying a bag. Refusing to start; "
+                      "stop it or use another ROS_DOMAIN_ID")
+        self.get_logger().fatal(self.error)
+        self.destroy_timer(self._wait_timer)
+        self.finished.set_result(2)
+        return True
+
     def _check_participants(self) -> None:
+        if self._refuse_if_another_simulator():
+            return
         matched = self._participants_matched()
         if not matched and time.monotonic() < self._wait_deadline:
             return
@@ -131,6 +148,8 @@ class SimulatorNode(Node):
             self._wait_timer = self.create_timer(SETTLE_S, self._settled)
 
     def _settled(self) -> None:
+        if self._refuse_if_another_simulator():
+            return
         self.destroy_timer(self._wait_timer)
         self._start_run()
 
