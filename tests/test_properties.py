@@ -130,3 +130,13 @@ def test_a_step_beyond_the_episode_is_rejected_not_adopted(agent, step):
     assert agent.decide(_obs(3, step)) is None
     assert agent.last_step == 10 and agent.rejected == {"step out of range": 1}
     assert agent.decide(_obs(3, 11)) is not None
+
+
+# -- the beam rule: one agent's scalar path is the batched rule --------------------------------
+@SETTINGS
+@given(beam=st.floats(-4.0, 4.0), action=st.one_of(st.floats(-10.0, 10.0), st.just(math.nan)),
+       max_slew=st.sampled_from([math.inf, 0.05, 0.5, 3.0]))
+def test_apply_action_on_scalars_equals_the_batched_rule(beam, action, max_slew):
+    from jam_agent.actor import apply_action
+
+    assert apply_action(beam, action, max_slew) == apply_action(np.array([beam]), np.array([action]), max_slew)[0]

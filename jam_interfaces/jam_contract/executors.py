@@ -6,6 +6,7 @@ throughput and decision latency depend on it. JAM_EXECUTOR=single selects the cl
 """
 from __future__ import annotations
 
+import contextlib
 import os
 
 
@@ -44,3 +45,25 @@ def spin(executor, until=None, wake_s: float = 0.1) -> None:
     context = getattr(executor, "context", None)
     while (rclpy.ok(context=context) if context is not None else rclpy.ok()) and not (until is not None and until.done()):
         executor.spin_once(timeout_sec=wake_s)
+
+
+@contextlib.contextmanager
+def private_node(name: str, executor_kind: str = "single"):
+    """A node of its own rclpy context (never rclpy's global one), with an executor: for tools that
+    query the graph or call services (jam up's start-up, jam swap). Yields (node, executor); the
+    context is shut down on exit. executor_kind "events" takes make_executor's choice."""
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.node import Node
+
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx)
+    node = Node(name, context=ctx)
+    executor = make_executor(context=ctx) if executor_kind == "events" else SingleThreadedExecutor(context=ctx)
+    executor.add_node(node)
+    try:
+        yield node, executor
+    finally:
+        executor.shutdown()
+        node.destroy_node()
+        rclpy.shutdown(context=ctx)

@@ -207,17 +207,11 @@ def activate_lifecycle_nodes(names: list[str], timeout: float, dead=lambda: [], 
     (``<node>/change_state``), and check that each reports ``active`` (``<node>/get_state``).
     RuntimeError naming the node when one does not come up, refuses a transition, or dies
     (``dead()``: the processes that have exited)."""
-    import rclpy
     from lifecycle_msgs.msg import State, Transition
     from lifecycle_msgs.srv import ChangeState, GetState
-    from rclpy.executors import SingleThreadedExecutor
-    from rclpy.node import Node
 
-    ctx = rclpy.Context()
-    rclpy.init(context=ctx)
-    node = Node("jam_up_lifecycle", context=ctx)
-    executor = SingleThreadedExecutor(context=ctx)
-    executor.add_node(node)
+    from jam_contract.executors import private_node
+
     deadline = time.monotonic() + timeout
 
     def call(client, request, what: str):
@@ -234,7 +228,7 @@ def activate_lifecycle_nodes(names: list[str], timeout: float, dead=lambda: [], 
                 raise RuntimeError(f"{client.srv_name} ({what}): {why}; see {log_dir}")
         return future.result()
 
-    try:
+    with private_node("jam_up_lifecycle") as (node, executor):
         change = {n: node.create_client(ChangeState, f"{n}/change_state") for n in names}
         for transition, label in ((Transition.TRANSITION_CONFIGURE, "configure"),
                                   (Transition.TRANSITION_ACTIVATE, "activate")):
@@ -245,22 +239,14 @@ def activate_lifecycle_nodes(names: list[str], timeout: float, dead=lambda: [], 
             state = call(node.create_client(GetState, f"{name}/get_state"), GetState.Request(), "get_state")
             if state.current_state.id != State.PRIMARY_STATE_ACTIVE:
                 raise RuntimeError(f"{name} is {state.current_state.label}, not active; see {log_dir}")
-    finally:
-        executor.shutdown()
-        node.destroy_node()
-        rclpy.shutdown(context=ctx)
 
 
 def wait_for_subscriptions(node_name: str, wanted: list[str], timeout: float, dead=lambda: []) -> bool:
     """Until the node ``node_name`` (root namespace) subscribes to every topic in ``wanted``; False
     after ``timeout``, or at once when ``dead()`` names a process that has exited."""
-    import rclpy
-    from rclpy.node import Node
+    from jam_contract.executors import private_node
 
-    ctx = rclpy.Context()
-    rclpy.init(context=ctx)
-    node = Node("jam_up_observer", context=ctx)
-    try:
+    with private_node("jam_up_observer") as (node, _):
         deadline = time.monotonic() + timeout
         while time.monotonic() < deadline and not dead():
             with contextlib.suppress(Exception):
@@ -269,28 +255,18 @@ def wait_for_subscriptions(node_name: str, wanted: list[str], timeout: float, de
                     return True
             time.sleep(0.1)
         return False
-    finally:
-        node.destroy_node()
-        rclpy.shutdown(context=ctx)
 
 
 def wait_for_recorder_ready(wanted_publishers: list[str], timeout: float, dead=lambda: []) -> bool:
     """Until every topic in ``wanted_publishers`` has a publisher and the recorder (its ~/ready
     service) reports each discovered publisher matched with its subscription (False as
     wait_for_subscriptions)."""
-    import rclpy
-    from rclpy.node import Node
     from std_srvs.srv import Trigger
 
-    from jam_contract.executors import make_executor
+    from jam_contract.executors import private_node
 
-    ctx = rclpy.Context()
-    rclpy.init(context=ctx)
-    node = Node("jam_up_ready_probe", context=ctx)
-    executor = make_executor(context=ctx)
-    executor.add_node(node)
-    client = node.create_client(Trigger, "/recorder/ready")
-    try:
+    with private_node("jam_up_ready_probe", "events") as (node, executor):
+        client = node.create_client(Trigger, "/recorder/ready")
         deadline = time.monotonic() + timeout
         while time.monotonic() < deadline and not dead():
             if all(node.count_publishers(t) > 0 for t in wanted_publishers) and client.service_is_ready():
@@ -300,10 +276,6 @@ def wait_for_recorder_ready(wanted_publishers: list[str], timeout: float, dead=l
                     return True
             time.sleep(0.1)
         return False
-    finally:
-        executor.shutdown()
-        node.destroy_node()
-        rclpy.shutdown(context=ctx)
 
 
 def up_table(result: dict) -> dict:

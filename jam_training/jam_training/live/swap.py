@@ -53,17 +53,10 @@ def swap_policy(policy: str, agents: Optional[list[str]] = None, timeout: float 
                 expected: int = 0) -> dict[str, dict]:
     """Set policy_path on every agent, or on none: {agent: {"success": bool, "reason": str}}. Named
     ``agents`` are all expected; otherwise ``expected`` agents are waited for (0: whatever is found)."""
-    import rclpy
-    from rclpy.executors import SingleThreadedExecutor
-    from rclpy.node import Node
+    from jam_contract.executors import private_node
 
     path = str(Path(policy).resolve())
-    ctx = rclpy.Context()
-    rclpy.init(context=ctx)
-    node = Node("jam_swap", context=ctx)
-    executor = SingleThreadedExecutor(context=ctx)  # own context: never rclpy's global one
-    executor.add_node(node)
-    try:
+    with private_node("jam_swap") as (node, executor):
         targets = [a if a.startswith("/") else (f"/{a}/agent" if "/" not in a else f"/{a}") for a in agents or []]
         if not targets:
             targets = find_agents(node, expected, timeout=timeout if expected else 3.0)
@@ -74,10 +67,6 @@ def swap_policy(policy: str, agents: Optional[list[str]] = None, timeout: float 
                            "not found (no node named 'agent' in /jammer_<w>)"}
                            for k in range(len(targets), max(expected, 1))}}
         return _swap_all_or_none(node, executor, targets, path, timeout)
-    finally:
-        executor.shutdown()
-        node.destroy_node()
-        rclpy.shutdown(context=ctx)
 
 
 def _swap_all_or_none(node, executor, targets: list[str], path: str, timeout: float) -> dict[str, dict]:
