@@ -115,6 +115,40 @@ def test_recorder_process_signal_finalizes(tmp_path, sig):
 
 
 @pytest.mark.ros
+def test_recorder_writes_what_is_still_queued_when_it_stops(tmp_path, monkeypatch):
+    """A signal ends the recorder's spin between callbacks. Messages the middleware has received
+    and acknowledged but no callback has taken yet (a recorder behind its subscriptions) are still
+    written: here none was ever spun, and all 2000 acknowledged messages must be in the bag, in order."""
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.duration import Duration
+    from rclpy.parameter import Parameter
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+
+    from jam_bag.recorder import Recorder
+
+    env, out, n = ros_env(), tmp_path / "recorded", 2000
+    monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    context = Context()
+    rclpy.init(context=context, domain_id=int(env["ROS_DOMAIN_ID"]))
+    try:
+        recorder = Recorder(context=context, parameter_overrides=[
+            Parameter("output", value=str(out)), Parameter("topics", value=["/burst:std_msgs/msg/String"])])
+        node = rclpy.create_node("burst_pub", context=context)
+        pub = node.create_publisher(String, "/burst", QoSProfile(depth=n, reliability=ReliabilityPolicy.RELIABLE))
+        wait_for(lambda: pub.get_subscription_count() and recorder.count_publishers("/burst")
+                 and recorder._recording["/burst"].get_publisher_count(), 20, what="the match, both ways")
+        for i in range(n):
+            pub.publish(String(data=str(i)))
+        assert pub.wait_for_all_acked(Duration(seconds=20))
+    finally:
+        context.try_shutdown()  # what rclpy's signal handler does: no callback runs after this
+    summary = recorder.close_bag()
+    assert f"{n} messages" in summary, summary
+    assert [d.data for _, _, _, d, _ in read_rosbags(out)] == [str(i) for i in range(n)]
+
+
+@pytest.mark.ros
 def test_recorder_sigkill_keeps_completed_chunks_and_recovers(tmp_path):
     env = ros_env()
     out = tmp_path / "killed"

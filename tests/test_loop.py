@@ -31,7 +31,8 @@ def test_loop_trains_on_real_bags(tmp_path):
             os.environ.pop("ROS_DOMAIN_ID")
         else:
             os.environ["ROS_DOMAIN_ID"] = saved
-    assert [r["episodes"] for r in rows] == [4, 4, 4]
+    why = [(r["dataset"], r["missed_commands"]) for r in rows]
+    assert [r["episodes"] for r in rows] == [4, 4, 4], why
     for prev, row in zip(rows, rows[1:]):
         assert row["acted_with"] == prev["new_version"]  # the swapped-in actor acted next
     assert all(r["missed_commands"] == [0, 0] for r in rows)

@@ -24,7 +24,7 @@ import time
 
 import rclpy
 from rcl_interfaces.msg import ParameterDescriptor, ParameterType
-from rclpy.exceptions import ParameterException
+from rclpy.exceptions import InvalidHandle, ParameterException
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -58,8 +58,8 @@ def offered_qos(profile) -> Qos:
 
 
 class Recorder(Node):
-    def __init__(self):
-        super().__init__("recorder")
+    def __init__(self, **node_kwargs):
+        super().__init__("recorder", **node_kwargs)
         output = declare(self, "output", "", "bag directory; empty = bags/jam_<time>")
         self.declare_parameter("topics", Parameter.Type.STRING_ARRAY, ParameterDescriptor(
             type=ParameterType.PARAMETER_STRING_ARRAY, read_only=True,
@@ -146,8 +146,26 @@ class Recorder(Node):
         response.message = "waiting for " + ", ".join(pending) if pending else "all matched"
         return response
 
+    def drain(self) -> int:
+        """Write what the middleware has received and acknowledged but no callback has taken yet: a
+        signal ends the spin between callbacks, and a recorder behind its subscriptions would
+        otherwise lose the queue. Taken in the order received; returns how many were written."""
+        taken = []
+        for topic, sub in self._recording.items():
+            try:
+                while (message := sub.handle.take_message(sub.msg_type, sub.raw)) is not None:
+                    taken.append((message[1]["received_timestamp"], len(taken), topic, message[0]))
+            except InvalidHandle:  # destroyed already: nothing left to take
+                continue
+        for _, _, topic, data in sorted(taken):
+            self.writer.write(topic, data, self.get_clock().now().nanoseconds)
+        return len(taken)
+
     def close_bag(self) -> str:
-        """Finalize the bag; returns what it holds."""
+        """Finalize the bag, with whatever is still queued; returns what it holds."""
+        drained = self.drain()
+        if drained:
+            self.get_logger().info(f"wrote {drained} message(s) still queued at the stop")
         counts = self.writer.counts()
         self.writer.close()
         detail = ", ".join(f"{t}: {n}" for t, n in counts.items()) or "no topics"
