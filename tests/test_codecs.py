@@ -245,6 +245,34 @@ def test_wrong_ground_truth_sizes_raise():
         codecs.msg_to_ground_truth(cdr(m), 2)
 
 
+RUN_ID_MAX = 2**63 - 1  # the largest the simulator draws (and a ROS integer parameter holds)
+
+
+@pytest.mark.parametrize("run_id", [1, 0x5DEECE66D, RUN_ID_MAX])
+def test_run_id_round_trips_in_every_message(run_id):
+    """Every message carries the simulator's run id: (run id, episode) names an episode."""
+    M, W = 2, 2
+    made = [
+        (records.Observation(1, 2, 3, 0.0, np.zeros(M), 0.1, run_id), lambda r: codecs.observation_to_msg(r, 0),
+         lambda m: codecs.msg_to_observation(m, M)),
+        (records.BeamCommand(1, 2, 3, 0.1, 0.1, run_id), lambda r: codecs.command_to_msg(r, 0), codecs.msg_to_command),
+        (records.DecisionRecord(1, 2, 3, "jammer_0", np.zeros(5, np.float32), 0.0, 0.0, "v", run_id),
+         lambda r: codecs.decision_to_msg(r, 0), codecs.msg_to_decision),
+        (records.JamStatus(1, 2, 3, np.zeros(M, bool), np.zeros(M, np.int64), np.zeros(W), np.zeros(W), run_id),
+         codecs.jam_status_to_msg, codecs.msg_to_jam_status),
+        (records.BeamState(1, 2, 3, 0.0, 0.0, 0.5, 0, run_id), lambda r: codecs.beam_state_to_msg(r, 0),
+         codecs.msg_to_beam_state),
+        (records.GroundTruth(1, 2, 3, np.zeros((M, 2)), np.zeros(M), run_id), codecs.ground_truth_to_msg,
+         codecs.msg_to_ground_truth),
+        (records.EpisodeEvent(1, records.EPISODE_END, 400, 7, "paper_2v2", 3, run_id=run_id),
+         codecs.episode_event_to_msg, codecs.msg_to_episode_event),
+    ]
+    for record, encode, decode in made:
+        m = cdr(encode(record))
+        assert m.run_id == run_id, type(record).__name__
+        assert_records_equal(decode(m), record)
+
+
 @pytest.mark.parametrize("event", [3, 17, 255])
 def test_unknown_episode_event_raises(event):
     m = codecs.episode_event_to_msg(records.EpisodeEvent(0, records.EPISODE_START, 0, 0, "paper_2v2"))

@@ -15,7 +15,8 @@ D = 5
 
 
 def _write(bag, episodes):
-    """episodes: {episode: set of things to omit}; writes a bag of synthetic records."""
+    """episodes: {episode or (run id, episode): set of things to omit}; writes a bag of synthetic
+    records. ("before", k) omits the START event and steps < k, ("from", k) steps >= k and the end."""
     from rclpy.serialization import serialize_message
 
     t = 0
@@ -25,15 +26,20 @@ def _write(bag, episodes):
             t += 1000
             w.write(topic, serialize_message(msg), t, msg_type=type_name)
 
-        for ep, omit in episodes.items():
-            put(topics.EPISODE, "jam_interfaces/msg/EpisodeEvent",
-                codecs.episode_event_to_msg(rec.EpisodeEvent(ep, rec.EPISODE_START, 0, 100 + ep, "paper_2v2")))
-            for step in range(T):
+        for key, omit in episodes.items():
+            run, ep = key if isinstance(key, tuple) else (0, key)
+            first = max([k for o, k in (o for o in omit if isinstance(o, tuple) and o[0] == "before")], default=0)
+            last = min([k for o, k in (o for o in omit if isinstance(o, tuple) and o[0] == "from")], default=T)
+            if first == 0:
+                put(topics.EPISODE, "jam_interfaces/msg/EpisodeEvent", codecs.episode_event_to_msg(
+                    rec.EpisodeEvent(ep, rec.EPISODE_START, 0, 100 + ep, "paper_2v2", run_id=run)))
+            for step in range(first, last):
                 for j in range(2):
                     if ("decision", step, j) in omit:
                         continue
-                    d = rec.DecisionRecord(ep, step, step, f"jammer_{j}", np.full(D, ep + step / 10, np.float32),
-                                           0.1 * j, -1.0, "v1")
+                    d = rec.DecisionRecord(ep, step, step, f"jammer_{j}",
+                                           np.full(D, ep + step / 10 + run / 1000, np.float32), 0.1 * j, -1.0, "v1",
+                                           run)
                     put(topics.jammer_topic(j, topics.DECISION), "jam_interfaces/msg/DecisionRecord",
                         codecs.decision_to_msg(d, j))
                 if ("status", step) not in omit:
@@ -41,12 +47,12 @@ def _write(bag, episodes):
                     held = any(o[0] == "held" and o[1] <= step for o in omit if isinstance(o, tuple))
                     beams = np.array([0.0, 0.1 * (step + 1) if not held else 0.0])
                     s = rec.JamStatus(ep, step, step, np.array([True, False]), np.array([1, 0]),
-                                      np.array([1.0, -2.0]), beams)
+                                      np.array([1.0, -2.0]), beams, run)
                     put(topics.JAM_STATUS, "jam_interfaces/msg/JamStatus", codecs.jam_status_to_msg(s))
             end = rec.EPISODE_ABORT if "abort" in omit else rec.EPISODE_END
-            if "end" not in omit:
+            if "end" not in omit and last == T:
                 put(topics.EPISODE, "jam_interfaces/msg/EpisodeEvent",
-                    codecs.episode_event_to_msg(rec.EpisodeEvent(ep, end, T, 100 + ep, "paper_2v2")))
+                    codecs.episode_event_to_msg(rec.EpisodeEvent(ep, end, T, 100 + ep, "paper_2v2", run_id=run)))
 
 
 def test_incomplete_episodes_are_left_out_and_counted(tmp_path):
@@ -76,3 +82,26 @@ def test_truncated_bag_keeps_complete_episodes(tmp_path):
     assert 0 < report.episodes_used < 600 and report.truncated_bags == 1
     assert list(batch.episodes) == list(range(report.episodes_used))  # a prefix of whole episodes
     assert report.episodes_seen - report.episodes_used <= 1  # at most the one cut mid-way
+
+
+def test_episodes_are_keyed_by_run_a_restarted_simulator_does_not_merge_into_the_first(tmp_path):
+    """A simulator killed in episode 1 and restarted numbers its episodes from 0 again, with a new
+    run id: four episodes, not two merged ones; the cut one is left out, the complete ones used."""
+    bag = tmp_path / "bag"
+    _write(bag, {(11, 0): set(), (11, 1): {"end"}, (22, 0): set(), (22, 1): set()})
+    batch, report = read_rollouts([bag], CFG, D)
+    assert (report.episodes_seen, report.episodes_used, report.runs) == (4, 3, 2)
+    assert report.left_out == {"without an END event": 1}
+    assert list(batch.episodes) == [0, 0, 1]  # runs in the order the bag shows them
+    np.testing.assert_allclose(batch.inputs[:, 0, 0, 0], [0.011, 0.022, 1.022], rtol=1e-6)
+    assert "(from 2 runs)" in report.line()
+
+
+def test_one_run_across_two_bags_is_one_episode(tmp_path):
+    """A restarted recorder writes a second bag of the same run: an episode split across the two is
+    whole again (same run id), where keying by bag would have dropped both halves."""
+    _write(tmp_path / "bag", {(5, 0): {("from", 3)}})
+    _write(tmp_path / "bag.1", {(5, 0): {("before", 3)}})
+    batch, report = read_rollouts([tmp_path / "bag", tmp_path / "bag.1"], CFG, D)
+    assert (report.episodes_seen, report.episodes_used, report.runs) == (1, 1, 1), report.line()
+    assert batch.inputs.shape == (1, T, 2, D)

@@ -9,12 +9,15 @@ from jam_contract.records import BeamCommand
 from jam_sim.simulation import SimulatorCore
 
 
-def _cmd(episode, step, delta=0.1):
-    return BeamCommand(episode, step, 0, delta, 0.0)
+RUN = 0x2A  # the run id the cores below are given
+
+
+def _cmd(episode, step, delta=0.1, run_id=RUN):
+    return BeamCommand(episode, step, 0, delta, 0.0, run_id)
 
 
 def test_lockstep_step_completes_with_the_last_command_and_counts_a_missing_one_at_timeout(cfg):
-    core = SimulatorCore(cfg, seed=0, dt_ns=100_000_000)
+    core = SimulatorCore(cfg, seed=0, dt_ns=100_000_000, run_id=RUN)
     core.start_episode(0)
     core.begin_step(0)
     assert core.offer_command(0, _cmd(0, 0, 0.2), "lockstep") and not core.step_complete()
@@ -28,7 +31,7 @@ def test_lockstep_step_completes_with_the_last_command_and_counts_a_missing_one_
 
 
 def test_stale_commands_are_refused_and_a_non_finite_delta_holds_the_beam_at_once(cfg):
-    core = SimulatorCore(cfg, seed=0, dt_ns=1)
+    core = SimulatorCore(cfg, seed=0, dt_ns=1, run_id=RUN)
     core.start_episode(3)
     core.begin_step(5)
     assert not core.offer_command(0, _cmd(2, 5), "lockstep")  # an older episode
@@ -39,8 +42,18 @@ def test_stale_commands_are_refused_and_a_non_finite_delta_holds_the_beam_at_onc
     assert core.rejected == {"stale": 2, "non-finite delta": 1} and core.missed.tolist() == [0, 0]
 
 
+def test_a_command_of_another_run_is_refused_and_every_run_gets_its_own_random_id(cfg):
+    core = SimulatorCore(cfg, seed=0, dt_ns=1, run_id=RUN)
+    core.start_episode(0)
+    core.begin_step(0)
+    assert not core.offer_command(0, _cmd(0, 0, run_id=RUN + 1), "lockstep")  # same episode and step
+    assert core.rejected == {"another run": 1} and not core.commands[0]
+    ids = {SimulatorCore(cfg, seed=0, dt_ns=1).run_id for _ in range(20)}  # the same seed: other runs
+    assert len(ids) == 20 and all(0 < i < 2**63 for i in ids)
+
+
 def test_realtime_applies_the_newest_command_and_drops_older_ones(cfg):
-    core = SimulatorCore(cfg, seed=0, dt_ns=1)
+    core = SimulatorCore(cfg, seed=0, dt_ns=1, run_id=RUN)
     core.start_episode(0)
     core.begin_step(4)
     for step, delta in ((2, 0.1), (3, 0.2), (4, 0.3)):
@@ -50,7 +63,7 @@ def test_realtime_applies_the_newest_command_and_drops_older_ones(cfg):
 
 
 def test_a_new_episode_forgets_the_commands_of_the_last(cfg):
-    core = SimulatorCore(cfg, seed=0, dt_ns=1)
+    core = SimulatorCore(cfg, seed=0, dt_ns=1, run_id=RUN)
     core.start_episode(0)
     core.begin_step(0)
     core.offer_command(0, _cmd(0, 7), "lockstep")
@@ -75,3 +88,23 @@ def test_agent_counts_bearings_that_state_another_noise_than_its_own(cfg):
     core.decide(Observation(0, 0, 0, 0.0, np.array([0.1, -0.2]), p_m))
     core.decide(Observation(0, 1, 0, 0.0, np.array([0.1, -0.2]), p_m * 2))
     assert core.counters["noise_std_mismatch"] == 1 and core.counters["decisions"] == 2
+
+
+def test_agent_starts_afresh_for_a_new_run_and_bounds_episodes_within_one(cfg):
+    """A restarted simulator (a new run id) numbers its episodes from 0 again: the agent follows it,
+    where the old rule (never go back an episode) would drop every Bearings as stale. Within a run,
+    going back or jumping far ahead is still refused."""
+    from jam_agent.agent_core import MAX_EPISODE_ADVANCE
+    from jam_contract.records import Observation
+
+    def obs(run, episode, step):
+        return Observation(episode, step, 0, 0.0, np.array([0.1, -0.2]), cfg.sensing.bearing_noise_std, run)
+
+    core = AgentCore(cfg, 0, 0)
+    assert core.decide(obs(7, 5, 0)) and core.decide(obs(7, 5, 1))
+    assert core.decide(obs(7, 4, 0)) is None  # stale within run 7
+    assert core.decide(obs(7, 5 + MAX_EPISODE_ADVANCE + 1, 0)) is None
+    assert core.decide(obs(9, 0, 0)) is not None  # run 9 starts at episode 0
+    assert (core.run_id, core.episode, core.last_step) == (9, 0, 0)
+    assert core.counters["runs"] == 2 and core.counters["decisions"] == 3
+    assert core.rejected == {"stale episode": 1, "episode out of range": 1}

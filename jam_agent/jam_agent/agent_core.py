@@ -15,9 +15,9 @@ from .checkpoint import load_policy, untrained_version
 from .team import JammerTeam, make_actor
 
 LATENCY_WINDOW = 10_000  # decisions kept for the latency percentiles: memory stays bounded in long runs
-# How far one Bearings may move the agent's episode forward. A new simulator run starts at a higher
-# episode (jam loop: by its episodes per iteration), not thousands ahead; a message that claims so
-# (a corrupt or hostile one, e.g. episode 2**32-1) would otherwise silence the agent for good.
+# How far one Bearings may move the agent's episode forward within a run (a new run id starts the
+# count afresh): a message that claims more (a corrupt or hostile one, e.g. episode 2**32-1) would
+# otherwise silence the agent for good.
 MAX_EPISODE_ADVANCE = 1000
 
 
@@ -39,11 +39,12 @@ class AgentCore:
         self.fixed_mode = deterministic
         self.team = JammerTeam(cfg, self.actor, 1, jammer_ids=[jammer], deterministic=bool(deterministic))
         self.pending = None  # (actor, version, acting mode) to take over at the next step
+        self.run_id = None  # the simulator run being answered; episode and step count within it
         self.episode = None
         self.last_step = -1
         # noise_std_mismatch: Bearings whose stated p_m differs from this agent's configuration (its
         # filters use its own p_m; a different one means simulator and agent disagree on the scenario)
-        self.counters = {"received": 0, "decisions": 0, "missing_bearings": 0, "swaps": 0, "noise_std_mismatch": 0}
+        self.counters = {"received": 0, "runs": 0, "decisions": 0, "missing_bearings": 0, "swaps": 0, "noise_std_mismatch": 0}
         self.rejected: dict[str, int] = {}
         self.latencies_ns: deque[int] = deque(maxlen=LATENCY_WINDOW)  # the newest decisions only
 
@@ -71,6 +72,9 @@ class AgentCore:
     def decide(self, obs):
         """An Observation -> (delta, new beam angle, Decision) or None when the input is rejected."""
         self.counters["received"] += 1
+        if obs.run_id != self.run_id:  # a new simulator run: its episode numbers start afresh
+            self.run_id, self.episode, self.last_step = obs.run_id, None, -1
+            self.counters["runs"] += 1
         if not 0 <= obs.step < self.cfg.world.episode_steps:
             self.reject("step out of range")  # adopting it would drop the rest of the episode as stale
             return None

@@ -160,11 +160,11 @@ class AgentNode(LifecycleNode):
                      f"{core.cfg.sensing.bearing_noise_std:g} (counted: noise_std_mismatch); start both "
                      "with the same scenario and overrides", throttle_duration_sec=10.0)
         self.pub_cmd.publish(codecs.command_to_msg(
-            records.BeamCommand(obs.episode, obs.step, obs.stamp_ns, delta, beam), core.jammer))
+            records.BeamCommand(obs.episode, obs.step, obs.stamp_ns, delta, beam, obs.run_id), core.jammer))
         core.latencies_ns.append(time.perf_counter_ns() - t0)
         self.pub_dec.publish(codecs.decision_to_msg(records.DecisionRecord(
             obs.episode, obs.step, obs.stamp_ns, core.name, d.inputs[0, 0], delta, float(d.log_probs[0, 0]),
-            core.version), core.jammer))
+            core.version, obs.run_id), core.jammer))
 
     def _try_load(self, path: str) -> tuple[bool, str]:
         try:

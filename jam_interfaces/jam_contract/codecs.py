@@ -49,7 +49,7 @@ def _array(values, n: int | None, what: str, dtype=np.float64) -> np.ndarray:
 # -- Bearings -------------------------------------------------------------------------------------
 def observation_to_msg(obs: r.Observation, jammer: int) -> jm.Bearings:
     m = _header(jm.Bearings(), obs.stamp_ns, body_frame(jammer))
-    m.episode, m.step = int(obs.episode), int(obs.step)
+    m.run_id, m.episode, m.step = int(obs.run_id), int(obs.episode), int(obs.step)
     m.beam_angle = float(obs.beam_angle)
     m.bearings = _f64(obs.bearings)
     m.noise_std = float(obs.noise_std)
@@ -63,25 +63,26 @@ def msg_to_observation(m: jm.Bearings, num_adversaries: int | None = None) -> r.
         raise CodecError(f"beam_angle {m.beam_angle!r} is not a finite angle in [-pi/2, pi/2]")
     bearings = np.where(np.isfinite(bearings), bearings, np.nan)
     return r.Observation(int(m.episode), int(m.step), stamp_to_ns(m.header.stamp), float(m.beam_angle),
-                         bearings, float(m.noise_std))
+                         bearings, float(m.noise_std), int(m.run_id))
 
 
 # -- BeamCommand ----------------------------------------------------------------------------------
 def command_to_msg(c: r.BeamCommand, jammer: int) -> jm.BeamCommand:
     m = _header(jm.BeamCommand(), c.stamp_ns, body_frame(jammer))
-    m.episode, m.step, m.delta, m.beam_angle = int(c.episode), int(c.step), float(c.delta), float(c.beam_angle)
+    m.run_id, m.episode, m.step = int(c.run_id), int(c.episode), int(c.step)
+    m.delta, m.beam_angle = float(c.delta), float(c.beam_angle)
     return m
 
 
 def msg_to_command(m: jm.BeamCommand) -> r.BeamCommand:
     return r.BeamCommand(int(m.episode), int(m.step), stamp_to_ns(m.header.stamp), float(m.delta),
-                         float(m.beam_angle))
+                         float(m.beam_angle), int(m.run_id))
 
 
 # -- DecisionRecord -------------------------------------------------------------------------------
 def decision_to_msg(d: r.DecisionRecord, jammer: int) -> jm.DecisionRecord:
     m = _header(jm.DecisionRecord(), d.stamp_ns, body_frame(jammer))
-    m.episode, m.step, m.agent = int(d.episode), int(d.step), str(d.agent)
+    m.run_id, m.episode, m.step, m.agent = int(d.run_id), int(d.episode), int(d.step), str(d.agent)
     m.belief_input = [float(v) for v in np.asarray(d.belief_input, dtype=np.float32).ravel()]
     m.action, m.log_prob, m.policy_version = float(d.action), float(d.log_prob), str(d.policy_version)
     return m
@@ -90,13 +91,13 @@ def decision_to_msg(d: r.DecisionRecord, jammer: int) -> jm.DecisionRecord:
 def msg_to_decision(m: jm.DecisionRecord, input_dim: int | None = None) -> r.DecisionRecord:
     x = _array(m.belief_input, input_dim, "belief_input", np.float32)
     return r.DecisionRecord(int(m.episode), int(m.step), stamp_to_ns(m.header.stamp), m.agent, x,
-                            float(m.action), float(m.log_prob), m.policy_version)
+                            float(m.action), float(m.log_prob), m.policy_version, int(m.run_id))
 
 
 # -- JamStatus ------------------------------------------------------------------------------------
 def jam_status_to_msg(s: r.JamStatus) -> jm.JamStatus:
     m = _header(jm.JamStatus(), s.stamp_ns, "world")
-    m.episode, m.step = int(s.episode), int(s.step)
+    m.run_id, m.episode, m.step = int(s.run_id), int(s.episode), int(s.step)
     m.jammed = [bool(v) for v in np.asarray(s.jammed).ravel()]
     m.jammed_by_count = bytes(int(v) for v in np.asarray(s.jammed_by_count).ravel())
     m.rewards = _f64(s.rewards)
@@ -110,13 +111,13 @@ def msg_to_jam_status(m: jm.JamStatus, num_jammers: int | None = None,
         int(m.episode), int(m.step), stamp_to_ns(m.header.stamp),
         _array(m.jammed, num_adversaries, "jammed", bool),
         _array(list(m.jammed_by_count), num_adversaries, "jammed_by_count", np.int64),
-        _array(m.rewards, num_jammers, "rewards"), _array(m.beam_angles, num_jammers, "beam_angles"))
+        _array(m.rewards, num_jammers, "rewards"), _array(m.beam_angles, num_jammers, "beam_angles"), int(m.run_id))
 
 
 # -- BeamState ------------------------------------------------------------------------------------
 def beam_state_to_msg(b: r.BeamState, jammer: int) -> jm.BeamState:
     m = _header(jm.BeamState(), b.stamp_ns, body_frame(jammer))
-    m.episode, m.step = int(b.episode), int(b.step)
+    m.run_id, m.episode, m.step = int(b.run_id), int(b.episode), int(b.step)
     m.beam_angle, m.beam_angle_world, m.beamwidth = float(b.beam_angle), float(b.beam_angle_world), float(b.beamwidth)
     m.missed_commands = int(b.missed_commands)
     return m
@@ -124,13 +125,13 @@ def beam_state_to_msg(b: r.BeamState, jammer: int) -> jm.BeamState:
 
 def msg_to_beam_state(m: jm.BeamState) -> r.BeamState:
     return r.BeamState(int(m.episode), int(m.step), stamp_to_ns(m.header.stamp), float(m.beam_angle),
-                       float(m.beam_angle_world), float(m.beamwidth), int(m.missed_commands))
+                       float(m.beam_angle_world), float(m.beamwidth), int(m.missed_commands), int(m.run_id))
 
 
 # -- GroundTruth ----------------------------------------------------------------------------------
 def ground_truth_to_msg(g: r.GroundTruth) -> jm.GroundTruth:
     m = _header(jm.GroundTruth(), g.stamp_ns, "world")
-    m.episode, m.step = int(g.episode), int(g.step)
+    m.run_id, m.episode, m.step = int(g.run_id), int(g.episode), int(g.step)
     m.adversaries = [Point(x=float(x), y=float(y), z=0.0) for x, y in np.asarray(g.positions).reshape(-1, 2)]
     m.headings = _f64(g.headings)
     return m
@@ -141,13 +142,14 @@ def msg_to_ground_truth(m: jm.GroundTruth, num_adversaries: int | None = None) -
     if num_adversaries is not None and pos.shape[0] != num_adversaries:
         raise CodecError(f"adversaries has {pos.shape[0]} entries, expected {num_adversaries}")
     return r.GroundTruth(int(m.episode), int(m.step), stamp_to_ns(m.header.stamp), pos,
-                         _array(m.headings, pos.shape[0], "headings"))
+                         _array(m.headings, pos.shape[0], "headings"), int(m.run_id))
 
 
 # -- EpisodeEvent ---------------------------------------------------------------------------------
 def episode_event_to_msg(e: r.EpisodeEvent) -> jm.EpisodeEvent:
     m = _header(jm.EpisodeEvent(), e.stamp_ns, "world")
-    m.episode, m.event, m.steps, m.seed, m.scenario = int(e.episode), int(e.event), int(e.steps), int(e.seed), e.scenario
+    m.run_id, m.episode, m.event, m.steps = int(e.run_id), int(e.episode), int(e.event), int(e.steps)
+    m.seed, m.scenario = int(e.seed), e.scenario
     return m
 
 
@@ -155,4 +157,4 @@ def msg_to_episode_event(m: jm.EpisodeEvent) -> r.EpisodeEvent:
     if m.event not in (r.EPISODE_START, r.EPISODE_END, r.EPISODE_ABORT):
         raise CodecError(f"unknown episode event {m.event}")
     return r.EpisodeEvent(int(m.episode), int(m.event), int(m.steps), int(m.seed), m.scenario,
-                          stamp_to_ns(m.header.stamp))
+                          stamp_to_ns(m.header.stamp), run_id=int(m.run_id))

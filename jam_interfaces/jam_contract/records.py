@@ -22,6 +22,7 @@ class Observation:
     beam_angle: float
     bearings: np.ndarray  # (M,)
     noise_std: float = 0.0
+    run_id: int = 0  # the simulator run (0: none, e.g. the in-process path)
 
 
 @dataclass(frozen=True)
@@ -31,6 +32,7 @@ class BeamCommand:
     stamp_ns: int
     delta: float  # the action, added to the beam angle
     beam_angle: float  # the commanded angle after clipping
+    run_id: int = 0  # the simulator run (0: none, e.g. the in-process path)
 
 
 @dataclass(frozen=True)
@@ -45,6 +47,7 @@ class DecisionRecord:
     action: float
     log_prob: float
     policy_version: str
+    run_id: int = 0  # the simulator run (0: none, e.g. the in-process path)
 
 
 @dataclass(frozen=True)
@@ -58,6 +61,7 @@ class JamStatus:
     jammed_by_count: np.ndarray  # (M,) int
     rewards: np.ndarray  # (W,)
     beam_angles: np.ndarray  # (W,) body frame, the beams of this step
+    run_id: int = 0  # the simulator run (0: none, e.g. the in-process path)
 
 
 @dataclass(frozen=True)
@@ -69,6 +73,7 @@ class BeamState:
     beam_angle_world: float
     beamwidth: float
     missed_commands: int
+    run_id: int = 0  # the simulator run (0: none, e.g. the in-process path)
 
 
 @dataclass(frozen=True)
@@ -78,6 +83,7 @@ class GroundTruth:
     stamp_ns: int
     positions: np.ndarray  # (M, 2) world frame, after the step
     headings: np.ndarray  # (M,) world frame
+    run_id: int = 0  # the simulator run (0: none, e.g. the in-process path)
 
 
 @dataclass(frozen=True)
@@ -89,3 +95,4 @@ class EpisodeEvent:
     scenario: str
     stamp_ns: int = 0
     extra: dict = field(default_factory=dict)
+    run_id: int = 0  # the simulator run (0: none, e.g. the in-process path)

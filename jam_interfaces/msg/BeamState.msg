@@ -2,6 +2,8 @@
 # Stamp: the step's simulated time. The beam in force when step t is observed, i.e. before the
 # command for step t (the same angle as Bearings.beam_angle of step t).
 std_msgs/Header header
+
+uint64 run_id           # the simulator run (random, drawn at its start)
 uint32 episode          # episode index
 uint32 step             # step index: the beam in force for this step
 float64 beam_angle      # rad, the jammer's body frame, within [-pi/2, pi/2]

@@ -7,6 +7,8 @@
 # frame_id = the jammer's body frame, e.g. "jammer_0/body"
 std_msgs/Header header
 
+uint64 run_id         # the simulator run (random, drawn at its start); a new id = a new run: episodes restart
+
 uint32 episode        # episode index
 uint32 step           # step index within the episode (0-based)
 

@@ -5,6 +5,8 @@
 # frame_id = the jammer's body frame, e.g. "jammer_0/body"
 std_msgs/Header header
 
+uint64 run_id         # the run of the Bearings this decision answers
+
 uint32 episode        # episode index
 uint32 step           # step index
 

@@ -8,6 +8,8 @@ uint8 ABORT=2
 # frame_id = "world"
 std_msgs/Header header
 
+uint64 run_id     # the simulator run (random, drawn at its start): (run_id, episode) names an episode
+
 uint32 episode    # episode index
 uint8 event       # one of START, END, ABORT
 uint32 steps      # steps completed so far (0 at START, episode length at END)

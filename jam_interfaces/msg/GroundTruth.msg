@@ -5,6 +5,8 @@
 # frame_id = "world" (x east, y north, region units)
 std_msgs/Header header
 
+uint64 run_id           # the simulator run (random, drawn at its start)
+
 uint32 episode                  # episode index
 uint32 step                     # step index
 

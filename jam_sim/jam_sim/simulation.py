@@ -2,7 +2,9 @@
 rules, metrics. ``jam_sim.simulator_node`` only turns messages into calls of this class."""
 from __future__ import annotations
 
+import dataclasses
 import math
+import secrets
 
 import numpy as np
 
@@ -11,12 +13,20 @@ from .metrics import JamMetrics
 from .world import BatchedWorld
 
 
+def new_run_id() -> int:
+    """A random, nonzero 63-bit run id (it fits a ROS integer parameter and the messages' uint64)."""
+    return secrets.randbits(63) or 1
+
+
 class SimulatorCore:
     """The ROS-free part of the node: world, episode bookkeeping, command matching, metrics."""
 
-    def __init__(self, cfg: ScenarioConfig, seed: int, dt_ns: int):
+    def __init__(self, cfg: ScenarioConfig, seed: int, dt_ns: int, run_id: int = 0):
+        """``run_id`` 0: draw a random one. It is not derived from the seed: a restarted simulator
+        with the same seed is another run, whose episodes must not be mixed with the first's."""
         self.cfg = cfg
         self.seed = int(seed)
+        self.run_id = int(run_id) or new_run_id()
         self.dt_ns = int(dt_ns)
         self.world = BatchedWorld(cfg, 1)
         self.metrics = JamMetrics(cfg.num_adversaries)
@@ -62,13 +72,16 @@ class SimulatorCore:
     def offer_command(self, jammer: int, cmd, mode: str) -> bool:
         """Keep a decoded BeamCommand for jammer ``jammer``, or count why it is refused."""
         # lockstep: a command for a step already taken is stale; realtime: the newest counts
+        if cmd.run_id != self.run_id:  # an agent still answering another simulator's run
+            self.reject("another run")
+            return False
         if cmd.episode != self.episode or (mode == "lockstep" and cmd.step < self.step):
             self.reject("stale")
             return False
         if not math.isfinite(cmd.delta):
             # counted, and the beam holds at once: waiting for the timeout would stall lockstep
             self.reject("non-finite delta")
-            cmd = type(cmd)(cmd.episode, cmd.step, cmd.stamp_ns, 0.0, math.nan)
+            cmd = dataclasses.replace(cmd, delta=0.0, beam_angle=math.nan)
         self.commands[jammer][cmd.step] = cmd
         return True
 
@@ -95,6 +108,7 @@ class SimulatorCore:
 
     def summary(self) -> dict:
         return {**self.metrics.summary(), "missed_commands": [int(m) for m in self.missed],
-                "rejected_commands": dict(self.rejected), "scenario": self.cfg.name, "seed": self.seed}
+                "rejected_commands": dict(self.rejected), "scenario": self.cfg.name, "seed": self.seed,
+                "run_id": self.run_id}
 
 

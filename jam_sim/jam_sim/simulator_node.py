@@ -57,7 +57,8 @@ class SimulatorNode(Node):
             self.finished.set_result(2)
             return
         cfg = self.cfg
-        self.core = SimulatorCore(cfg, self.seed, int(round(1e9 / self.rate)))
+        self.core = SimulatorCore(cfg, self.seed, int(round(1e9 / self.rate)), self.run_id)
+        run = self.core.run_id
         self.markers = WorldMarkers(cfg, self.core.world)
         self.episode = self.first_episode
         self.aborted = False
@@ -69,7 +70,7 @@ class SimulatorNode(Node):
             self.wait_agents = 30.0 if (self.mode == "lockstep" or self.wait_recorder) else 0.0
         self.get_logger().info(
             f"scenario '{cfg.name}' ({cfg.num_jammers} jammers, {cfg.num_adversaries} adversaries), {self.mode}, "
-            f"seed {self.seed}, episodes {self.episodes if self.episodes > 0 else 'unlimited'}")
+            f"seed {self.seed}, episodes {self.episodes if self.episodes > 0 else 'unlimited'}, run id {run:#x}")
         if self.wait_agents > 0:  # the wait is before the first tick: realtime stepping still never blocks
             self._wait_deadline = time.monotonic() + self.wait_agents
             self._wait_timer = self.create_timer(0.05, self._check_participants)
@@ -92,6 +93,8 @@ class SimulatorNode(Node):
                                    "step (< 0: 30 in lockstep or when recording, else 0)")
         self.wait_recorder = declare(d, "wait_for_recorder", False, "also wait for a recorder on every topic")
         self.summary_path = declare(d, "summary_path", "", "write the run summary (JSON) here")
+        self.run_id = declare(d, "run_id", 0, "this run's id in every message (0: a random one)", low=0,
+                              high=2**63 - 1)
 
     def _make_endpoints(self) -> None:
         W = self.cfg.num_jammers
@@ -180,7 +183,7 @@ class SimulatorNode(Node):
         beams = core.world.beams[0]
         for w in range(cfg.num_jammers):
             obs = records.Observation(core.episode, t, stamp, float(beams[w]), core.bearings[0, w],
-                                      cfg.sensing.bearing_noise_std)
+                                      cfg.sensing.bearing_noise_std, core.run_id)
             self.pub_bearings[w].publish(codecs.observation_to_msg(obs, w))
         if self.mode == "lockstep":
             self._step_timer.reset()  # the timeout counts from this step's observations
@@ -189,7 +192,7 @@ class SimulatorNode(Node):
         for w in range(cfg.num_jammers):
             self.pub_beam[w].publish(codecs.beam_state_to_msg(records.BeamState(
                 core.episode, t, stamp, float(beams[w]), float(wrap(world_angles[w])),
-                math.radians(cfg.beam.beamwidth_deg), int(core.missed[w])), w))
+                math.radians(cfg.beam.beamwidth_deg), int(core.missed[w]), core.run_id), w))
 
     def _on_command(self, jammer: int, msg) -> None:
         if self.finished.done():
@@ -208,8 +211,9 @@ class SimulatorNode(Node):
         res = core.advance(core.take_deltas(self.mode))
         stamp = core.stamp_ns()
         status = records.JamStatus(core.episode, t, stamp, res.jammed_any[0], res.jammed[0].sum(axis=0),
-                                   res.rewards[0], res.beams[0].copy())
-        truth = records.GroundTruth(core.episode, t, stamp, core.world.pos[0].copy(), core.world.heading[0].copy())
+                                   res.rewards[0], res.beams[0].copy(), core.run_id)
+        truth = records.GroundTruth(core.episode, t, stamp, core.world.pos[0].copy(), core.world.heading[0].copy(),
+                                    core.run_id)
         markers = self.markers.update(stamp) if self.marker_every > 0 and t % self.marker_every == 0 else None
         core.global_step += 1
         more = t + 1 < cfg.world.episode_steps
@@ -254,7 +258,8 @@ class SimulatorNode(Node):
 
     def _publish_event(self, event: int, steps: int) -> None:
         self.pub_episode.publish(codecs.episode_event_to_msg(records.EpisodeEvent(
-            self.core.episode, event, steps, self.episode_seed, self.cfg.name, self.core.stamp_ns())))
+            self.core.episode, event, steps, self.episode_seed, self.cfg.name, self.core.stamp_ns(),
+            run_id=self.core.run_id)))
 
     def summary(self) -> dict:
         wall = (self.t_end or time.monotonic()) - self.t_run

@@ -30,6 +30,7 @@ class DatasetReport:
     bags: list = field(default_factory=list)
     episodes_seen: int = 0
     episodes_used: int = 0
+    runs: int = 0  # simulator runs (run ids) the episodes came from
     left_out: dict = field(default_factory=dict)  # reason -> count
     malformed_messages: int = 0
     truncated_bags: int = 0
@@ -39,6 +40,8 @@ class DatasetReport:
 
     def line(self) -> str:
         out = f"{self.episodes_used} of {self.episodes_seen} episodes complete and used"
+        if self.runs > 1:
+            out += f" (from {self.runs} runs)"
         if self.left_out:
             out += "; left out: " + ", ".join(f"{n} {r}" for r, n in sorted(self.left_out.items()))
         if self.malformed_messages:
@@ -76,13 +79,19 @@ def _states(cfg: ScenarioConfig, status: dict, truth: dict, T: int) -> np.ndarra
 
 @dataclass
 class _Records:
-    """What the bags hold, keyed by (bag index, episode): a bag restarts episode numbering only if a
-    run is repeated."""
+    """What the bags hold, keyed by (run, episode): a restarted simulator numbers its episodes again
+    (another run id), and one run may span bags (a restarted recorder). Runs are numbered in the order
+    the bags show them; messages without a run id (0) count as one run per bag."""
 
+    runs: dict = field(default_factory=dict)  # run id (or ("bag", index) for id 0) -> run number
     decisions: dict = field(default_factory=lambda: defaultdict(dict))  # key -> {(step, jammer): DecisionRecord}
     status: dict = field(default_factory=lambda: defaultdict(dict))  # key -> {step: JamStatus}
     events: dict = field(default_factory=lambda: defaultdict(dict))  # key -> {event: EpisodeEvent}
     truth: dict = field(default_factory=lambda: defaultdict(dict))  # key -> {step: GroundTruth}
+
+    def key(self, bag: int, run_id: int, episode: int) -> tuple:
+        run = self.runs.setdefault(run_id or ("bag", bag), len(self.runs))
+        return run, episode
 
     def episodes(self) -> list:
         return sorted(set(self.decisions) | set(self.status) | set(self.events))
@@ -100,20 +109,20 @@ def _message_readers(cfg: ScenarioConfig, input_dim: int, states: bool) -> dict:
     def decision(w: int):
         def add(r: _Records, b: int, data: bytes) -> None:
             d = codecs.msg_to_decision(deserialize_message(data, DecisionRecord), input_dim)
-            r.decisions[(b, d.episode)][(d.step, w)] = d
+            r.decisions[r.key(b, d.run_id, d.episode)][(d.step, w)] = d
         return add
 
     def jam_status(r: _Records, b: int, data: bytes) -> None:
         s = codecs.msg_to_jam_status(deserialize_message(data, JamStatus), W, M)
-        r.status[(b, s.episode)][s.step] = s
+        r.status[r.key(b, s.run_id, s.episode)][s.step] = s
 
     def ground_truth(r: _Records, b: int, data: bytes) -> None:
         g = codecs.msg_to_ground_truth(deserialize_message(data, GroundTruth), M)
-        r.truth[(b, g.episode)][g.step] = g
+        r.truth[r.key(b, g.run_id, g.episode)][g.step] = g
 
     def episode_event(r: _Records, b: int, data: bytes) -> None:
         e = codecs.msg_to_episode_event(deserialize_message(data, EpisodeEvent))
-        r.events[(b, e.episode)][e.event] = e
+        r.events[r.key(b, e.run_id, e.episode)][e.event] = e
 
     readers = {topics.jammer_topic(w, topics.DECISION): decision(w) for w in range(W)}
     readers[topics.JAM_STATUS] = jam_status
@@ -194,7 +203,7 @@ def read_rollouts(bags: Iterable, cfg: ScenarioConfig, input_dim: int,
     report = DatasetReport()
     records = _read_bags(bags, _message_readers(cfg, input_dim, states), report)
     keys = records.episodes()
-    report.episodes_seen = len(keys)
+    report.episodes_seen, report.runs = len(keys), len(records.runs)
     rows = []
     for key in keys:
         reason = _incomplete(key, records, cfg, states)
