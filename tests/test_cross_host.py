@@ -106,6 +106,16 @@ class Run:
                 for w in range(self.cfg.num_jammers)]
 
 
+def _recorded(bag: Path) -> int:
+    """Messages in the bag so far (the recorder flushes every second), 0 before its first chunk."""
+    from jam_bag import BagError, bag_info
+
+    try:
+        return bag_info(bag)["message_count"]
+    except (BagError, OSError, KeyError):
+        return 0
+
+
 def _host_of(net: dict):
     """The simulator and the recorder on host "sim", agent w on host "a<w>"."""
     def host_of(key: str) -> Optional[object]:
@@ -149,19 +159,12 @@ def test_a_three_second_link_cut_holds_the_beam_and_loses_nothing(tmp_path):
     the steps it misses (each after the 1 s timeout) and goes on; once the link is back, every
     message sent meanwhile arrives (reliable QoS), so the bag holds every step's outcome and every
     decision each agent made, and the other agent misses nothing."""
-    steps = 200
+    steps = 1000  # about 4 s at full speed: the cut comes while it runs
     with hosts(["sim", "a0", "a1"], net=204) as net:
         run = Run(tmp_path, _env({"ROS_AUTOMATIC_DISCOVERY_RANGE": "SUBNET"}), _host_of(net), steps=steps)
         try:
             run.start()
-            from jam_bag import BagError, bag_info
-
-            def under_way():
-                try:
-                    return bag_info(tmp_path / "bag")["message_count"] > 300  # flushed every second
-                except (BagError, OSError, KeyError):
-                    return False
-            wait_for(under_way, 60, interval=0.2, what="the run under way")
+            wait_for(lambda: _recorded(tmp_path / "bag") > 300, 60, interval=0.2, what="the run under way")
             cut(net["a0"], down=True)
             time.sleep(3.0)
             cut(net["a0"], down=False)
@@ -172,3 +175,39 @@ def test_a_three_second_link_cut_holds_the_beam_and_loses_nothing(tmp_path):
     assert 1 <= missed[0] <= 6 and missed[1] == 0, summary
     assert [(e, t) for e, t, *_ in run.outcome()] == [(0, t) for t in range(steps)]
     assert run.decisions_in_bag() == run.agent_decisions(), run.log("root.recorder")
+    from jam_bag import GAPS_KEY, bag_info
+
+    assert GAPS_KEY not in (bag_info(tmp_path / "bag")["custom_data"] or {})  # within the lease: no gap
+
+
+def test_a_cut_longer_than_the_lease_is_a_gap_in_the_bag_and_its_episode_is_left_out(tmp_path):
+    """Agent 0's host is cut off for 26 s, past the DDS lease: every participant drops it, and on
+    its return it must be discovered and matched anew; what it publishes until the recorder's
+    subscription has matched it again is lost (volatile samples). The recorder says so: a gap marker
+    in the bag and in metadata.yaml, a warning; the dataset leaves the episode out for that reason.
+    The run itself goes on (the beam held meanwhile) and the other agent misses nothing."""
+    from jam_bag import GAPS_KEY, bag_info
+    from jam_agent.team import actor_input_dim
+    from jam_training.data.dataset import read_rollouts
+
+    steps, cut_s = 1000, 26.0
+    with hosts(["sim", "a0", "a1"], net=205) as net:
+        run = Run(tmp_path, _env({"ROS_AUTOMATIC_DISCOVERY_RANGE": "SUBNET"}), _host_of(net), steps=steps)
+        try:
+            run.start()
+            wait_for(lambda: _recorded(tmp_path / "bag") > 300, 60, interval=0.2, what="the run under way")
+            cut(net["a0"], down=True)
+            time.sleep(cut_s)
+            cut(net["a0"], down=False)
+            summary = run.finish(300)
+        finally:
+            run.stop()
+    missed = summary["missed_commands"]
+    assert missed[0] >= 20 and missed[1] == 0, summary
+    gaps = json.loads(bag_info(tmp_path / "bag")["custom_data"][GAPS_KEY])
+    assert {g["topic"] for g in gaps} >= {"/jammer_0/decision", "/jammer_0/beam_command"}, gaps
+    assert all(g["node"].endswith("/jammer_0/agent") or "UNKNOWN" in g["node"] for g in gaps), gaps
+    assert all(g["to_ns"] - g["from_ns"] > 20e9 for g in gaps), gaps  # from the cut to the new match
+    assert "lost and found again" in run.log("root.recorder")
+    _, report = read_rollouts([tmp_path / "bag"], run.cfg, actor_input_dim(run.cfg))
+    assert report.left_out == {"with a recording gap (a publisher lost and found again)": 1}, report.line()

@@ -11,6 +11,10 @@ from rosbags.rosbag2 import ReaderError
 from rosbags.rosbag2.metadata import dump_qos_v9, parse_qos
 
 METADATA_FILE = "metadata.yaml"
+# A publisher the recorder lost and found again: a std_msgs/String of JSON {topic, node, from_ns, to_ns}
+# on GAP_TOPIC at the time it came back, and the list of all of them in custom_data[GAPS_KEY].
+GAP_TOPIC = "/recorder/gap"
+GAPS_KEY = "recorder.gaps"
 _INFINITE = QosTime(9223372036, 854775807)
 # The offer a Fast DDS publisher with default QoS reports (what `ros2 bag record` stores for it).
 DEFAULT_QOS = Qos(QosHistory.UNKNOWN, 0, QosReliability.RELIABLE, QosDurability.VOLATILE, _INFINITE, _INFINITE,

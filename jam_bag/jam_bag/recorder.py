@@ -12,11 +12,15 @@ Parameters (read-only: the bag is opened with them at start)
 Topics are discovered every 0.5 s; subscriptions are raw (the CDR bytes as received), with QoS
 adapted to the publishers' offers; messages are stamped with the node's clock (use_sim_time works).
 Service ~/ready (std_srvs/Trigger) succeeds once every publisher on a recorded topic is matched.
-SIGINT and SIGTERM finalize the bag (summary, footer, metadata.yaml).
+SIGINT and SIGTERM finalize the bag (summary, footer, metadata.yaml), with what is still queued.
+A publisher that leaves the graph and comes back (a restarted node, a link cut past the DDS lease) is
+a gap: marked on /recorder/gap (std_msgs/String, JSON) and in metadata.yaml (custom_data
+recorder.gaps), and warned about; the trainer leaves out the episodes a gap overlaps.
 """
 from __future__ import annotations
 
 import importlib
+import json
 import os
 import signal
 import sys
@@ -30,9 +34,11 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
+from rclpy.serialization import serialize_message
+from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
-from jam_bag import DEFAULT_CHUNK_SIZE, BagError, BagWriter, normalize_type, type_hash
+from jam_bag import DEFAULT_CHUNK_SIZE, GAP_TOPIC, GAPS_KEY, BagError, BagWriter, normalize_type, type_hash
 from jam_contract.executors import freeze_startup_heap, make_executor, spin
 from jam_contract.params import declare
 
@@ -76,6 +82,10 @@ class Recorder(Node):
         self.get_logger().info(f"recording {', '.join(self.wanted or ['all topics'])} to {os.path.abspath(self.output)}")
         self._recording: dict = {}
         self._warned: set = set()
+        self._graph_publishers: dict = {}  # topic -> {endpoint gid: node} on the graph at the last look
+        self._last_ns: dict = {}  # topic -> log time of the newest message written
+        self._open_gaps: dict = {}  # topic -> (node lost, log time of the topic's newest message then)
+        self.gaps: list = []  # [{topic, node, from_ns, to_ns}]: a publisher lost and found again
         for topic, type_name in (self.wanted or {}).items():
             if type_name:  # reliable and volatile, which matches either durability of a later publisher
                 self._subscribe(topic, type_name, [])
@@ -99,6 +109,7 @@ class Recorder(Node):
         return topic in self.wanted
 
     def _discover(self) -> None:
+        self._watch_publishers()
         for topic, types in self.get_topic_names_and_types():
             if topic in self._recording or not self._wants(topic):
                 continue
@@ -133,10 +144,40 @@ class Recorder(Node):
                          reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
                          durability=DurabilityPolicy.TRANSIENT_LOCAL if transient else DurabilityPolicy.VOLATILE)
         self._recording[topic] = self.create_subscription(
-            cls, topic, lambda data, t=topic: self.writer.write(t, data, self.get_clock().now().nanoseconds), qos,
-            raw=True)
+            cls, topic, lambda data, t=topic: self._write(t, data), qos, raw=True)
         self.get_logger().info(f"subscribed to {topic} [{normalize_type(type_name)}] "
                                f"({qos.reliability.name.lower()}, {qos.durability.name.lower()})")
+
+    def _write(self, topic: str, data: bytes) -> None:
+        self._last_ns[topic] = now = self.get_clock().now().nanoseconds
+        if self._open_gaps and topic in self._open_gaps:  # a lost publisher is back: matched again
+            self._gap(topic, *self._open_gaps.pop(topic), now)
+        self.writer.write(topic, data, now)
+
+    def _watch_publishers(self) -> None:
+        """A publisher that leaves the graph (its node died, or its host's link was cut past the DDS
+        lease) and comes back leaves a gap: what it sent until our subscription matched it again never
+        reached us (its samples are volatile). The subscription re-matches by itself; the first message
+        after the loss closes the gap, which is then written to GAP_TOPIC, kept in metadata.yaml and
+        warned about. A publisher that never comes back (its node ended) leaves no gap."""
+        for topic in self._recording:
+            now = {bytes(i.endpoint_gid): f"{i.node_namespace.rstrip('/')}/{i.node_name}"
+                   for i in self.get_publishers_info_by_topic(topic)}
+            for gid in set(self._graph_publishers.get(topic, {})) - set(now):
+                node = self._graph_publishers[topic][gid]
+                self._open_gaps.setdefault(topic, (node, self._last_ns.get(topic, 0)))
+                self.get_logger().info(f"publisher {node} of {topic} left the graph")
+            self._graph_publishers[topic] = now
+
+    def _gap(self, topic: str, node: str, from_ns: int, to_ns: int) -> None:
+        gap = {"topic": topic, "node": node, "from_ns": int(from_ns), "to_ns": int(to_ns)}
+        self.gaps.append(gap)
+        self.writer.custom_data[GAPS_KEY] = json.dumps(self.gaps)
+        if GAP_TOPIC not in self.writer.counts():
+            self.writer.add_topic(GAP_TOPIC, "std_msgs/msg/String", None)
+        self.writer.write(GAP_TOPIC, serialize_message(String(data=json.dumps(gap))), to_ns)
+        self.get_logger().warning(f"publisher {node} of {topic} lost and found again: what it sent between "
+                                  f"{from_ns} and {to_ns} ns may be missing (marked on {GAP_TOPIC})")
 
     def _on_ready(self, request, response):
         """Success once every publisher the graph shows on a recorded topic is matched with our

@@ -7,6 +7,7 @@ decision per jammer. Anything else is left out and counted, never silently used.
 """
 from __future__ import annotations
 
+import json
 from collections import defaultdict
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -20,7 +21,7 @@ from jam_contract import topics
 from jam_sim.config import ScenarioConfig
 from jam_sim.world import BatchedWorld, global_state, global_state_dim
 
-from jam_bag import iter_messages
+from jam_bag import GAP_TOPIC, iter_messages
 
 from ..learning.rollouts import RolloutBatch
 
@@ -88,6 +89,8 @@ class _Records:
     status: dict = field(default_factory=lambda: defaultdict(dict))  # key -> {step: JamStatus}
     events: dict = field(default_factory=lambda: defaultdict(dict))  # key -> {event: EpisodeEvent}
     truth: dict = field(default_factory=lambda: defaultdict(dict))  # key -> {step: GroundTruth}
+    spans: dict = field(default_factory=dict)  # key -> [log time of START, of END] (the recorder's clock)
+    gaps: list = field(default_factory=list)  # [(from_ns, to_ns)]: the recorder lost a publisher meanwhile
 
     def key(self, bag: int, run_id: int, episode: int) -> tuple:
         run = self.runs.setdefault(run_id or ("bag", bag), len(self.runs))
@@ -103,30 +106,38 @@ def _message_readers(cfg: ScenarioConfig, input_dim: int, states: bool) -> dict:
 
     from jam_contract import codecs
     from jam_interfaces.msg import DecisionRecord, EpisodeEvent, GroundTruth, JamStatus
+    from std_msgs.msg import String
 
     W, M = cfg.num_jammers, cfg.num_adversaries
 
     def decision(w: int):
-        def add(r: _Records, b: int, data: bytes) -> None:
+        def add(r: _Records, b: int, data: bytes, t: int) -> None:
             d = codecs.msg_to_decision(deserialize_message(data, DecisionRecord), input_dim)
             r.decisions[r.key(b, d.run_id, d.episode)][(d.step, w)] = d
         return add
 
-    def jam_status(r: _Records, b: int, data: bytes) -> None:
+    def jam_status(r: _Records, b: int, data: bytes, t: int) -> None:
         s = codecs.msg_to_jam_status(deserialize_message(data, JamStatus), W, M)
         r.status[r.key(b, s.run_id, s.episode)][s.step] = s
 
-    def ground_truth(r: _Records, b: int, data: bytes) -> None:
+    def ground_truth(r: _Records, b: int, data: bytes, t: int) -> None:
         g = codecs.msg_to_ground_truth(deserialize_message(data, GroundTruth), M)
         r.truth[r.key(b, g.run_id, g.episode)][g.step] = g
 
-    def episode_event(r: _Records, b: int, data: bytes) -> None:
+    def episode_event(r: _Records, b: int, data: bytes, t: int) -> None:
         e = codecs.msg_to_episode_event(deserialize_message(data, EpisodeEvent))
-        r.events[r.key(b, e.run_id, e.episode)][e.event] = e
+        key = r.key(b, e.run_id, e.episode)
+        r.events[key][e.event] = e
+        r.spans.setdefault(key, [t, t])[1 if e.event != rec.EPISODE_START else 0] = t
+
+    def gap(r: _Records, b: int, data: bytes, t: int) -> None:
+        g = json.loads(deserialize_message(data, String).data)
+        r.gaps.append((int(g["from_ns"]), int(g["to_ns"])))
 
     readers = {topics.jammer_topic(w, topics.DECISION): decision(w) for w in range(W)}
     readers[topics.JAM_STATUS] = jam_status
     readers[topics.EPISODE] = episode_event
+    readers[GAP_TOPIC] = gap
     if states:
         readers[topics.GROUND_TRUTH] = ground_truth
     return readers
@@ -140,10 +151,10 @@ def _read_bags(bags: Iterable, readers: dict, report: DatasetReport) -> _Records
     for b, bag in enumerate(bags):
         report.bags.append(str(bag))
         it = iter_messages(Path(bag), list(readers))
-        for topic, _type, _t, data in it:
+        for topic, _type, t, data in it:
             try:
-                readers[topic](records, b, data)
-            except (codecs.CodecError, ValueError, TypeError):
+                readers[topic](records, b, data, t)
+            except (codecs.CodecError, ValueError, TypeError, KeyError):
                 report.malformed_messages += 1
         if getattr(it, "truncated", False):
             report.truncated_bags += 1
@@ -158,6 +169,9 @@ def _incomplete(key, records: _Records, cfg: ScenarioConfig, states: bool) -> Op
         return "without a START event"
     if rec.EPISODE_END not in ev:
         return "aborted" if rec.EPISODE_ABORT in ev else "without an END event"
+    start, end = records.spans[key]
+    if any(g_from <= end and g_to >= start for g_from, g_to in records.gaps):
+        return "with a recording gap (a publisher lost and found again)"
     if len(st) != T or set(st) != set(range(T)):
         return "missing jam status"
     if set(de) != {(t, w) for t in range(T) for w in range(W)}:
