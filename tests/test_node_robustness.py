@@ -89,6 +89,9 @@ def test_agent_drops_bad_input_and_stays_alive(tmp_path):
         try:
             commands = probe.collect(BeamCommand, "/jammer_0/beam_command")
             pub = probe.node.create_publisher(Bearings, "/jammer_0/bearings", topics.qos("bearings"))
+            # intruders: a second bearings publisher, and a command publisher that is not the agent
+            probe.node.create_publisher(Bearings, "/jammer_0/bearings", topics.qos("bearings"))
+            probe.node.create_publisher(BeamCommand, "/jammer_0/beam_command", topics.qos("beam_command"))
             _wait_agents_up(probe, ["/jammer_0"])
             wait_for(lambda: pub.get_subscription_count() > 0, 20, what="agent matched with the probe's publisher")
             time.sleep(0.5)  # the reverse direction (agent publisher -> probe subscription) settles
@@ -117,6 +120,8 @@ def test_agent_drops_bad_input_and_stays_alive(tmp_path):
     assert stats["missing_bearings"] >= 1, stats
     assert stats["decisions"] == len(commands) == len(expected), stats
     assert stats["agent"] == "jammer_0"
+    assert stats["foreign_publishers"] == 2, stats  # one more on bearings, one on beam_command
+    assert "counted: foreign_publishers" in _log(log)
 
 
 # -- 2. bad start-up configuration ---------------------------------------------------------------

@@ -44,7 +44,8 @@ class AgentCore:
         self.last_step = -1
         # noise_std_mismatch: Bearings whose stated p_m differs from this agent's configuration (its
         # filters use its own p_m; a different one means simulator and agent disagree on the scenario)
-        self.counters = {"received": 0, "runs": 0, "decisions": 0, "missing_bearings": 0, "swaps": 0, "noise_std_mismatch": 0}
+        self.counters = {"received": 0, "runs": 0, "decisions": 0, "missing_bearings": 0, "swaps": 0,
+                         "noise_std_mismatch": 0, "foreign_publishers": 0}
         self.rejected: dict[str, int] = {}
         self.latencies_ns: deque[int] = deque(maxlen=LATENCY_WINDOW)  # the newest decisions only
 

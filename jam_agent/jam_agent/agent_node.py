@@ -38,6 +38,7 @@ from .agent_core import AgentCore
 from .checkpoint import CheckpointError
 
 ACTION_MODES = {"auto": None, "stochastic": False, "deterministic": True}
+GRAPH_CHECK_S = 1.0  # how often the agent counts the publishers on its topics
 SUCCESS, FAILURE = TransitionCallbackReturn.SUCCESS, TransitionCallbackReturn.FAILURE
 
 
@@ -99,12 +100,30 @@ class AgentNode(LifecycleNode):
     def on_activate(self, state) -> TransitionCallbackReturn:
         self._subscription = self.create_subscription(jm.Bearings, topics.BEARINGS, self._on_bearings,
                                                       topics.qos(topics.BEARINGS))
+        self._graph_timer = self.create_timer(GRAPH_CHECK_S, self._count_foreign_publishers)
         return super().on_activate(state)
 
     def on_deactivate(self, state) -> TransitionCallbackReturn:
         self.destroy_subscription(self._subscription)
+        self.destroy_timer(self._graph_timer)
         self._subscription = None
         return super().on_deactivate(state)
+
+    def _count_foreign_publishers(self) -> None:
+        """Without DDS security anyone on the domain may publish on this jammer's topics: the
+        simulator is the one publisher of its bearings, this agent the one of its commands. More
+        (a second simulator, a player, another agent in this namespace, an intruder) are counted
+        (the most seen at once) and named in a warning."""
+        own = self.get_fully_qualified_name()
+        bearings = self.get_publishers_info_by_topic(self.resolve_topic_name(topics.BEARINGS))
+        commands = [i for i in self.get_publishers_info_by_topic(self.resolve_topic_name(topics.BEAM_COMMAND))
+                    if f"{i.node_namespace.rstrip('/')}/{i.node_name}" != own]
+        foreign = max(0, len(bearings) - 1) + len(commands)
+        if foreign > self.core.counters["foreign_publishers"]:
+            self.core.counters["foreign_publishers"] = foreign
+            names = sorted({f"{i.node_namespace.rstrip('/')}/{i.node_name}" for i in bearings + commands})
+            self.get_logger().warn(f"{foreign} publisher(s) more than expected on this jammer's bearings / "
+                                   f"beam_command (nodes: {', '.join(names)}); counted: foreign_publishers")
 
     def on_cleanup(self, state) -> TransitionCallbackReturn:
         self.write_stats()
