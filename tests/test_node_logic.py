@@ -108,3 +108,44 @@ def test_agent_starts_afresh_for_a_new_run_and_bounds_episodes_within_one(cfg):
     assert (core.run_id, core.episode, core.last_step) == (9, 0, 0)
     assert core.counters["runs"] == 2 and core.counters["decisions"] == 3
     assert core.rejected == {"stale episode": 1, "episode out of range": 1}
+
+
+def test_a_staged_policy_takes_over_at_the_committed_step_or_at_a_new_run(cfg, tmp_path):
+    """jam swap's two phases in the agent: a held policy waits; committed at (run, episode, step) it
+    takes over at the first step at or after it (or at the first step of another run); a commit for
+    a step already passed, or with nothing staged, is refused; cancel drops it."""
+    from jam_agent.checkpoint import save_policy
+    from jam_agent.team import make_actor
+    from jam_contract.records import Observation
+
+    other = tmp_path / "other.safetensors"
+    save_policy(other, make_actor(cfg, 7), cfg)
+
+    def obs(run, episode, step):
+        return Observation(episode, step, 0, 0.0, np.array([0.1, -0.2]), cfg.sensing.bearing_noise_std, run)
+
+    core = AgentCore(cfg, 0, 0)
+    first = core.version
+    assert core.commit(RUN, 0, 5) == "no policy staged"
+    for t in range(3):
+        core.decide(obs(RUN, 0, t))
+    new = core.load(str(other), hold=True)
+    assert core.position() == (RUN, 0, 2)
+    core.decide(obs(RUN, 0, 3))
+    assert core.version == first  # held: no commit yet
+    assert "already passed" in core.commit(RUN, 0, 3)
+    assert core.commit(RUN, 0, 6) is None
+    for t in (4, 5):
+        core.decide(obs(RUN, 0, t))
+        assert core.version == first
+    core.decide(obs(RUN, 0, 6))
+    assert core.version == new and core.counters["swaps"] == 1
+    core.load(str(other), hold=True)  # staged again, then cancelled: nothing changes
+    core.cancel()
+    assert core.pending is None and core.commit(RUN, 0, 9) == "no policy staged"
+    again = AgentCore(cfg, 0, 0)
+    again.decide(obs(RUN, 0, 0))
+    again.load(str(other), hold=True)
+    assert again.commit(RUN, 0, 300) is None
+    again.decide(obs(RUN + 1, 0, 0))  # the run ended before that step: the next run's first step
+    assert again.version == new

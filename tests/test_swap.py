@@ -1,6 +1,7 @@
 """`jam swap` is all or nothing: it waits for every expected agent and touches none when one is
-missing; when one refuses, the agents that accepted get their previous policy back. Real agent
-processes; the refusing agent is a real node in the test process that declines the parameter."""
+missing; when one refuses, the policy staged on the others is cancelled; with every agent it takes
+over at one step. Real agent
+processes; the refusing agent is a real node in the test process whose reload service declines."""
 from __future__ import annotations
 
 import json
@@ -66,7 +67,11 @@ def test_a_missing_agent_means_no_agent_is_swapped(tmp_path, policies, capsys):
 
 def test_a_refusal_rolls_back_the_agents_that_accepted(tmp_path, policies, capsys):
     import rclpy
-    from rcl_interfaces.msg import SetParametersResult
+    from jam_interfaces.srv import Reload
+
+    def refuse(request, response):
+        response.success, response.message = False, "refused by the test"
+        return response
 
     a, b = policies
     env = ros_env()
@@ -74,9 +79,7 @@ def test_a_refusal_rolls_back_the_agents_that_accepted(tmp_path, policies, capsy
         procs.append(_agent(env, tmp_path, 0, a))
         probe = Probe(env)
         refusing = rclpy.create_node("agent", namespace="/jammer_1", context=probe.ctx)
-        refusing.declare_parameter("policy_path", "")
-        refusing.add_on_set_parameters_callback(
-            lambda params: SetParametersResult(successful=False, reason="refused by the test"))
+        refusing.create_service(Reload, "/jammer_1/reload", refuse)
         probe.executor.add_node(refusing)
         try:
             probe.wait_for_node("agent", "/jammer_0")
@@ -85,7 +88,7 @@ def test_a_refusal_rolls_back_the_agents_that_accepted(tmp_path, policies, capsy
             assert results["/jammer_1/agent"] == {"success": False, "reason": "refused by the test"}
             assert not results["/jammer_0/agent"]["success"]
             assert "rolled back" in results["/jammer_0/agent"]["reason"]
-            assert _policy_path(probe, "/jammer_0/agent") == str(a.resolve())
+            assert _policy_path(probe, "/jammer_0/agent") == str(a)  # untouched: staged, then cancelled
         finally:
             probe.executor.remove_node(refusing)
             refusing.destroy_node()
@@ -102,7 +105,61 @@ def test_every_expected_agent_accepting_is_a_swap(tmp_path, policies, capsys):
             for w in range(2):
                 probe.wait_for_node("agent", f"/jammer_{w}")
             code, results = _swap(capsys, "--policy", str(b))
-            assert code == 0 and all(r["success"] for r in results.values()) and len(results) == 2
+            assert code == 0 and all(r["success"] for r in results.values()) and len(results) == 2, results
             assert all(_policy_path(probe, f"/jammer_{w}/agent") == str(b.resolve()) for w in range(2))
         finally:
             probe.close()
+
+
+@pytest.mark.slow
+def test_twenty_swaps_under_load_each_switch_every_agent_at_one_step(tmp_path, capfd):
+    """A running lockstep system (recorded) and a busy CPU: 20 `jam swap` calls alternate two
+    policies. Each call that succeeds must switch both agents at the same step: in the bag, each
+    agent's decision records change policy_version at exactly the same (episode, step) points, one
+    per successful call."""
+    import subprocess
+    import sys
+    import time
+
+    from jam_agent.checkpoint import load_policy, save_policy
+    from jam_agent.policies import default_policy_path
+    from jam_agent.team import make_actor
+    from jam_bag import iter_messages
+    from jam_contract import codecs, topics
+    from jam_interfaces.msg import DecisionRecord
+    from jam_sim.config import load_scenario
+    from livesystem import live_system, start_simulator
+    from rclpy.serialization import deserialize_message
+
+    cfg = load_scenario("paper_2v2")
+    shipped = tmp_path / "shipped.safetensors"
+    other = tmp_path / "other.safetensors"
+    shutil.copy(default_policy_path(), shipped)
+    save_policy(other, make_actor(cfg, 7), cfg)
+    versions = {load_policy(str(p), cfg).version for p in (shipped, other)}
+    assert len(versions) == 2
+    bag = tmp_path / "bag"
+    burner = subprocess.Popen([sys.executable, "-c", "while True: pass"])  # the load besides the system
+    codes = []
+    try:
+        with live_system(tmp_path, episodes=0, record=str(bag), policy=str(shipped)) as (system, env, plan):
+            start_simulator(system, plan)
+            time.sleep(2.0)  # episodes under way
+            for k in range(20):
+                code, results = _swap(capfd, "--policy", str(other if k % 2 == 0 else shipped))
+                codes.append((code, results))
+            time.sleep(1.0)  # the last commit's step comes
+    finally:
+        burner.kill()
+        burner.wait()
+    assert [c for c, _ in codes] == [0] * 20, codes
+    changes = {}
+    for w in range(cfg.num_jammers):
+        rows = []
+        for _, _, _, data in iter_messages(bag, [topics.jammer_topic(w, topics.DECISION)]):
+            d = codecs.msg_to_decision(deserialize_message(data, DecisionRecord))
+            rows.append((d.episode, d.step, d.policy_version))
+        rows.sort()
+        changes[w] = [(e, t) for (e, t, v), (_, _, before) in zip(rows[1:], rows) if v != before]
+    assert changes[0] == changes[1], changes  # every switch at one step for both agents
+    assert len(changes[0]) == 20, changes

@@ -19,6 +19,7 @@ LATENCY_WINDOW = 10_000  # decisions kept for the latency percentiles: memory st
 # count afresh): a message that claims more (a corrupt or hostile one, e.g. episode 2**32-1) would
 # otherwise silence the agent for good.
 MAX_EPISODE_ADVANCE = 1000
+HOLD = "hold"  # a staged policy waits for a commit
 
 
 class AgentCore:
@@ -38,7 +39,8 @@ class AgentCore:
         self.version = untrained_version(policy_seed)
         self.fixed_mode = deterministic
         self.team = JammerTeam(cfg, self.actor, 1, jammer_ids=[jammer], deterministic=bool(deterministic))
-        self.pending = None  # (actor, version, acting mode) to take over at the next step
+        self.pending = None  # (actor, version, acting mode) to take over at a step boundary
+        self.pending_at = None  # None: the next step; HOLD: a commit will say; (run, episode, step): then
         self.run_id = None  # the simulator run being answered; episode and step count within it
         self.episode = None
         self.last_step = -1
@@ -49,14 +51,41 @@ class AgentCore:
         self.rejected: dict[str, int] = {}
         self.latencies_ns: deque[int] = deque(maxlen=LATENCY_WINDOW)  # the newest decisions only
 
-    def load(self, path: str, immediate: bool = False) -> str:
-        """Validate a checkpoint; it becomes active at the next step (or now). Raises CheckpointError."""
+    def load(self, path: str, immediate: bool = False, hold: bool = False) -> str:
+        """Validate a checkpoint; it becomes active at the next step (or now; or, held, at the step a
+        commit names: jam swap's staging). Raises CheckpointError."""
         ckpt = load_policy(path, self.cfg)
         if immediate:
             self._activate(ckpt.actor, ckpt.version, ckpt.acting_mode)
         else:
             self.pending = (ckpt.actor, ckpt.version, ckpt.acting_mode)
+            self.pending_at = HOLD if hold else None
         return ckpt.version
+
+    def position(self) -> tuple[int, int, int]:
+        """(run id, episode, last step acted on): 0, 0, -1 before the first step."""
+        return self.run_id or 0, self.episode if self.episode is not None else 0, self.last_step
+
+    def commit(self, run_id: int, episode: int, step: int) -> Optional[str]:
+        """The held policy takes over at the first step at or after (episode, step) of run ``run_id``,
+        or at the first step of another run. None, or why not (nothing held, or already passed)."""
+        if self.pending is None or self.pending_at != HOLD:
+            return "no policy staged"
+        if self.run_id == run_id and self.episode is not None and (self.episode, self.last_step) >= (episode, step):
+            return f"step {run_id:#x}/{episode}/{step} already passed (at {self.episode}/{self.last_step})"
+        self.pending_at = (run_id, episode, step)
+        return None
+
+    def cancel(self) -> None:
+        """Drop a staged policy (jam swap's roll-back)."""
+        if self.pending_at is not None:
+            self.pending, self.pending_at = None, None
+
+    def _swap_due(self, obs) -> bool:
+        at = self.pending_at
+        if at is None or at == HOLD:
+            return at is None
+        return obs.run_id != at[0] or (obs.episode, obs.step) >= (at[1], at[2])
 
     @property
     def deterministic(self) -> bool:
@@ -96,9 +125,9 @@ class AgentCore:
             self.team.reset([self.seed + obs.episode])
         elif obs.step != self.last_step + 1:
             self.reject("skipped steps")
-        if self.pending is not None:  # the swap happens here, between two steps
+        if self.pending is not None and self._swap_due(obs):  # the swap happens here, between two steps
             self._activate(*self.pending)
-            self.pending = None
+            self.pending, self.pending_at = None, None
             self.counters["swaps"] += 1
         self.last_step = obs.step
         if not math.isclose(obs.noise_std, self.cfg.sensing.bearing_noise_std, rel_tol=1e-6, abs_tol=1e-12):

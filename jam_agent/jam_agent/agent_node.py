@@ -26,6 +26,7 @@ import rclpy
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.executors import ExternalShutdownException
 from rclpy.lifecycle import LifecycleNode, TransitionCallbackReturn
+from rclpy.parameter import Parameter
 
 from jam_contract import codecs, records, topics
 from jam_contract.executors import freeze_startup_heap, make_executor, spin
@@ -49,6 +50,8 @@ class AgentNode(LifecycleNode):
         self.failed = None  # why configure failed (autostart exits with it)
         self._subscription = None
         self._mismatches_warned = 0
+        self._staged_path = ""  # the file of the policy staged by jam swap
+        self._recording_path = False  # set while a committed swap records its file in policy_path
         try:
             self._declare_parameters()
         except ParameterError as err:
@@ -74,6 +77,7 @@ class AgentNode(LifecycleNode):
         self.p_jammer = declare(d, "jammer", -1, "jammer index (-1: from the namespace /jammer_<w>)", low=-1)
         self.p_stats = declare(d, "stats_path", "", "write the agent's counters (JSON) here on exit")
         self.autostart = declare(d, "autostart", True, "configure and activate at start-up")
+
 
     # -- lifecycle ---------------------------------------------------------------------------------
     def on_configure(self, state) -> TransitionCallbackReturn:
@@ -185,18 +189,20 @@ class AgentNode(LifecycleNode):
             obs.episode, obs.step, obs.stamp_ns, core.name, d.inputs[0, 0], delta, float(d.log_probs[0, 0]),
             core.version, obs.run_id), core.jammer))
 
-    def _try_load(self, path: str) -> tuple[bool, str]:
+    def _try_load(self, path: str, hold: bool = False) -> tuple[bool, str]:
         try:
-            version = self.core.load(path)
+            version = self.core.load(path, hold=hold)
         except CheckpointError as err:
             self.get_logger().error(f"policy refused, keeping {self.core.version}: {err}")
             return False, str(err)
-        self.get_logger().info(f"policy {path} (version {version}) takes over at the next step")
+        self.get_logger().info(f"policy {path} (version {version}) "
+                               f"{'staged' if hold else 'takes over at the next step'}")
         return True, version
 
     def _on_params(self, params) -> SetParametersResult:
         for prm in params:
-            if prm.name == "policy_path" and self.core is not None:  # before configure: just the value
+            # before configure just the value; a committed swap only records its path (_on_reload)
+            if prm.name == "policy_path" and self.core is not None and not self._recording_path:
                 if not prm.value:
                     return SetParametersResult(successful=False, reason="policy_path must not be empty")
                 ok, why = self._try_load(prm.value)
@@ -205,10 +211,35 @@ class AgentNode(LifecycleNode):
         return SetParametersResult(successful=True)
 
     def _on_reload(self, request, response):
-        ok, why = self._try_load(request.policy_path)
-        response.success = ok
-        response.message = "validated; active from the next step" if ok else why
-        response.policy_version = why if ok else self.core.version
+        """NEXT_STEP and STAGE load and validate; COMMIT names the step for the staged policy; CANCEL
+        drops it. Every answer says where the agent is (jam swap picks the common step from it)."""
+        core, R = self.core, js.Reload.Request
+        if request.action in (R.NEXT_STEP, R.STAGE):
+            ok, why = self._try_load(request.policy_path, hold=request.action == R.STAGE)
+            response.success, response.policy_version = ok, why if ok else core.version
+            response.message = ("staged" if request.action == R.STAGE else "validated; active from the next step") \
+                if ok else why
+            if ok:
+                self._staged_path = request.policy_path
+        elif request.action == R.COMMIT:
+            why = core.commit(request.run_id, request.episode, request.step)
+            response.success, response.message = why is None, why or (
+                f"takes over at episode {request.episode} step {request.step} (run {request.run_id:#x})")
+            response.policy_version = core.pending[1] if why is None else core.version
+            if why is None:
+                self.get_logger().info(f"staged policy {response.message}")
+                self._recording_path = True  # the parameter shows the policy that will run, without a reload
+                try:
+                    self.set_parameters([Parameter("policy_path", value=self._staged_path)])
+                finally:
+                    self._recording_path = False
+        elif request.action == R.CANCEL:
+            core.cancel()
+            response.success, response.message, response.policy_version = True, "cancelled", core.version
+        else:
+            response.success, response.message = False, f"unknown action {request.action}"
+            response.policy_version = core.version
+        response.run_id, response.episode, response.step = core.position()
         return response
 
     def write_stats(self) -> None:

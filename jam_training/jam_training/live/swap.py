@@ -1,10 +1,13 @@
-"""`jam swap`: hot-swap a policy into running agents through rclpy's AsyncParameterClient
-(rcl_interfaces/SetParameters: exactly what `ros2 param set /jammer_0/agent policy_path ...` does).
+"""`jam swap`: hot-swap a policy into running agents, all or nothing, at one step for all.
 
-All or nothing, as far as the parameter interface allows: it waits for every expected agent (the
-scenario's jammer count, or the ones named) and touches none if one is missing; when an agent refuses
-the policy, the agents that had accepted it get their previous policy_path back. Each agent takes a
-new policy over at its own next step (the two may differ by the step in flight)."""
+It waits for every expected agent (the scenario's jammer count, or the ones named) and touches none
+if one is missing. Then two phases through each agent's ~/reload service (jam_interfaces/Reload):
+STAGE loads, validates and holds the policy, and the answer says where the agent is (run, episode,
+step); COMMIT names one step a little ahead of the furthest agent, at which every agent takes the
+policy over (or at the first step of the next run, when none is running). When an agent refuses in
+either phase, the staged policy is cancelled on all of them. (Setting the policy_path parameter,
+as `ros2 param set` does, swaps one agent at its own next step; the parameter interface cannot name
+a step shared by several nodes. A committed swap updates policy_path too.)"""
 from __future__ import annotations
 
 import time
@@ -69,37 +72,49 @@ def swap_policy(policy: str, agents: Optional[list[str]] = None, timeout: float 
         return _swap_all_or_none(node, executor, targets, path, timeout)
 
 
-def _swap_all_or_none(node, executor, targets: list[str], path: str, timeout: float) -> dict[str, dict]:
-    from rclpy.parameter import Parameter
-    from rclpy.parameter_client import AsyncParameterClient
+SWAP_MARGIN_STEPS = 25  # how far ahead of the furthest agent the common step is set (lockstep: ~60 ms)
 
-    def wait(future):
+
+def _swap_all_or_none(node, executor, targets: list[str], path: str, timeout: float) -> dict[str, dict]:
+    """Stage the policy on every agent (loaded, validated, held), then commit it at one step ahead of
+    them all: every agent takes it over at that same step (or at the first step of the next run). A
+    refusal in either phase cancels the staged policy everywhere."""
+    from jam_interfaces.srv import Reload
+
+    def call(t: str, **fields) -> Optional[object]:
+        future = clients[t].call_async(Reload.Request(**fields))
         executor.spin_until_future_complete(future, timeout_sec=timeout)
         return future.result() if future.done() else None
 
-    clients = {t: AsyncParameterClient(node, t) for t in targets}
-    missing = [t for t, c in clients.items() if not c.wait_for_services(timeout_sec=timeout)]
+    clients = {t: node.create_client(Reload, t.rsplit("/", 1)[0] + "/reload") for t in targets}
+    missing = [t for t, c in clients.items() if not c.wait_for_service(timeout_sec=timeout)]
     if missing:  # nothing is touched
-        return {t: {"success": False, "reason": "parameter services not available" if t in missing
+        return {t: {"success": False, "reason": "reload service not available" if t in missing
                     else "not swapped: another agent is unreachable"} for t in targets}
-    from jam_agent.policies import default_policy_path
 
-    shipped = str(default_policy_path() or "")  # what an agent with an empty policy_path runs
-    previous = {}
-    for t, c in clients.items():
-        got = wait(c.get_parameters(["policy_path"]))
-        previous[t] = (got.values[0].string_value if got is not None and got.values else "") or shipped
-    results: dict[str, dict] = {}
-    for t, c in clients.items():
-        res = wait(c.set_parameters([Parameter("policy_path", Parameter.Type.STRING, path)]))
-        results[t] = ({"success": False, "reason": "no answer"} if res is None else
-                      {"success": bool(res.results[0].successful), "reason": res.results[0].reason})
-    if all(r["success"] for r in results.values()):
+    def cancel(why: str, results: dict) -> dict:
+        for t in targets:
+            if results[t]["success"]:
+                back = call(t, action=Reload.Request.CANCEL)
+                results[t] = {"success": False, "reason": why if back is not None and back.success else
+                              "staged, and cancelling failed (no answer)"}
         return results
-    for t, r in results.items():  # roll back: the agents that took the new policy get the old one again
-        if r["success"]:
-            back = wait(clients[t].set_parameters([Parameter("policy_path", Parameter.Type.STRING, previous[t])]))
-            ok = back is not None and back.results[0].successful
-            results[t] = {"success": False, "reason": "rolled back to its previous policy (another agent refused)"
-                          if ok else f"accepted, and the roll-back to {previous[t] or 'its previous policy'} failed"}
-    return results
+
+    answers = {t: call(t, policy_path=path, action=Reload.Request.STAGE) for t in targets}
+    staged = {t: {"success": a is not None and a.success, "reason": "no answer" if a is None else a.message}
+              for t, a in answers.items()}
+    if not all(r["success"] for r in staged.values()):
+        return cancel("rolled back: its staged policy was cancelled (another agent refused)", staged)
+    runs = {a.run_id for a in answers.values()}
+    if len(runs) > 1:  # a new run is just starting: no common step yet
+        return cancel("not swapped: the agents are not in one run yet (one is starting); try again", staged)
+    episode, step = max((a.episode, a.step) for a in answers.values())
+    at = dict(run_id=runs.pop(), episode=episode, step=max(0, step + SWAP_MARGIN_STEPS))
+    committed = {}
+    for t in targets:
+        a = call(t, action=Reload.Request.COMMIT, **at)
+        committed[t] = {"success": a is not None and a.success, "reason": "no answer" if a is None else a.message}
+    if not all(r["success"] for r in committed.values()):
+        return cancel(f"not swapped: another agent could not commit at episode {episode} step {at['step']}",
+                      committed)
+    return committed
