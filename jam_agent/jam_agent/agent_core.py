@@ -11,7 +11,7 @@ import numpy as np
 from jam_sim.config import ConfigError, ScenarioConfig
 
 from .actor import apply_action
-from .checkpoint import load_policy, untrained_version
+from .checkpoint import CheckpointError, load_policy, untrained_version
 from .team import JammerTeam, make_actor
 
 LATENCY_WINDOW = 10_000  # decisions kept for the latency percentiles: memory stays bounded in long runs
@@ -54,6 +54,9 @@ class AgentCore:
     def load(self, path: str, immediate: bool = False, hold: bool = False) -> str:
         """Validate a checkpoint; it becomes active at the next step (or now; or, held, at the step a
         commit names: jam swap's staging). Raises CheckpointError."""
+        if isinstance(self.pending_at, tuple):  # committed for a step not reached yet: it stays
+            raise CheckpointError(f"a committed swap is pending for episode {self.pending_at[1]} step "
+                                  f"{self.pending_at[2]}; load again once it has taken over")
         ckpt = load_policy(path, self.cfg)
         if immediate:
             self._activate(ckpt.actor, ckpt.version, ckpt.acting_mode)

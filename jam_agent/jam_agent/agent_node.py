@@ -35,7 +35,7 @@ from jam_interfaces import msg as jm
 from jam_interfaces import srv as js
 from jam_sim.config import ConfigError, load_scenario, parse_overrides
 
-from .agent_core import AgentCore
+from .agent_core import HOLD, AgentCore
 from .checkpoint import CheckpointError
 
 ACTION_MODES = {"auto": None, "stochastic": False, "deterministic": True}
@@ -236,6 +236,10 @@ class AgentNode(LifecycleNode):
         elif request.action == R.CANCEL:
             core.cancel()
             response.success, response.message, response.policy_version = True, "cancelled", core.version
+        elif request.action == R.STATUS:
+            pending = "none pending" if core.pending is None else "staged" if core.pending_at == HOLD else \
+                f"committed for {core.pending_at[1]}/{core.pending_at[2]}"
+            response.success, response.message, response.policy_version = True, pending, core.version
         else:
             response.success, response.message = False, f"unknown action {request.action}"
             response.policy_version = core.version

@@ -3,7 +3,7 @@
 It waits for every expected agent (the scenario's jammer count, or the ones named) and touches none
 if one is missing. Then two phases through each agent's ~/reload service (jam_interfaces/Reload):
 STAGE loads, validates and holds the policy, and the answer says where the agent is (run, episode,
-step); COMMIT names one step a little ahead of the furthest agent, at which every agent takes the
+step); COMMIT names one step ahead of the furthest agent (SWAP_LEAD_S at their step rate), at which every agent takes the
 policy over (or at the first step of the next run, when none is running). When an agent refuses in
 either phase, the staged policy is cancelled on all of them. (Setting the policy_path parameter,
 as `ros2 param set` does, swaps one agent at its own next step; the parameter interface cannot name
@@ -72,7 +72,17 @@ def swap_policy(policy: str, agents: Optional[list[str]] = None, timeout: float 
         return _swap_all_or_none(node, executor, targets, path, timeout)
 
 
-SWAP_MARGIN_STEPS = 25  # how far ahead of the furthest agent the common step is set (lockstep: ~60 ms)
+SWAP_MARGIN_STEPS = 25  # the least the common step is set ahead of the furthest agent
+SWAP_LEAD_S = 1.0  # and at least this much time ahead, at the rate the agents are stepping
+SWAP_IDLE_S = 2.0  # agents whose position does not change this long are not stepping (no simulator)
+
+
+def _margin(before, after, elapsed: float) -> int:
+    """Steps ahead for the commit: SWAP_LEAD_S at the step rate seen between two answers of one agent
+    (lockstep at full speed: a few hundred steps/s; an idle system: SWAP_MARGIN_STEPS)."""
+    if after.run_id != before.run_id or after.episode != before.episode or elapsed <= 0:
+        return 10 * SWAP_MARGIN_STEPS  # an episode ended meanwhile: stepping fast, the rate unknown
+    return max(SWAP_MARGIN_STEPS, int((after.step - before.step) / elapsed * SWAP_LEAD_S) + 1)
 
 
 def _swap_all_or_none(node, executor, targets: list[str], path: str, timeout: float) -> dict[str, dict]:
@@ -100,16 +110,23 @@ def _swap_all_or_none(node, executor, targets: list[str], path: str, timeout: fl
                               "staged, and cancelling failed (no answer)"}
         return results
 
+    t_first = time.monotonic()
     answers = {t: call(t, policy_path=path, action=Reload.Request.STAGE) for t in targets}
     staged = {t: {"success": a is not None and a.success, "reason": "no answer" if a is None else a.message}
               for t, a in answers.items()}
     if not all(r["success"] for r in staged.values()):
         return cancel("rolled back: its staged policy was cancelled (another agent refused)", staged)
+    # staged once more on the first agent: how fast the steps go decides how far ahead the common step is
+    again, elapsed = call(targets[0], policy_path=path, action=Reload.Request.STAGE), time.monotonic() - t_first
+    first = answers[targets[0]]
+    if again is not None and again.success:
+        answers[targets[0]] = again
     runs = {a.run_id for a in answers.values()}
     if len(runs) > 1:  # a new run is just starting: no common step yet
         return cancel("not swapped: the agents are not in one run yet (one is starting); try again", staged)
     episode, step = max((a.episode, a.step) for a in answers.values())
-    at = dict(run_id=runs.pop(), episode=episode, step=max(0, step + SWAP_MARGIN_STEPS))
+    margin = _margin(first, answers[targets[0]], elapsed)
+    at = dict(run_id=runs.pop(), episode=episode, step=max(0, step + margin))
     committed = {}
     for t in targets:
         a = call(t, action=Reload.Request.COMMIT, **at)
@@ -117,4 +134,29 @@ def _swap_all_or_none(node, executor, targets: list[str], path: str, timeout: fl
     if not all(r["success"] for r in committed.values()):
         return cancel(f"not swapped: another agent could not commit at episode {episode} step {at['step']}",
                       committed)
-    return committed
+    return _until_taken_over(call, targets, answers[targets[0]].policy_version, at, timeout)
+
+
+def _until_taken_over(call, targets: list[str], version: str, at: dict, timeout: float) -> dict[str, dict]:
+    """Return once every agent acts with the new policy (so that a success is a swap that happened,
+    and a next swap cannot overtake it), or once the agents stop stepping (no simulator running: the
+    first step of the next run is the common step)."""
+    from jam_interfaces.srv import Reload
+
+    deadline, last, still_since = time.monotonic() + timeout, None, time.monotonic()
+    where = f"episode {at['episode']} step {at['step']}"
+    while time.monotonic() < deadline:
+        status = {t: call(t, action=Reload.Request.STATUS) for t in targets}
+        if any(s is None for s in status.values()):
+            break
+        if all(s.policy_version == version for s in status.values()):
+            return {t: {"success": True, "reason": f"took over at {where} with every agent"} for t in targets}
+        positions = [(s.run_id, s.episode, s.step) for s in status.values()]
+        if positions != last:
+            last, still_since = positions, time.monotonic()
+        elif time.monotonic() - still_since > SWAP_IDLE_S:
+            return {t: {"success": True, "reason": "committed: takes over at the next run's first step, with every "
+                        "agent"} for t in targets}
+        time.sleep(0.02)
+    return {t: {"success": False, "reason": f"committed at {where}, but not seen taking over within {timeout:.0f} s"}
+            for t in targets}
