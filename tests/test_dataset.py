@@ -1,4 +1,6 @@
 """Rollout datasets from bags: complete episodes are used, anything else is left out and counted."""
+import json
+
 import numpy as np
 import pytest
 
@@ -6,7 +8,7 @@ pytest.importorskip("rclpy")
 
 from jam_contract import codecs, records as rec, topics  # noqa: E402
 from jam_sim.config import load_scenario  # noqa: E402
-from jam_bag import BagWriter  # noqa: E402
+from jam_bag import GAP_TOPIC, BagWriter  # noqa: E402
 from jam_training.data.dataset import read_rollouts  # noqa: E402
 
 T = 5
@@ -14,7 +16,7 @@ CFG = load_scenario("paper_2v2", {"world.episode_steps": T})
 D = 5
 
 
-def _write(bag, episodes):
+def _write(bag, episodes, gaps=()):
     """episodes: {episode or (run id, episode): set of things to omit}; writes a bag of synthetic
     records. ("before", k) omits the START event and steps < k, ("from", k) steps >= k and the end."""
     from rclpy.serialization import serialize_message
@@ -53,6 +55,11 @@ def _write(bag, episodes):
             if "end" not in omit and last == T:
                 put(topics.EPISODE, "jam_interfaces/msg/EpisodeEvent",
                     codecs.episode_event_to_msg(rec.EpisodeEvent(ep, end, T, 100 + ep, "paper_2v2", run_id=run)))
+        for from_ns, to_ns in gaps:  # as the recorder marks a publisher lost and found again
+            from std_msgs.msg import String
+
+            put(GAP_TOPIC, "std_msgs/msg/String", String(data=json.dumps(
+                {"topic": "/jammer_1/decision", "node": "/jammer_1/agent", "from_ns": from_ns, "to_ns": to_ns})))
 
 
 def test_incomplete_episodes_are_left_out_and_counted(tmp_path):
@@ -105,3 +112,13 @@ def test_one_run_across_two_bags_is_one_episode(tmp_path):
     batch, report = read_rollouts([tmp_path / "bag", tmp_path / "bag.1"], CFG, D)
     assert (report.episodes_seen, report.episodes_used, report.runs) == (1, 1, 1), report.line()
     assert batch.inputs.shape == (1, T, 2, D)
+
+
+def test_an_incomplete_episode_under_a_recording_gap_is_counted_under_the_gap(tmp_path):
+    """The recorder lost jammer 1's agent for a while: the episode that misses its decisions is left
+    out for the gap; a complete episode in the same span is used (nothing of it is missing)."""
+    bag = tmp_path / "bag"
+    _write(bag, {0: set(), 1: {("decision", 2, 1), ("decision", 3, 1)}}, gaps=[(0, 10**9)])
+    batch, report = read_rollouts([bag], CFG, D)
+    assert report.left_out == {"with a recording gap (a publisher lost and found again)": 1}, report.line()
+    assert list(batch.episodes) == [0]

@@ -162,16 +162,25 @@ def _read_bags(bags: Iterable, readers: dict, report: DatasetReport) -> _Records
 
 
 def _incomplete(key, records: _Records, cfg: ScenarioConfig, states: bool) -> Optional[str]:
-    """Why the episode ``key`` cannot be used (the report's reason), or None when it is complete."""
+    """Why the episode ``key`` cannot be used (the report's reason), or None when it is complete. An
+    incomplete episode that a recording gap overlaps is counted under the gap: it is why. (A complete
+    one is used: a gap can also be a node that ended and a new one of the same name, e.g. the next
+    simulator run.)"""
+    reason = _missing(key, records, cfg, states)
+    if reason is not None and key in records.spans:
+        start, end = records.spans[key]
+        if any(g_from <= end and g_to >= start for g_from, g_to in records.gaps):
+            return "with a recording gap (a publisher lost and found again)"
+    return reason
+
+
+def _missing(key, records: _Records, cfg: ScenarioConfig, states: bool) -> Optional[str]:
     W, T = cfg.num_jammers, cfg.world.episode_steps
     ev, st, de = records.events.get(key, {}), records.status.get(key, {}), records.decisions.get(key, {})
     if rec.EPISODE_START not in ev:
         return "without a START event"
     if rec.EPISODE_END not in ev:
         return "aborted" if rec.EPISODE_ABORT in ev else "without an END event"
-    start, end = records.spans[key]
-    if any(g_from <= end and g_to >= start for g_from, g_to in records.gaps):
-        return "with a recording gap (a publisher lost and found again)"
     if len(st) != T or set(st) != set(range(T)):
         return "missing jam status"
     if set(de) != {(t, w) for t in range(T) for w in range(W)}:
