@@ -304,7 +304,7 @@ def up_summary(result: dict) -> str:
 def run_up(cfg: ScenarioConfig, scenario: str, overrides: list[str], seed: int, episodes: int, policy: str,
            record: str, mode: str, rate: float, deterministic: bool, log_dir: Optional[str] = None,
            progress=None, flush_interval: float = 1.0, restart_policy: Optional[RestartPolicy] = None,
-           warn=None) -> dict:
+           warn=None, first_episode: int = 0) -> dict:
     """Run the live system, supervised (supervisor.Supervisor: a dead agent or recorder is restarted);
     returns the simulator's summary plus the agents' stats, ``restarts`` per node, the deaths seen
     (``node_failures``) and ``bags``; ``warn`` (default ``progress``) is told of every death and restart.
@@ -316,7 +316,7 @@ def run_up(cfg: ScenarioConfig, scenario: str, overrides: list[str], seed: int, 
         (run_dir / stale).unlink(missing_ok=True)  # a reused --log-dir: only this run's summaries count
     record = record and str(Path(record).resolve())
     plan = system_plan(cfg, scenario, overrides, seed, episodes, policy, record, mode, rate, deterministic,
-                       run_dir=str(run_dir), flush_interval=flush_interval)
+                       run_dir=str(run_dir), flush_interval=flush_interval, first_episode=first_episode)
     system = System(plan, run_dir / "logs")
     supervisor = Supervisor(system, restart_policy or RestartPolicy(), warn or progress)
     interrupted = {"sig": None}
