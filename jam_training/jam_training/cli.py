@@ -9,6 +9,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import sys
+import time
 import tempfile
 from pathlib import Path
 from typing import Optional, Sequence
@@ -108,8 +109,8 @@ def cmd_up(args) -> int:
 
     cfg = _scenario(args)
     episodes = args.episodes if args.episodes is not None else 0
-    if not 0 <= args.flush_interval <= 3600 or args.max_restarts < 0:
-        raise ConfigError("--flush-interval must be in [0, 3600] s and --max-restarts >= 0")
+    if not 0 <= args.flush_interval <= 3600 or args.max_restarts < 0 or args.first_episode < 0:
+        raise ConfigError("--flush-interval must be in [0, 3600] s, --max-restarts and --first-episode >= 0")
     if not args.json:
         err(f"jam up: '{cfg.name}' {args.mode}, {cfg.num_jammers} agents in their own processes, "
             f"{'until stopped (Ctrl-C)' if episodes == 0 else f'{episodes} episode(s)'}"
@@ -118,7 +119,8 @@ def cmd_up(args) -> int:
         result = run_up(cfg, args.scenario, args.set, args.seed, episodes, args.policy or "", args.record or "",
                         args.mode, args.rate, args.deterministic, args.log_dir,
                         progress=None if args.json else note("jam up"), flush_interval=args.flush_interval,
-                        restart_policy=RestartPolicy(max_restarts=args.max_restarts), warn=note("jam up"))
+                        restart_policy=RestartPolicy(max_restarts=args.max_restarts), warn=note("jam up"),
+                        first_episode=args.first_episode)
         code = 130 if result.get("interrupted") else 0
     except UpError as failure:  # the summary of what ran, then the cause: no traceback
         result, code = failure.result, 1
@@ -261,10 +263,26 @@ def cmd_marl(args) -> int:
 
 
 def cmd_report(args) -> int:
+    if args.what == "reliability":
+        return _report_reliability(args)
     from .experiments.report import write_report
 
-    print(write_report(Path(args.results), Path(args.docs), Path(args.ablation)))
+    print(write_report(Path(args.results), Path(args.docs), [Path(a) for a in args.ablation]))
     return 0
+
+
+def _report_reliability(args) -> int:
+    from .experiments.reliability import reliability_page, run_checks
+
+    t0 = time.monotonic()
+    rows = run_checks(quick=args.quick, log=note("jam report reliability"))
+    target = Path(args.docs) / "reliability.md"
+    target.write_text(reliability_page(rows, time.monotonic() - t0, args.quick))
+    if args.json:
+        print_json([{"number": n, **r.as_json()} for n, r in rows])
+    else:
+        print(target)
+    return 0 if all(r.ok for _, r in rows) else 1
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -312,6 +330,9 @@ def build_parser() -> argparse.ArgumentParser:
                         "most that much (default 1.0; 0 = at chunk size only)")
     p.add_argument("--max-restarts", type=int, default=3, metavar="N",
                    help="restarts per agent or recorder that dies, after 0.5, 1, 2 s (default 3)")
+    p.add_argument("--first-episode", type=int, default=0, metavar="K",
+                   help="number the episodes from K (seed + K, ...); not needed for running agents any more: "
+                        "a new simulator run has a new run id")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_up)
 
@@ -407,9 +428,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_marl)
 
-    p = sub.add_parser("report", help="write docs/results.md and its figures from saved runs")
+    p = sub.add_parser("report", help="write docs/results.md and its figures from saved runs, or docs/reliability.md "
+                                      "from running every fault and bad input")
+    p.add_argument("what", nargs="?", choices=["results", "reliability"], default="results")
+    p.add_argument("--quick", action="store_true", help="reliability: only the checks that take seconds")
+    p.add_argument("--json", action="store_true")
     p.add_argument("--results", default="results/runs")
-    p.add_argument("--ablation", default="results/ablation")
+    p.add_argument("--ablation", nargs="+", default=["results/ablation_5000", "results/ablation"],
+                   help="ablation results directories: one table each")
     p.add_argument("--docs", default="docs")
     p.set_defaults(func=cmd_report)
 

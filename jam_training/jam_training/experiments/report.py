@@ -5,6 +5,7 @@ import csv
 import json
 import math
 from pathlib import Path
+from typing import Sequence
 
 import numpy as np
 
@@ -242,21 +243,27 @@ def _noise_figure(plt, evals: dict, figs: Path, fig_name, metric, ylabel, title,
     return lines
 
 
-def _ablation(ablation: Path) -> list[str]:
+def _ablation(roots: list[Path]) -> list[str]:
+    """One ablation table per results root (each at one scale: a row is compared only with the base
+    of its own root, so that no difference mixes training budgets)."""
     from .ablation import ablation_table
 
-    table = ablation_table(ablation)
-    if not table:
+    tables = [(root, table) for root in roots if (table := ablation_table(root))]
+    if not tables:
         return []
-    return ["## Ablation: which change of the best recipe buys how much (2v2, p_m = 0.1)", "",
-            "Each change on its own on top of the paper recipe, and each change removed from the best "
-            "recipe (its fields back at the paper's values). The change column is the mean over seeds of "
-            "the per-seed difference to the row's base (same training and evaluation episodes), with its "
-            "95 % interval. Regenerate: `jam ablate` (the scale is in the last column).", "", *table, ""]
+    lines = ["## Ablation: which change of the best recipe buys how much (2v2, p_m = 0.1)", "",
+             "Each change on its own on top of the paper recipe, and each change removed from the best "
+             "recipe (its fields back at the paper's values). The change column is the mean over seeds of "
+             "the per-seed difference to the row's base in the same table (same training and evaluation "
+             "episodes), with its 95 % interval. Regenerate: `jam ablate --results DIR` (the scale is in "
+             "the last column; one table per results directory, each at one scale)."]
+    for root, table in tables:
+        lines += ["", f"From `{root}`:", "", *table]
+    return lines + [""]
 
 
 def write_report(root: Path = Path("results/runs"), docs: Path = Path("docs"),
-                 ablation: Path = Path("results/ablation")) -> Path:
+                 ablation: Sequence[Path] = (Path("results/ablation_5000"), Path("results/ablation"))) -> Path:
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -267,7 +274,7 @@ def write_report(root: Path = Path("results/runs"), docs: Path = Path("docs"),
     lines = HEADER + _table_iii(evals) + _fig4(plt, root, figs)
     for figure in NOISE_FIGURES:
         lines += _noise_figure(plt, evals, figs, *figure)
-    lines += _targets(evals) + _ablation(ablation)
+    lines += _targets(evals) + _ablation([Path(a) for a in ablation])
     notes = docs / "results_notes.md"
     if notes.exists():  # hand-written discussion lives in its own file and is appended verbatim
         lines += ["", notes.read_text()]
