@@ -109,3 +109,39 @@ def test_hot_swap_mid_episode(tmp_path):
         assert 0 < first_new < steps
     stats = json.loads((tmp_path / "agent_0.json").read_text())
     assert stats["swaps"] == 1 and stats["policy_version"] == version
+
+
+@pytest.mark.slow
+def test_simulator_pause_holds_the_run_before_the_next_step_and_resume_goes_on(tmp_path):
+    """~/pause true (what jam up does while it restarts a dead recorder): no step is published
+    until ~/pause false; then the run goes on from the step it held, none skipped, no miss counted."""
+    from rosgraph_msgs.msg import Clock
+    from std_srvs.srv import SetBool
+
+    with live_system(tmp_path, episodes=0) as (system, env, plan):
+        probe = Probe(env)
+        try:
+            clocks = probe.collect(Clock, "/clock")
+            client = probe.node.create_client(SetBool, "/simulator/pause")
+            start_simulator(system, plan)
+            wait_for(lambda: len(clocks) > 200, 60, what="the run under way")
+
+            def call(paused: bool):
+                future = client.call_async(SetBool.Request(data=paused))
+                wait_for(future.done, 10, what="the pause service")
+                return future.result()
+            wait_for(client.service_is_ready, 10, what="the pause service")
+            assert call(True).message == "paused"
+            time.sleep(0.3)  # what was on its way arrives
+            held = len(clocks)
+            time.sleep(1.5)  # longer than the command timeout: a held run must not count misses
+            assert len(clocks) == held
+            assert call(False).message == "running"
+            wait_for(lambda: len(clocks) > held + 100, 30, what="the run going on")
+        finally:
+            probe.close()
+    stamps = [c.clock.sec * 10**9 + c.clock.nanosec for c in clocks]
+    steps = sorted({s // 100_000_000 for s in stamps})  # dt = 0.1 s of sim time
+    assert steps == list(range(steps[0], steps[-1] + 1))  # nothing skipped
+    summary = json.loads((tmp_path / "simulator.json").read_text()) if (tmp_path / "simulator.json").exists() else {}
+    assert summary.get("missed_commands", [0, 0]) == [0, 0], summary

@@ -90,7 +90,8 @@ def test_jam_up_survives_kill_9_of_an_agent_and_of_the_recorder(tmp_path):
     assert second["finalized"] and second["message_count"] > 0
     assert _ended(result["bags"][1]), "no episode ended in the restarted recorder's bag"
     ended = _ended(bag) + _ended(result["bags"][1])
-    assert 5 in _ended(result["bags"][1]) and set(range(6)) - set(ended) <= {2, 3}, ended  # 2, 3: recorder away
+    # the simulator is held while the recorder restarts: at most the episode under way is not whole
+    assert 5 in _ended(result["bags"][1]) and len(set(range(6)) - set(ended)) <= 1, ended
     per_topic = {t: v["count"] for t, v in bag_info(bag)["topics"].items()}
     assert per_topic.get(topics.jammer_topic(0, topics.DECISION), 0) > EPISODE_STEPS  # jammer_0 before and after
 

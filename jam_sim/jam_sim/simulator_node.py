@@ -26,6 +26,7 @@ from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.task import Future
 from rosgraph_msgs.msg import Clock
+from std_srvs.srv import SetBool
 from visualization_msgs.msg import MarkerArray
 
 from jam_contract import codecs, records, topics
@@ -66,6 +67,9 @@ class SimulatorNode(Node):
         self.t_end = None
         self._make_endpoints()
         self._step_timer = None
+        self.paused = False
+        self._deferred_step = None  # the step whose observations wait for the end of a pause
+        self.create_service(SetBool, "~/pause", self._on_pause)
         if self.wait_agents < 0:  # default: lockstep (or recording) waits; plain realtime starts at once
             self.wait_agents = 30.0 if (self.mode == "lockstep" or self.wait_recorder) else 0.0
         self.get_logger().info(
@@ -174,9 +178,26 @@ class SimulatorNode(Node):
         self._publish_event(records.EPISODE_START, 0)
         self._publish_step(0)
 
+    def _on_pause(self, request, response):
+        """~/pause (std_srvs/SetBool): true holds the run before the next step's observations go out
+        (jam up does so while it restarts a dead recorder, so that nothing runs unrecorded); false
+        goes on from there."""
+        self.paused = bool(request.data)
+        if not self.paused and self._deferred_step is not None:
+            t, self._deferred_step = self._deferred_step, None
+            self._publish_step(t)
+            if self.mode == "realtime":
+                self._step_timer.reset()
+        response.success, response.message = True, "paused" if self.paused else "running"
+        return response
+
     def _publish_step(self, t: int) -> None:
         """Step t's observations first (the agents start deciding at once), then what only the
-        recorder and visualisation read: /clock and the beam states."""
+        recorder and visualisation read: /clock and the beam states. Paused: held until resumed."""
+        if self.paused:
+            self._deferred_step = t
+            self._step_timer.cancel()  # no timeout (lockstep) and no tick (realtime) while paused
+            return
         core, cfg = self.core, self.cfg
         core.begin_step(t)
         stamp = core.stamp_ns()

@@ -180,14 +180,21 @@ class System:
         recorder = next((s for s in self.plan if s.executable == "recorder"), None)
         if recorder is not None:
             self.start(recorder)
-            wanted = [t.split(":", 1)[0] for t in recorder.parameters["topics"]]
-            if not wait_for_subscriptions("recorder", wanted, timeout, dead=self.dead):
+            if not self.recorder_subscribed(timeout):
                 raise StartupError(self._why("the recorder did not subscribe to every topic"))
         self.start_agents(timeout)
-        if recorder is not None:  # the agents' decision records must not be lost either
-            decisions = [topics.jammer_topic(w, topics.DECISION) for w in range(num_jammers)]
-            if not wait_for_recorder_ready(decisions, timeout, dead=self.dead):
-                raise StartupError(self._why("the recorder was not matched with every agent"))
+        if recorder is not None and not self.recorder_matched(num_jammers, timeout):
+            raise StartupError(self._why("the recorder was not matched with every agent"))
+
+    def recorder_subscribed(self, timeout: float) -> bool:
+        recorder = next(s for s in self.plan if s.executable == "recorder")
+        wanted = [t.split(":", 1)[0] for t in recorder.parameters["topics"]]
+        return wait_for_subscriptions("recorder", wanted, timeout, dead=self.dead)
+
+    def recorder_matched(self, num_jammers: int, timeout: float) -> bool:
+        """The agents' decision records must not be lost either: the recorder matched with each."""
+        decisions = [topics.jammer_topic(w, topics.DECISION) for w in range(num_jammers)]
+        return wait_for_recorder_ready(decisions, timeout, dead=self.dead)
 
     def _why(self, what: str) -> str:
         dead = self.dead()
@@ -301,6 +308,38 @@ def up_summary(result: dict) -> str:
             f"{result.get('missed_commands', 'unknown')}; restarts: {restarts}; bags: {bags}")
 
 
+class SimulatorHold:
+    """Pauses and resumes the simulator through its ~/pause service (jam up holds the run while it
+    restarts a dead recorder). Its node is made once (connect) and kept: the service is found once."""
+
+    def __init__(self):
+        self._node = None
+
+    def connect(self) -> None:
+        """Make the client now, so that discovery has found the service before it is needed."""
+        from std_srvs.srv import SetBool
+
+        from jam_contract.executors import private_node
+
+        if self._node is None:
+            self._context = private_node("jam_up_hold")
+            node, self._executor = self._context.__enter__()
+            self._node, self._client = node, node.create_client(SetBool, "/simulator/pause")
+
+    def __call__(self, paused: bool) -> None:
+        from std_srvs.srv import SetBool
+
+        self.connect()
+        if self._client.wait_for_service(timeout_sec=2.0):
+            future = self._client.call_async(SetBool.Request(data=paused))
+            self._executor.spin_until_future_complete(future, timeout_sec=2.0)
+
+    def close(self) -> None:
+        if self._node is not None:
+            self._context.__exit__(None, None, None)
+            self._node = None
+
+
 def run_up(cfg: ScenarioConfig, scenario: str, overrides: list[str], seed: int, episodes: int, policy: str,
            record: str, mode: str, rate: float, deterministic: bool, log_dir: Optional[str] = None,
            progress=None, flush_interval: float = 1.0, restart_policy: Optional[RestartPolicy] = None,
@@ -318,7 +357,10 @@ def run_up(cfg: ScenarioConfig, scenario: str, overrides: list[str], seed: int, 
     plan = system_plan(cfg, scenario, overrides, seed, episodes, policy, record, mode, rate, deterministic,
                        run_dir=str(run_dir), flush_interval=flush_interval, first_episode=first_episode)
     system = System(plan, run_dir / "logs")
-    supervisor = Supervisor(system, restart_policy or RestartPolicy(), warn or progress)
+    hold = SimulatorHold()
+    supervisor = Supervisor(system, restart_policy or RestartPolicy(), warn or progress, hold=hold,
+                            recorder_ready=lambda: system.recorder_subscribed(30.0) and
+                            system.recorder_matched(cfg.num_jammers, 30.0))
     interrupted = {"sig": None}
 
     def on_signal(signum, frame):
@@ -331,6 +373,8 @@ def run_up(cfg: ScenarioConfig, scenario: str, overrides: list[str], seed: int, 
             raise StartupError(problem)
         system.start_before_simulator(cfg.num_jammers)
         sim = system.start(next(s for s in plan if s.executable == "simulator"))
+        if record:
+            hold.connect()
         if progress:
             progress(f"started {len(system.procs)} processes; logs in {run_dir / 'logs'}")
         while (sim_code := sim.poll()) is None and interrupted["sig"] is None:
@@ -340,6 +384,7 @@ def run_up(cfg: ScenarioConfig, scenario: str, overrides: list[str], seed: int, 
     except StartupError as err:
         error = f"start-up failed: {err}"
     finally:
+        hold.close()
         system.stop_all()
         for s, h in old.items():
             signal.signal(s, h)

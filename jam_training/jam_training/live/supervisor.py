@@ -93,7 +93,12 @@ class Supervisor:
 
     SUPERVISED = ("agent", "recorder")
 
-    def __init__(self, system, policy: RestartPolicy = RestartPolicy(), progress: Optional[Callable] = None):
+    def __init__(self, system, policy: RestartPolicy = RestartPolicy(), progress: Optional[Callable] = None,
+                 hold: Optional[Callable[[bool], None]] = None, recorder_ready: Optional[Callable[[], bool]] = None):
+        """``hold(True/False)`` pauses and resumes the simulator while the recorder is away (so that
+        nothing runs unrecorded), ``recorder_ready()`` waits until a restarted recorder hears everyone."""
+        self.hold = hold or (lambda paused: None)
+        self.recorder_ready = recorder_ready or (lambda: True)
         self.system = system
         self.policy = policy
         self.progress = progress or (lambda message: None)
@@ -120,6 +125,8 @@ class Supervisor:
                 self.given_up.add(key)
                 error = error or f"{why}; gave up after {n} restart(s)"
                 continue
+            if self.specs[key].executable == "recorder":
+                self.hold(True)  # until the restarted recorder is ready
             delay = self.policy.delay(n)
             self.due[key] = now + delay
             self.progress(f"{why}; restarting it in {delay:g} s ({n + 1} of at most {self.policy.max_restarts})")
@@ -143,3 +150,7 @@ class Supervisor:
         self.system.start(spec, overrides, log_name=f"{key}.{n}.log")
         where = f", recording into {overrides['output']}" if "output" in overrides else ""
         self.progress(f"restarted {key} (restart {n}){where}; log {self.system.logs[key]}")
+        if spec.executable == "recorder":
+            if not self.recorder_ready():
+                self.progress(f"{key} is not ready; the run goes on without a full recording")
+            self.hold(False)
