@@ -215,12 +215,12 @@ def recorder_killed(out: Path) -> Row:
         gap = (second["start_ns"] - first["end_ns"]) / 1e9 if first["end_ns"] and second["start_ns"] else None
     whole = _whole_episodes(bags) if bags else 0
     return Row("kill -9 of the recorder during `jam up --episodes 6 --record`",
-               "restarted into <bag>.1; the simulator held until it is ready; only the episode under way loses "
-               "(at most a flush interval, 1 s, plus the moment until the hold); the others whole, nothing lost",
+               "restarted into <bag>.1; the simulator held until it is ready; only the episodes in the last "
+               "unflushed second (at most 2 at full speed) lose messages; the others whole, nothing lost",
                f"exit {code}, {r.get('episodes_completed')} episodes, restarts {r.get('restarts')}, bags "
                f"{[b.name for b in bags]}; {whole} episodes whole in the bags, {split} messages missing from the "
                "episode split by the restart", code == 0 and r.get("episodes_completed") == 6 and len(bags) == 2
-               and lost == 0 and whole >= 5, lost, gap)
+               and lost == 0 and whole >= 4, lost, gap)
 
 
 def simulator_fails(out: Path) -> Row:

@@ -191,10 +191,13 @@ class System:
         wanted = [t.split(":", 1)[0] for t in recorder.parameters["topics"]]
         return wait_for_subscriptions("recorder", wanted, timeout, dead=self.dead)
 
-    def recorder_matched(self, num_jammers: int, timeout: float) -> bool:
-        """The agents' decision records must not be lost either: the recorder matched with each."""
-        decisions = [topics.jammer_topic(w, topics.DECISION) for w in range(num_jammers)]
-        return wait_for_recorder_ready(decisions, timeout, dead=self.dead)
+    def recorder_matched(self, num_jammers: int, timeout: float, with_simulator: bool = False) -> bool:
+        """The agents' records must not be lost either: the recorder matched with each of their
+        publishers (and, for a recorder restarted mid-run, with every one of the simulator's)."""
+        wanted = [topics.jammer_topic(w, t) for w in range(num_jammers) for t in (topics.DECISION, topics.BEAM_COMMAND)]
+        if with_simulator:
+            wanted = list(topics.system_topic_types(num_jammers))
+        return wait_for_recorder_ready(wanted, timeout, dead=self.dead)
 
     def _why(self, what: str) -> str:
         dead = self.dead()
@@ -360,7 +363,7 @@ def run_up(cfg: ScenarioConfig, scenario: str, overrides: list[str], seed: int, 
     hold = SimulatorHold()
     supervisor = Supervisor(system, restart_policy or RestartPolicy(), warn or progress, hold=hold,
                             recorder_ready=lambda: system.recorder_subscribed(30.0) and
-                            system.recorder_matched(cfg.num_jammers, 30.0))
+                            system.recorder_matched(cfg.num_jammers, 30.0, with_simulator=True))
     interrupted = {"sig": None}
 
     def on_signal(signum, frame):
