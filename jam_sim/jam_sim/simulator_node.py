@@ -40,7 +40,7 @@ from .markers import WorldMarkers
 from .simulation import SimulatorCore
 
 MODES = ("lockstep", "realtime")
-SETTLE_S = 0.3  # after matching: the reverse discovery direction (agent -> us) settles a moment later
+SETTLE_S = 1.0  # after matching: the reverse discovery direction (agent -> us), and any other simulator, settle
 ACK_TIMEOUT_S = 1.0
 
 

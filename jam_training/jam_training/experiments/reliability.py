@@ -233,10 +233,11 @@ def simulator_fails(out: Path) -> Row:
 
 def simulator_killed(out: Path) -> Row:
     code, r, _, _ = _up_with_kill(out, "lib/jam_sim/simulator")
+    lost = bag_loss([out / "bag"], 2, 400)[0] if (out / "bag").exists() else None
     return Row("kill -9 of the simulator during `jam up --episodes 6 --record`",
-               "exit 1 naming the simulator, with the summary of what ran",
-               f"exit {code}: {str(r.get('error', ''))[:140]}", code == 1 and "simulator" in str(r.get("error", "")),
-               None, None)
+               "exit 1 naming the simulator, with the summary of what ran; the bag keeps the episodes done",
+               f"exit {code}: {str(r.get('error', ''))[:140]}", code == 1 and "simulator" in str(r.get("error", ""))
+               and lost == 0, lost, None)
 
 
 @contextlib.contextmanager
@@ -319,7 +320,8 @@ def swaps_under_load(out: Path, calls: int = 20) -> Row:
                "each call swaps every agent at one step, or exits non-zero and changes nothing",
                f"{ok} of {calls} succeeded ({expected} changing the policy); policy changes in the bag at {len(changes[0])} / {len(changes[1])} "
                f"steps, {'the same' if changes[0] == changes[1] else 'DIFFERENT'} for both agents",
-               changes[0] == changes[1] and len(changes[0]) == expected and ok >= calls * 3 // 4, None, None)
+               changes[0] == changes[1] and len(changes[0]) == expected and ok >= calls * 3 // 4,
+               bag_loss([out / "bag"], 2, 400)[0], None)
 
 
 def hostile_bearings(out: Path) -> Row:
