@@ -83,41 +83,46 @@ def agent():
     return AgentCore(CFG, 0, 0)
 
 
-def _obs(episode, step):
-    return records.Observation(episode, step, 0, 0.0, np.array([0.1, -0.2]), CFG.sensing.bearing_noise_std)
+RUN = 7  # the run the tests' well-behaved simulator is in
 
 
-HOSTILE = st.lists(st.tuples(U32, U32), min_size=1, max_size=25)
+def _obs(episode, step, run_id=RUN):
+    return records.Observation(episode, step, 0, 0.0, np.array([0.1, -0.2]), CFG.sensing.bearing_noise_std, run_id)
+
+
+# (run id, episode, step): mostly one run, sometimes another (a restarted or a hostile simulator)
+RUN_IDS = st.one_of(st.just(RUN), st.just(RUN), st.integers(0, 2**64 - 1))
+HOSTILE = st.lists(st.tuples(RUN_IDS, U32, U32), min_size=1, max_size=25)
 
 
 @SETTINGS
 @given(messages=HOSTILE)
 def test_no_message_sequence_silences_the_agent(agent, messages):
     """Whatever arrives, nothing raises, every message is either decided on or counted as
-    rejected, and the next episode of a well-behaved simulator is decided on from its first step."""
-    agent.episode, agent.last_step, agent.rejected = None, -1, {}
+    rejected, within a run the episode only moves forward by a bounded amount, and the next run of
+    a well-behaved simulator is decided on from its first step."""
+    agent.run_id, agent.episode, agent.last_step, agent.rejected = None, None, -1, {}
     agent.counters.update(received=0, decisions=0)
-    for episode, step in messages:
-        before = agent.episode
-        agent.decide(_obs(episode, step))
-        # a message may move the agent forward by a bounded amount only, within the episode's steps
-        assert before is None or before <= agent.episode <= before + MAX_EPISODE_ADVANCE
+    for run_id, episode, step in messages:
+        run_before, before = agent.run_id, agent.episode
+        agent.decide(_obs(episode, step, run_id))
+        if agent.run_id == run_before and before is not None:  # a new run numbers its episodes afresh
+            assert before <= agent.episode <= before + MAX_EPISODE_ADVANCE
         assert agent.episode is None or 0 <= agent.last_step < CFG.world.episode_steps
     dropping = ("stale episode", "stale or out-of-order step", "step out of range", "episode out of range")
     dropped = sum(agent.rejected.get(reason, 0) for reason in dropping)
     assert agent.counters["received"] == len(messages) == agent.counters["decisions"] + dropped
-    assert agent.episode is None or agent.episode in {e for e, s in messages if s < CFG.world.episode_steps}
-    follow = 0 if agent.episode is None else agent.episode + 1
+    assert agent.episode is None or agent.episode in {e for _, e, s in messages if s < CFG.world.episode_steps}
     before = agent.counters["decisions"]
-    for t in range(3):
-        assert agent.decide(_obs(follow, t)) is not None
+    for t in range(3):  # a simulator started afresh (its own run id) from episode 0
+        assert agent.decide(_obs(0, t, run_id=2**64 - 1 if agent.run_id != 2**64 - 1 else 1)) is not None
     assert agent.counters["decisions"] == before + 3
 
 
 @SETTINGS
 @given(episode=st.integers(MAX_EPISODE_ADVANCE + 1, 2**32 - 1), step=U32)
 def test_an_episode_far_ahead_is_rejected_not_adopted(agent, episode, step):
-    agent.episode, agent.last_step, agent.rejected = 0, 5, {}
+    agent.run_id, agent.episode, agent.last_step, agent.rejected = RUN, 0, 5, {}
     assert agent.decide(_obs(episode, step % CFG.world.episode_steps)) is None
     assert agent.episode == 0 and agent.rejected == {"episode out of range": 1}
     assert agent.decide(_obs(0, 6)) is not None  # the run goes on
@@ -126,7 +131,7 @@ def test_an_episode_far_ahead_is_rejected_not_adopted(agent, episode, step):
 @SETTINGS
 @given(step=st.integers(CFG.world.episode_steps, 2**32 - 1))
 def test_a_step_beyond_the_episode_is_rejected_not_adopted(agent, step):
-    agent.episode, agent.last_step, agent.rejected = 3, 10, {}
+    agent.run_id, agent.episode, agent.last_step, agent.rejected = RUN, 3, 10, {}
     assert agent.decide(_obs(3, step)) is None
     assert agent.last_step == 10 and agent.rejected == {"step out of range": 1}
     assert agent.decide(_obs(3, 11)) is not None
