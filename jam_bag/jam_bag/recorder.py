@@ -45,6 +45,7 @@ from jam_contract.params import declare
 EXCLUDED_TOPICS = ("/rosout", "/parameter_events")
 DISCOVERY_PERIOD_S = 0.5
 RECEIVE_DEPTH = 10000  # a recorder briefly starved of CPU must not lose samples
+LINGER_QUIET_S, LINGER_MAX_S = 0.3, 3.0  # at the stop: drain until nothing came for 0.3 s (at most 3 s)
 
 
 def message_class(type_name: str):
@@ -203,8 +204,13 @@ class Recorder(Node):
         return len(taken)
 
     def close_bag(self) -> str:
-        """Finalize the bag, with whatever is still queued; returns what it holds."""
-        drained = self.drain()
+        """Finalize the bag, with whatever is still queued or still arriving (the middleware keeps
+        receiving after a signal: a retransmitted last message comes a moment later); returns what it holds."""
+        drained, quiet_since, deadline = 0, time.monotonic(), time.monotonic() + LINGER_MAX_S
+        while time.monotonic() < deadline and time.monotonic() - quiet_since < LINGER_QUIET_S:
+            if (n := self.drain()):
+                drained, quiet_since = drained + n, time.monotonic()
+            time.sleep(0.02)
         if drained:
             self.get_logger().info(f"wrote {drained} message(s) still queued at the stop")
         counts = self.writer.counts()

@@ -41,7 +41,7 @@ from .simulation import SimulatorCore
 
 MODES = ("lockstep", "realtime")
 SETTLE_S = 1.0  # after matching: the reverse discovery direction (agent -> us), and any other simulator, settle
-ACK_TIMEOUT_S = 1.0
+ACK_TIMEOUT_S = 5.0  # the last messages may need a retransmission (the heartbeat period is 3 s); returns once acked
 
 
 class SimulatorNode(Node):
