@@ -19,24 +19,19 @@ def live_system(tmp_path: Path, scenario="paper_2v2", overrides=(), seed=0, epis
     pytest.importorskip("rclpy")
     from jam_sim.config import load_scenario
     from jam_sim.config import parse_overrides
-    from jam_training.live.launcher import System, system_plan
+    from jam_training.live.launcher import System, on_domain, system_plan
 
     cfg = load_scenario(scenario, parse_overrides(list(overrides)))
     plan = system_plan(cfg, scenario, list(overrides), seed, episodes, policy, record, mode, rate,
                        command_timeout=command_timeout, run_dir=str(tmp_path))
     env = ros_env()
     system = System(plan, tmp_path / "logs", env)
-    saved = os.environ.get("ROS_DOMAIN_ID")
-    os.environ["ROS_DOMAIN_ID"] = env["ROS_DOMAIN_ID"]  # the launcher's graph probes use the test's domain
-    try:
-        system.start_before_simulator(cfg.num_jammers)  # exactly what jam up does
-        yield system, env, plan
-    finally:
-        system.stop_all()
-        if saved is None:
-            os.environ.pop("ROS_DOMAIN_ID", None)
-        else:
-            os.environ["ROS_DOMAIN_ID"] = saved
+    with on_domain(env["ROS_DOMAIN_ID"]):  # the launcher's graph probes use the test's domain
+        try:
+            system.start_before_simulator(cfg.num_jammers)  # exactly what jam up does
+            yield system, env, plan
+        finally:
+            system.stop_all()
 
 
 def start_simulator(system, plan):
@@ -47,7 +42,6 @@ class Probe:
     """An rclpy node in the test process on the test's domain, spun in a thread."""
 
     def __init__(self, env: dict):
-        import os
 
         import rclpy
         from rclpy.executors import SingleThreadedExecutor
@@ -80,7 +74,6 @@ class Probe:
                  what=f"node {namespace}/{name}")
 
     def close(self):
-        import os
 
         import rclpy
         self._stop = True

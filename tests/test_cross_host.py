@@ -6,13 +6,10 @@ from __future__ import annotations
 
 import contextlib
 import json
-import time
-from pathlib import Path
 
 import pytest
 
 from jam_training.live.hosts import HostRun, HostsUnavailable, host_env, hosts, one_host_each
-from rosutil import wait_for
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
@@ -57,16 +54,6 @@ class Run(HostRun):
                 for w in range(self.cfg.num_jammers)]
 
 
-def _recorded(bag: Path) -> int:
-    """Messages in the bag so far (the recorder flushes every second), 0 before its first chunk."""
-    from jam_bag import BagError, bag_info
-
-    try:
-        return bag_info(bag)["message_count"]
-    except (BagError, OSError, KeyError):
-        return 0
-
-
 @pytest.fixture(scope="module")
 def single_host(tmp_path_factory) -> tuple[dict, list]:
     tmp = tmp_path_factory.mktemp("single_host")
@@ -106,15 +93,7 @@ def test_a_three_second_link_cut_holds_the_beam_and_loses_nothing(tmp_path, net_
     steps = 1000  # about 4 s at full speed: the cut comes while it runs
     with net_hosts(["sim", "a0", "a1"], 204) as net:
         run = Run(tmp_path, host_env({"ROS_AUTOMATIC_DISCOVERY_RANGE": "SUBNET"}), one_host_each(net), steps=steps)
-        try:
-            run.start()
-            wait_for(lambda: _recorded(tmp_path / "bag") > 300, 60, interval=0.2, what="the run under way")
-            net["a0"].cut(down=True)
-            time.sleep(3.0)
-            net["a0"].cut(down=False)
-            summary = run.finish()
-        finally:
-            run.stop()
+        summary = run.with_cut(net["a0"], 3.0)
     missed = summary["missed_commands"]
     assert 1 <= missed[0] <= 6 and missed[1] == 0, summary
     assert [(e, t) for e, t, *_ in run.outcome()] == [(0, t) for t in range(steps)]
@@ -138,15 +117,7 @@ def test_a_cut_longer_than_the_lease_is_a_gap_in_the_bag_and_its_episode_is_left
     steps, cut_s = 1000, 26.0
     with net_hosts(["sim", "a0", "a1"], 205) as net:
         run = Run(tmp_path, host_env({"ROS_AUTOMATIC_DISCOVERY_RANGE": "SUBNET"}), one_host_each(net), steps=steps)
-        try:
-            run.start()
-            wait_for(lambda: _recorded(tmp_path / "bag") > 300, 60, interval=0.2, what="the run under way")
-            net["a0"].cut(down=True)
-            time.sleep(cut_s)
-            net["a0"].cut(down=False)
-            summary = run.finish(300)
-        finally:
-            run.stop()
+        summary = run.with_cut(net["a0"], cut_s)
     missed = summary["missed_commands"]
     assert missed[0] >= 20 and missed[1] == 0, summary
     gaps = json.loads(bag_info(tmp_path / "bag")["custom_data"][GAPS_KEY])

@@ -244,23 +244,18 @@ def simulator_killed(out: Path) -> Row:
 def _live(out: Path, episodes: int, record: bool = True, policy: str = ""):
     """The launcher's plan (recorder, agents) up, the simulator not yet started; the domain set."""
     from jam_sim.config import load_scenario
-    from jam_training.live.launcher import System, system_plan
+    from jam_training.live.launcher import System, on_domain, system_plan
 
     cfg = load_scenario(SCENARIO)
     plan = system_plan(cfg, SCENARIO, [], 0, episodes, policy, str(out / "bag") if record else "", run_dir=str(out))
     env = _env()
-    saved = os.environ.get("ROS_DOMAIN_ID")
-    os.environ["ROS_DOMAIN_ID"] = env["ROS_DOMAIN_ID"]  # the launcher's graph probes
     system = System(plan, out / "logs", env)
-    try:
-        system.start_before_simulator(cfg.num_jammers)
-        yield system, plan, cfg
-    finally:
-        system.stop_all()
-        if saved is None:
-            os.environ.pop("ROS_DOMAIN_ID", None)
-        else:
-            os.environ["ROS_DOMAIN_ID"] = saved
+    with on_domain(env["ROS_DOMAIN_ID"]):
+        try:
+            system.start_before_simulator(cfg.num_jammers)
+            yield system, plan, cfg
+        finally:
+            system.stop_all()
 
 
 def simulator_restarted(out: Path) -> Row:
@@ -368,15 +363,7 @@ def link_cut_past_lease(out: Path) -> Row:
     try:
         with hosts(["sim", "a0", "a1"], net=206) as net:
             run = HostRun(out, host_env({"ROS_AUTOMATIC_DISCOVERY_RANGE": "SUBNET"}), one_host_each(net), steps=1000)
-            try:
-                run.start()
-                _wait(lambda: _recorded(out / "bag") > 300, 60)
-                net["a0"].cut(down=True)
-                time.sleep(26.0)
-                net["a0"].cut(down=False)
-                summary = run.finish(300)
-            finally:
-                run.stop()
+            summary = run.with_cut(net["a0"], 26.0)
     except HostsUnavailable as err:
         return Row("a 26 s cut of one agent's host (network namespaces), past the DDS lease", "-",
                    f"not run: {err}", True)

@@ -15,6 +15,7 @@ import random
 import shutil
 import subprocess
 import sys
+import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable, Optional
@@ -140,6 +141,28 @@ class HostRun:
             raise RuntimeError("the simulator failed:\n" + self.log("root.simulator"))
         self.stop()
         return json.loads((self.out / "simulator.json").read_text())
+
+    def with_cut(self, host: Host, seconds: float, timeout: float = 300.0) -> dict:
+        """The whole run, with ``host``'s link cut for ``seconds`` once recording is under way (the
+        recorder flushes every second); the simulator's summary."""
+        from jam_bag import BagError, bag_info
+
+        def recorded() -> int:
+            try:
+                return bag_info(self.out / "bag")["message_count"]
+            except (BagError, OSError, KeyError):
+                return 0
+        try:
+            self.start()
+            deadline = time.monotonic() + 60.0
+            while recorded() <= 300 and time.monotonic() < deadline:
+                time.sleep(0.2)
+            host.cut(down=True)
+            time.sleep(seconds)
+            host.cut(down=False)
+            return self.finish(timeout)
+        finally:
+            self.stop()
 
     def stop(self) -> None:
         for key in sorted(self.procs, key=lambda k: (0 if "simulator" in k else 2 if "recorder" in k else 1)):

@@ -311,6 +311,21 @@ def up_summary(result: dict) -> str:
             f"{result.get('missed_commands', 'unknown')}; restarts: {restarts}; bags: {bags}")
 
 
+@contextlib.contextmanager
+def on_domain(domain_id: str):
+    """This process's own graph probes (start-up, swap) on ``domain_id`` meanwhile: they read
+    ROS_DOMAIN_ID from the environment, as the nodes a System starts do from theirs."""
+    saved = os.environ.get("ROS_DOMAIN_ID")
+    os.environ["ROS_DOMAIN_ID"] = domain_id
+    try:
+        yield
+    finally:
+        if saved is None:
+            os.environ.pop("ROS_DOMAIN_ID", None)
+        else:
+            os.environ["ROS_DOMAIN_ID"] = saved
+
+
 class SimulatorHold:
     """Pauses and resumes the simulator through its ~/pause service (jam up holds the run while it
     restarts a dead recorder). Its node is made once (connect) and kept: the service is found once."""
