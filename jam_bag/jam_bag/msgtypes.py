@@ -23,21 +23,19 @@ def normalize_type(type_name: str) -> str:
     return "/".join(parts)
 
 
-def _msg_text(full: str) -> str:
-    pkg, sub, name = full.split("/")
-    for prefix in filter(None, os.environ.get("AMENT_PREFIX_PATH", "").split(os.pathsep)):
-        path = Path(prefix) / "share" / pkg / sub / f"{name}.msg"
-        if path.is_file():
-            return path.read_text(encoding="utf-8")
-    raise LookupError(f"no .msg file for {full} on AMENT_PREFIX_PATH (source env.sh; is the package installed?)")
-
-
-def _load(full: str) -> None:
-    """Register a type and, first, every type its fields use."""
+def _load(type_name: str) -> str:
+    """Register a type from its .msg file and, first, every type its fields use; returns its full name."""
+    full = normalize_type(type_name)
     if full in _store.fielddefs:
-        return
+        return full
+    pkg, sub, name = full.split("/")
+    paths = [Path(prefix, "share", pkg, sub, f"{name}.msg")
+             for prefix in os.environ.get("AMENT_PREFIX_PATH", "").split(os.pathsep) if prefix]
+    path = next((p for p in paths if p.is_file()), None)
+    if path is None:
+        raise LookupError(f"no .msg file for {full} on AMENT_PREFIX_PATH (source env.sh; is the package installed?)")
     try:
-        types = get_types_from_msg(_msg_text(full), full)
+        types = get_types_from_msg(path.read_text(encoding="utf-8"), full)
     except TypesysError as err:
         raise LookupError(f"{full}: unreadable .msg file: {err}") from None
     for _, (kind, arg) in types[full][1]:
@@ -46,21 +44,19 @@ def _load(full: str) -> None:
         if kind == Nodetype.NAME:
             _load(arg)
     _store.register(types)
+    return full
 
 
 def message_definition(type_name: str) -> str:
     """The ros2msg schema text rosbag2 stores: the type's fields, then every nested type's after a
     line of 80 '=' and 'MSG: pkg/Type'.  LookupError when a .msg file is not installed."""
-    full = normalize_type(type_name)
-    _load(full)
-    return _store.generate_msgdef(full, ros_version=2)[0]
+    return _store.generate_msgdef(_load(type_name), ros_version=2)[0]
 
 
 def type_hash(type_name: str) -> str:
     """The RIHS01 type description hash, as rosidl generates it; '' when a .msg file is missing."""
-    full = normalize_type(type_name)
     try:
-        _load(full)
+        full = _load(type_name)
     except LookupError:
         return ""
     return _store.hash_rihs01(full)

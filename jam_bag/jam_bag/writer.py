@@ -1,25 +1,88 @@
-"""BagWriter: a bag directory (metadata.yaml + <name>_<i>.mcap) as rosbag2's MCAP storage writes it,
-with mcap's Writer.  By hand, as mcap lacks them: the split into a new file at a size, metadata.yaml
-rewritten whenever a file is complete, and each completed chunk handed to the OS at once, so that a
-process killed with SIGKILL leaves all of them readable."""
+"""BagWriter: a bag directory (metadata.yaml version 9 + <name>_<i>.mcap) as rosbag2's MCAP storage
+writes it, with mcap's Writer.  By hand, as mcap lacks them: the split into a new file at a size,
+metadata.yaml rewritten whenever a file is complete, and each completed chunk handed to the OS at
+once, so that a process killed with SIGKILL leaves all of them readable.  Also BagError and the
+metadata.yaml helpers the readers share."""
 from __future__ import annotations
 
+import os
+from contextlib import AbstractContextManager
 from importlib.metadata import version
 from pathlib import Path
 from typing import Optional, Sequence
 
 import yaml
 from mcap.writer import CompressionType, Writer
-from rosbags.interfaces import Qos
+from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
+from rosbags.rosbag2 import ReaderError
+from rosbags.rosbag2.metadata import dump_qos_v9, parse_qos
 
-from .metadata import DEFAULT_QOS, BagError, build_metadata, file_information, qos_dicts, write_metadata
 from .msgtypes import message_definition, normalize_type, type_hash
 
 DEFAULT_CHUNK_SIZE = 768 * 1024  # rosbag2's MCAP plugin default
 LIBRARY = f"jam_bag (mcap {version('mcap')})"
+METADATA_FILE = "metadata.yaml"
+# A publisher the recorder lost and found again: a std_msgs/String of JSON {topic, node, from_ns, to_ns}
+# on GAP_TOPIC at the time it came back, and the list of all of them in custom_data[GAPS_KEY].
+GAP_TOPIC = "/recorder/gap"
+GAPS_KEY = "recorder.gaps"
+_INFINITE = QosTime(9223372036, 854775807)
+# The offer a Fast DDS publisher with default QoS reports (what `ros2 bag record` stores for it).
+DEFAULT_QOS = Qos(QosHistory.UNKNOWN, 0, QosReliability.RELIABLE, QosDurability.VOLATILE, _INFINITE, _INFINITE,
+                  QosLiveliness.AUTOMATIC, _INFINITE, False)
 
 
-class BagWriter:
+class BagError(ValueError):
+    """A bag (directory or file) is missing, not a bag, corrupt or cannot be written."""
+
+    def __init__(self, path, message: str):
+        self.path, self.reason = str(path), message
+        super().__init__(f"{self.path}: {message}")
+
+
+def qos_dicts(profiles) -> list[dict]:
+    """Offered QoS profiles (Qos objects, v9 dicts, or a v4..v9 YAML string) as v9 dicts; [] if unreadable."""
+    try:
+        return dump_qos_v9(list(profiles) if profiles and isinstance(profiles[0], Qos) else parse_qos(profiles or []))
+    except (ReaderError, KeyError, TypeError, AttributeError):
+        return []
+
+
+def build_metadata(files: Sequence[dict], topics: dict, custom_data: Optional[dict] = None) -> dict:
+    """metadata.yaml's content from files and topics as bag_info() lists them (files: path, message_count,
+    start_ns, end_ns; topics: {name: type, count, serialization_format, offered_qos_profiles as v9
+    dicts, type_description_hash})."""
+    used = [f for f in files if f["message_count"]]
+    start = min((f["start_ns"] for f in used), default=0)
+    end = max((f["end_ns"] for f in used), default=start)
+    return {"rosbag2_bagfile_information": {
+        "version": 9, "storage_identifier": "mcap", "duration": {"nanoseconds": end - start},
+        "starting_time": {"nanoseconds_since_epoch": start}, "message_count": sum(f["message_count"] for f in files),
+        "topics_with_message_count": [{"topic_metadata": {
+            "name": name, "type": t["type"], "serialization_format": t["serialization_format"] or "cdr",
+            "offered_qos_profiles": t["offered_qos_profiles"] or qos_dicts([DEFAULT_QOS]),
+            "type_description_hash": t["type_description_hash"]}, "message_count": t["count"]}
+            for name, t in topics.items()],
+        "compression_format": "", "compression_mode": "", "relative_file_paths": [f["path"] for f in files],
+        "files": [{"path": f["path"], "starting_time": {"nanoseconds_since_epoch": f["start_ns"] or 0},
+                   "duration": {"nanoseconds": (f["end_ns"] or 0) - (f["start_ns"] or 0)},
+                   "message_count": f["message_count"]} for f in files],
+        "custom_data": custom_data or None, "ros_distro": "jazzy",
+    }}
+
+
+def write_metadata(directory: Path, metadata: dict) -> None:
+    """Replace <directory>/metadata.yaml atomically: a reader never sees half a file."""
+    path = Path(directory) / METADATA_FILE
+    tmp = path.with_name(METADATA_FILE + ".tmp")
+    with open(tmp, "w", encoding="utf-8") as f:
+        f.write(yaml.safe_dump(metadata, sort_keys=False))
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(tmp, path)
+
+
+class BagWriter(AbstractContextManager):
     """Write a bag directory; it must not exist yet, or be empty.
 
     >>> with BagWriter("bags/run1") as w:
@@ -40,8 +103,8 @@ class BagWriter:
         self.max_bag_size, self.chunk_size = int(max_bag_size_bytes or 0), int(chunk_size)
         self._compression = CompressionType[(compression or "none").upper()]
         self.custom_data = dict(custom_data or {})
-        self._topics: dict[str, dict] = {}  # as metadata.yaml lists them (count: in completed files)
-        self._files: list[dict] = []  # completed files, as metadata.yaml lists them
+        self._topics: dict[str, dict] = {}  # as build_metadata takes them (count: in completed files)
+        self._files: list[dict] = []  # completed files, likewise
         self._stream = None  # the .mcap file being written, and its mcap Writer, ids and counts
         self._open_file()
 
@@ -72,10 +135,10 @@ class BagWriter:
                 definition = message_definition(full)
             except LookupError as err:
                 raise BagError(self.directory, f"topic {topic}: {err}") from None
-        self._topics[topic] = {"name": topic, "type": full, "serialization_format": "cdr", "count": 0,
-                               "offered_qos_profiles": list(offered_qos_profiles or [DEFAULT_QOS]),
-                               "type_description_hash": type_hash(full) if definition else "", "definition": definition}
-        self._register(self._topics[topic])
+        self._topics[topic] = {"type": full, "count": 0, "serialization_format": "cdr", "definition": definition,
+                               "offered_qos_profiles": qos_dicts(list(offered_qos_profiles or [DEFAULT_QOS])),
+                               "type_description_hash": type_hash(full) if definition else ""}
+        self._register(topic)
 
     def write(self, topic: str, data, log_time_ns: int, publish_time_ns: Optional[int] = None,
               msg_type: Optional[str] = None) -> None:
@@ -112,9 +175,6 @@ class BagWriter:
             write_metadata(self.directory, self._metadata())
         return self._metadata()
 
-    def __enter__(self) -> "BagWriter":
-        return self
-
     def __exit__(self, *exc) -> None:
         self.close()
 
@@ -132,24 +192,24 @@ class BagWriter:
         self._writer.start(profile="ros2", library=LIBRARY)
         self._schema_ids, self._channel_ids, self._counts = {}, {}, {}
         self._start, self._end = 2**63, -1
-        for topic in self._topics.values():
+        for topic in self._topics:
             self._register(topic)
         write_metadata(self.directory, self._metadata())
 
-    def _register(self, topic: dict) -> None:
-        name, type_name, definition = topic["name"], topic["type"], topic["definition"]
-        if type_name not in self._schema_ids:
-            self._schema_ids[type_name] = self._writer.register_schema(type_name, "ros2msg" if definition else "",
-                                                                       definition.encode())
-        qos = yaml.safe_dump(qos_dicts(topic["offered_qos_profiles"]), sort_keys=False)  # as rosbag2 stores it
-        self._channel_ids[name] = self._writer.register_channel(name, topic["serialization_format"], self._schema_ids[
-            type_name], {"offered_qos_profiles": qos, "topic_type_hash": topic["type_description_hash"]})
+    def _register(self, name: str) -> None:
+        t = self._topics[name]
+        if t["type"] not in self._schema_ids:
+            self._schema_ids[t["type"]] = self._writer.register_schema(
+                t["type"], "ros2msg" if t["definition"] else "", t["definition"].encode())
+        qos = yaml.safe_dump(t["offered_qos_profiles"], sort_keys=False)  # as rosbag2 stores it
+        self._channel_ids[name] = self._writer.register_channel(name, t["serialization_format"], self._schema_ids[
+            t["type"]], {"offered_qos_profiles": qos, "topic_type_hash": t["type_description_hash"]})
         self._counts[name] = 0
 
     def _finish_file(self) -> None:
         count = sum(self._counts.values())
-        times = (self._start, self._end) if count else (None, None)
-        self._files.append(file_information(self._path.name, *times, count))
+        self._files.append({"path": self._path.name, "message_count": count, "start_ns": self._start if count else None,
+                            "end_ns": self._end if count else None})
         for name, n in self._counts.items():
             self._topics[name]["count"] += n
         self._counts = {}
@@ -161,4 +221,4 @@ class BagWriter:
         self._stream = None
 
     def _metadata(self) -> dict:
-        return build_metadata(self._files, list(self._topics.values()), self.custom_data)
+        return build_metadata(self._files, self._topics, self.custom_data)
