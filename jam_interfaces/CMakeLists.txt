@@ -24,5 +24,8 @@ rosidl_generate_interfaces(${PROJECT_NAME}
 # its own name: the rosidl-generated package already owns the name jam_interfaces.
 ament_python_install_package(jam_contract)
 
+# Fast DDS defaults for the nodes (env.sh sets FASTRTPS_DEFAULT_PROFILES_FILE to it)
+install(FILES dds/fastdds_profiles.xml DESTINATION share/${PROJECT_NAME}/dds)
+
 ament_export_dependencies(rosidl_default_runtime)
 ament_package()
