@@ -381,3 +381,26 @@ def test_lockstep_data_qos_is_reliable_keep_last_deep(name):
 def test_every_system_topic_is_reliable():
     for name in topics.system_topics(2):
         assert topics.qos(name).reliability == ReliabilityPolicy.RELIABLE, name
+
+
+def test_encoding_into_a_reused_message_overwrites_every_field():
+    """A node refills one message per publisher (``out``): the second step's message must equal a
+    freshly encoded one, nothing of the first step left in it (array sizes change too)."""
+    rng = np.random.default_rng(3)
+    encoders = [
+        (lambda k: records.Observation(k, k + 1, 10 * k, 0.1 * k, rng.normal(size=k + 1), 0.1, k), codecs.observation_to_msg,
+         (0,)),
+        (lambda k: records.BeamCommand(k, k, k, 0.1 * k, -0.1 * k, k), codecs.command_to_msg, (1,)),
+        (lambda k: records.DecisionRecord(k, k, k, f"jammer_{k}", rng.normal(size=k + 2).astype(np.float32), 0.1 * k,
+                                          -0.5 * k, f"v{k}", k), codecs.decision_to_msg, (0,)),
+        (lambda k: records.JamStatus(k, k, k, rng.random(k + 1) > 0.5, rng.integers(0, 3, k + 1), rng.normal(size=2),
+                                     rng.normal(size=2), k), codecs.jam_status_to_msg, ()),
+        (lambda k: records.BeamState(k, k, k, 0.1 * k, 0.2 * k, 0.5, k, k), codecs.beam_state_to_msg, (1,)),
+        (lambda k: records.GroundTruth(k, k, k, rng.normal(size=(k + 1, 2)), rng.normal(size=k + 1), k),
+         codecs.ground_truth_to_msg, ()),
+    ]
+    for make, encode, args in encoders:
+        reused = encode(make(1), *args)
+        second = make(2)
+        assert encode(second, *args, reused) is reused
+        assert reused == encode(second, *args), encode.__name__  # field by field (CDR padding bytes are not set)

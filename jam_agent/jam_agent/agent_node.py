@@ -93,6 +93,7 @@ class AgentNode(LifecycleNode):
                                                        topics.qos(topics.BEAM_COMMAND))
         self.pub_dec = self.create_lifecycle_publisher(jm.DecisionRecord, topics.DECISION, topics.qos(topics.DECISION))
         self.reload_service = self.create_service(js.Reload, topics.RELOAD, self._on_reload)
+        self._cmd_msg, self._dec_msg = jm.BeamCommand(), jm.DecisionRecord()  # refilled every step
         if self.get_namespace().rstrip("/") != topics.jammer_namespace(core.jammer):
             log.warn(f"namespace '{self.get_namespace()}' is not {topics.jammer_namespace(core.jammer)}: "
                      "topics are relative to the namespace")
@@ -183,11 +184,12 @@ class AgentNode(LifecycleNode):
                      f"{core.cfg.sensing.bearing_noise_std:g} (counted: noise_std_mismatch); start both "
                      "with the same scenario and overrides", throttle_duration_sec=10.0)
         self.pub_cmd.publish(codecs.command_to_msg(
-            records.BeamCommand(obs.episode, obs.step, obs.stamp_ns, delta, beam, obs.run_id), core.jammer))
+            records.BeamCommand(obs.episode, obs.step, obs.stamp_ns, delta, beam, obs.run_id), core.jammer,
+            self._cmd_msg))
         core.latencies_ns.append(time.perf_counter_ns() - t0)
         self.pub_dec.publish(codecs.decision_to_msg(records.DecisionRecord(
             obs.episode, obs.step, obs.stamp_ns, core.name, d.inputs[0, 0], delta, float(d.log_probs[0, 0]),
-            core.version, obs.run_id), core.jammer))
+            core.version, obs.run_id), core.jammer, self._dec_msg))
 
     def _try_load(self, path: str, hold: bool = False) -> tuple[bool, str]:
         try:

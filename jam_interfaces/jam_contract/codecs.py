@@ -2,6 +2,9 @@
 
 Decoding validates: a message that does not fit the scenario (wrong array sizes, a non-finite
 beam angle) raises CodecError with the reason, so a node can log and count the rejection.
+Encoding fills ``out`` when given: a node keeps one message per publisher and refills it every step
+(rclpy copies a message when it publishes it), which spares the generated constructors - about a
+third of the simulator's Python time per lockstep step.
 """
 from __future__ import annotations
 
@@ -47,8 +50,8 @@ def _array(values, n: int | None, what: str, dtype=np.float64) -> np.ndarray:
 
 
 # -- Bearings -------------------------------------------------------------------------------------
-def observation_to_msg(obs: r.Observation, jammer: int) -> jm.Bearings:
-    m = _header(jm.Bearings(), obs.stamp_ns, body_frame(jammer))
+def observation_to_msg(obs: r.Observation, jammer: int, out: jm.Bearings | None = None) -> jm.Bearings:
+    m = _header(jm.Bearings() if out is None else out, obs.stamp_ns, body_frame(jammer))
     m.run_id, m.episode, m.step = int(obs.run_id), int(obs.episode), int(obs.step)
     m.beam_angle = float(obs.beam_angle)
     m.bearings = _f64(obs.bearings)
@@ -67,8 +70,8 @@ def msg_to_observation(m: jm.Bearings, num_adversaries: int | None = None) -> r.
 
 
 # -- BeamCommand ----------------------------------------------------------------------------------
-def command_to_msg(c: r.BeamCommand, jammer: int) -> jm.BeamCommand:
-    m = _header(jm.BeamCommand(), c.stamp_ns, body_frame(jammer))
+def command_to_msg(c: r.BeamCommand, jammer: int, out: jm.BeamCommand | None = None) -> jm.BeamCommand:
+    m = _header(jm.BeamCommand() if out is None else out, c.stamp_ns, body_frame(jammer))
     m.run_id, m.episode, m.step = int(c.run_id), int(c.episode), int(c.step)
     m.delta, m.beam_angle = float(c.delta), float(c.beam_angle)
     return m
@@ -80,8 +83,8 @@ def msg_to_command(m: jm.BeamCommand) -> r.BeamCommand:
 
 
 # -- DecisionRecord -------------------------------------------------------------------------------
-def decision_to_msg(d: r.DecisionRecord, jammer: int) -> jm.DecisionRecord:
-    m = _header(jm.DecisionRecord(), d.stamp_ns, body_frame(jammer))
+def decision_to_msg(d: r.DecisionRecord, jammer: int, out: jm.DecisionRecord | None = None) -> jm.DecisionRecord:
+    m = _header(jm.DecisionRecord() if out is None else out, d.stamp_ns, body_frame(jammer))
     m.run_id, m.episode, m.step, m.agent = int(d.run_id), int(d.episode), int(d.step), str(d.agent)
     m.belief_input = [float(v) for v in np.asarray(d.belief_input, dtype=np.float32).ravel()]
     m.action, m.log_prob, m.policy_version = float(d.action), float(d.log_prob), str(d.policy_version)
@@ -95,8 +98,8 @@ def msg_to_decision(m: jm.DecisionRecord, input_dim: int | None = None) -> r.Dec
 
 
 # -- JamStatus ------------------------------------------------------------------------------------
-def jam_status_to_msg(s: r.JamStatus) -> jm.JamStatus:
-    m = _header(jm.JamStatus(), s.stamp_ns, "world")
+def jam_status_to_msg(s: r.JamStatus, out: jm.JamStatus | None = None) -> jm.JamStatus:
+    m = _header(jm.JamStatus() if out is None else out, s.stamp_ns, "world")
     m.run_id, m.episode, m.step = int(s.run_id), int(s.episode), int(s.step)
     m.jammed = [bool(v) for v in np.asarray(s.jammed).ravel()]
     m.jammed_by_count = bytes(int(v) for v in np.asarray(s.jammed_by_count).ravel())
@@ -115,8 +118,8 @@ def msg_to_jam_status(m: jm.JamStatus, num_jammers: int | None = None,
 
 
 # -- BeamState ------------------------------------------------------------------------------------
-def beam_state_to_msg(b: r.BeamState, jammer: int) -> jm.BeamState:
-    m = _header(jm.BeamState(), b.stamp_ns, body_frame(jammer))
+def beam_state_to_msg(b: r.BeamState, jammer: int, out: jm.BeamState | None = None) -> jm.BeamState:
+    m = _header(jm.BeamState() if out is None else out, b.stamp_ns, body_frame(jammer))
     m.run_id, m.episode, m.step = int(b.run_id), int(b.episode), int(b.step)
     m.beam_angle, m.beam_angle_world, m.beamwidth = float(b.beam_angle), float(b.beam_angle_world), float(b.beamwidth)
     m.missed_commands = int(b.missed_commands)
@@ -129,8 +132,8 @@ def msg_to_beam_state(m: jm.BeamState) -> r.BeamState:
 
 
 # -- GroundTruth ----------------------------------------------------------------------------------
-def ground_truth_to_msg(g: r.GroundTruth) -> jm.GroundTruth:
-    m = _header(jm.GroundTruth(), g.stamp_ns, "world")
+def ground_truth_to_msg(g: r.GroundTruth, out: jm.GroundTruth | None = None) -> jm.GroundTruth:
+    m = _header(jm.GroundTruth() if out is None else out, g.stamp_ns, "world")
     m.run_id, m.episode, m.step = int(g.run_id), int(g.episode), int(g.step)
     m.adversaries = [Point(x=float(x), y=float(y), z=0.0) for x, y in np.asarray(g.positions).reshape(-1, 2)]
     m.headings = _f64(g.headings)

@@ -111,6 +111,10 @@ class SimulatorNode(Node):
         self.pub_status = self.create_publisher(jm.JamStatus, topics.JAM_STATUS, topics.qos(topics.JAM_STATUS))
         self.pub_episode = self.create_publisher(jm.EpisodeEvent, topics.EPISODE, topics.qos(topics.EPISODE))
         self.pub_markers = self.create_publisher(MarkerArray, topics.MARKERS, topics.qos(topics.MARKERS))
+        # one message per publisher, refilled every step (the codecs' ``out``)
+        self._bearings_msgs = [jm.Bearings() for _ in range(W)]
+        self._beam_msgs = [jm.BeamState() for _ in range(W)]
+        self._status_msg, self._truth_msg = jm.JamStatus(), jm.GroundTruth()
         self.sub_commands = [self.create_subscription(
             jm.BeamCommand, topics.jammer_topic(w, topics.BEAM_COMMAND),
             lambda msg, w=w: self._on_command(w, msg), topics.qos(topics.BEAM_COMMAND)) for w in range(W)]
@@ -205,7 +209,7 @@ class SimulatorNode(Node):
         for w in range(cfg.num_jammers):
             obs = records.Observation(core.episode, t, stamp, float(beams[w]), core.bearings[0, w],
                                       cfg.sensing.bearing_noise_std, core.run_id)
-            self.pub_bearings[w].publish(codecs.observation_to_msg(obs, w))
+            self.pub_bearings[w].publish(codecs.observation_to_msg(obs, w, self._bearings_msgs[w]))
         if self.mode == "lockstep":
             self._step_timer.reset()  # the timeout counts from this step's observations
         self._publish_clock()
@@ -213,7 +217,7 @@ class SimulatorNode(Node):
         for w in range(cfg.num_jammers):
             self.pub_beam[w].publish(codecs.beam_state_to_msg(records.BeamState(
                 core.episode, t, stamp, float(beams[w]), float(wrap(world_angles[w])),
-                math.radians(cfg.beam.beamwidth_deg), int(core.missed[w]), core.run_id), w))
+                math.radians(cfg.beam.beamwidth_deg), int(core.missed[w]), core.run_id), w, self._beam_msgs[w]))
 
     def _on_command(self, jammer: int, msg) -> None:
         if self.finished.done():
@@ -240,8 +244,8 @@ class SimulatorNode(Node):
         more = t + 1 < cfg.world.episode_steps
         if more:
             self._publish_step(t + 1)
-        self.pub_status.publish(codecs.jam_status_to_msg(status))
-        self.pub_truth.publish(codecs.ground_truth_to_msg(truth))
+        self.pub_status.publish(codecs.jam_status_to_msg(status, self._status_msg))
+        self.pub_truth.publish(codecs.ground_truth_to_msg(truth, self._truth_msg))
         if markers is not None:
             self.pub_markers.publish(markers)
         if not more:
