@@ -22,9 +22,12 @@ rows = [
     ("jam bench core", "env_steps_per_s, E = 64", f"{core['env_steps_per_s']['64']:,.0f}", ""),
     ("jam bench core", "env_steps_per_s, E = 256", f"{core['env_steps_per_s']['256']:,.0f}", ">= 8,000"),
     ("jam bench core", "peak_rss_mb", f"{core['peak_rss_mb']:.0f}", "< 1,000"),
-    ("jam bench ros", "lockstep_steps_per_s (2 agents, 500 particles, recorder on)", f"{ros['lockstep_steps_per_s']:.0f}", ">= 600"),
-] + [("jam bench ros", f"decision_latency_ms {a} p50 / p99", f"{v['p50']:.2f} / {v['p99']:.2f}", "p99 <= 2") for a, v in lat.items()] + [
-    ("jam bench ros", "messages_lost", str(ros["messages_lost"]), "0"),
+    ("jam bench ros", f"lockstep_steps_per_s (2 agents, 500 particles, recorder on; median of {ros['runs']} runs: "
+     + " / ".join(f"{r:.0f}" for r in ros["lockstep_steps_per_s_runs"]) + ")", f"{ros['lockstep_steps_per_s']:.0f}", ">= 600"),
+] + [("jam bench ros", f"decision_latency_ms {a} p50 / p99 (median run; worst run's p99 "
+      f"{ros['decision_p99_ms_worst_run'][a]:.2f})", f"{v['p50']:.2f} / {v['p99']:.2f}", "p99 <= 2")
+     for a, v in lat.items()] + [
+    ("jam bench ros", "messages_lost (all runs)", str(ros["messages_lost"]), "0"),
     ("jam bench train", "seconds_per_100_episodes", f"{train['seconds_per_100_episodes']:.1f}", "<= 18"),
     ("jam bench train", "paper-scale training (5,000 episodes), minutes", f"{train['paper_scale_minutes']:.1f}", "<= 15"),
     ("jam bench train", "loop_iteration_s (10 live episodes + train + swap)", f"{train['loop_iteration_s']:.1f}", "<= 60"),

@@ -48,3 +48,18 @@ def test_sweep_resumes_and_report_is_generated(tmp_path):
     assert "Table III" in page and "MAPPO (stochastic)" in page and "70 / 38 / 25" in page
     assert "10 training episodes x 2 seeds" in page
     assert (docs / "figures" / "fig4_learning_curves.png").stat().st_size > 1000
+
+
+def test_ros_benchmark_reports_the_median_run_and_every_loss():
+    from jam_training.experiments.bench import summarize_ros_runs
+
+    def run(rate, p99, lost):
+        return {"lockstep_steps_per_s": rate, "messages_lost": lost, "missed_commands": lost,
+                "decision_latency_ms": {"jammer_0": {"p50": 0.5, "p99": p99}}}
+
+    out = summarize_ros_runs([run(610.0, 1.5, 0), run(520.0, 2.4, 1), run(580.0, 1.7, 0)])
+    assert out["lockstep_steps_per_s"] == 580.0 and out["decision_latency_ms"]["jammer_0"]["p99"] == 1.7
+    assert out["lockstep_steps_per_s_runs"] == [610.0, 520.0, 580.0] and out["runs"] == 3
+    assert out["decision_p99_ms_worst_run"] == {"jammer_0": 2.4}  # a bad run is not hidden by the median
+    assert out["messages_lost"] == 1 and out["missed_commands"] == 1
+    assert summarize_ros_runs([run(400.0, 1.0, 0)])["lockstep_steps_per_s"] == 400.0

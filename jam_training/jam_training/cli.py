@@ -96,7 +96,7 @@ def cmd_bench(args) -> int:
         from .marl.bench import bench_env
         result = bench_env(cfg, num_envs=args.envs, quick=args.quick)
     elif args.target == "ros":
-        result = bench.bench_ros(cfg, args.scenario, episodes=1 if args.quick else 3)
+        result = bench.bench_ros(cfg, args.scenario, episodes=1 if args.quick else 3, runs=1 if args.quick else 3)
     else:
         result = bench.bench_train(cfg, args.scenario, loop_episodes=2 if args.quick else 10)
     emit(result, args.json, f"jam bench {args.target}")

@@ -88,8 +88,26 @@ def own_ros_domain():
             os.environ["ROS_DOMAIN_ID"] = saved
 
 
-def bench_ros(cfg: ScenarioConfig, scenario: str, episodes: int = 3, seed: int = 0) -> dict:
-    """The live system in lockstep with the recorder on: throughput, decision latency, losses."""
+def bench_ros(cfg: ScenarioConfig, scenario: str, episodes: int = 3, seed: int = 0, runs: int = 1) -> dict:
+    """The live system in lockstep with the recorder on, started ``runs`` times: the run of median
+    throughput (one run on this 2-core machine varies by +-15 % from one minute to the next), every
+    run's throughput, the worst p99 of any run, and the messages lost in all of them."""
+    return summarize_ros_runs([_bench_ros_once(cfg, scenario, episodes, seed) for _ in range(max(1, int(runs)))])
+
+
+def summarize_ros_runs(results: list[dict]) -> dict:
+    """The median-throughput run of several, with what every run adds to it (see bench_ros)."""
+    rates = [r["lockstep_steps_per_s"] or 0.0 for r in results]
+    median = results[sorted(range(len(rates)), key=rates.__getitem__)[len(rates) // 2]]
+    return median | {
+        "runs": len(results), "lockstep_steps_per_s_runs": rates,
+        "decision_p99_ms_worst_run": {agent: max(r["decision_latency_ms"][agent]["p99"] for r in results)
+                                      for agent in median["decision_latency_ms"]},
+        "messages_lost": sum(r["messages_lost"] for r in results),
+        "missed_commands": sum(r["missed_commands"] for r in results)}
+
+
+def _bench_ros_once(cfg: ScenarioConfig, scenario: str, episodes: int, seed: int) -> dict:
     from jam_contract import topics
 
     from jam_bag import bag_info
