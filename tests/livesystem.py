@@ -42,7 +42,6 @@ class Probe:
     """An rclpy node in the test process on the test's domain, spun in a thread."""
 
     def __init__(self, env: dict):
-
         import rclpy
         from rclpy.executors import SingleThreadedExecutor
 
@@ -74,7 +73,6 @@ class Probe:
                  what=f"node {namespace}/{name}")
 
     def close(self):
-
         import rclpy
         self._stop = True
         self._thread.join(5)

@@ -8,11 +8,10 @@ import statistics
 import textwrap
 import threading
 import time
-from pathlib import Path
 
 import pytest
 
-from jam_bag import BagError, BagWriter, bag_info, iter_messages, recover, type_hash
+from jam_bag import BagWriter, bag_info, iter_messages, messages_recorded, recover, type_hash
 from rosutil import PYTHON, executable, processes, ros_env, start, stop, wait_for
 
 rclpy = pytest.importorskip("rclpy")
@@ -66,14 +65,6 @@ def _start_recording(procs, tmp_path, env, out, chunk_size, *extra):
     return rec, pub
 
 
-def _recorded(out: Path) -> int:
-    """Messages readable so far in a bag being recorded (0 while it is still being created)."""
-    try:
-        return bag_info(out)["message_count"]
-    except BagError:
-        return 0
-
-
 def _log(tmp_path, name):
     p = tmp_path / name
     return p.read_text(errors="replace") if p.exists() else ""
@@ -88,7 +79,7 @@ def test_recorder_process_signal_finalizes(tmp_path, sig):
     extra = [] if sig == signal.SIGINT else ["-p", f"topics:=[{BEARINGS_TOPIC}]"]
     with processes() as procs:
         rec, pub = _start_recording(procs, tmp_path, env, out, 4096, *extra)
-        wait_for(lambda: _recorded(out) >= 300, 30,
+        wait_for(lambda: messages_recorded(out) >= 300, 30,
                  what="the recorder to write 300 messages")
         assert stop(rec, sig) == 0, _log(tmp_path, "recorder.log")
         stop(pub)
@@ -154,7 +145,7 @@ def test_recorder_sigkill_keeps_completed_chunks_and_recovers(tmp_path):
     out = tmp_path / "killed"
     with processes() as procs:
         rec, pub = _start_recording(procs, tmp_path, env, out, 2048)
-        wait_for(lambda: _recorded(out) >= 150, 30,
+        wait_for(lambda: messages_recorded(out) >= 150, 30,
                  what="the recorder to complete a few chunks")
         os.killpg(rec.pid, signal.SIGKILL)
         rec.wait(5)

@@ -17,20 +17,14 @@ def test_loop_trains_on_real_bags(tmp_path):
     clipped surrogate on the iteration's own recorded batch (a wrong log-prob join, sign or critic
     input would not) within a small KL."""
     from jam_sim.config import load_scenario
+    from jam_training.live.launcher import on_domain
     from jam_training.live.loop import run_loop
 
     cfg = load_scenario("paper_2v2", recipe="best")
     env = ros_env()
-    saved = os.environ.get("ROS_DOMAIN_ID")
-    os.environ["ROS_DOMAIN_ID"] = env["ROS_DOMAIN_ID"]  # the loop's own graph queries and swaps
-    try:
+    with on_domain(env["ROS_DOMAIN_ID"]):  # the loop's own graph queries and swaps
         rows = run_loop(cfg, "paper_2v2", [], seed=3, iterations=3, episodes_per_iteration=4, out_dir=tmp_path,
                         policy=None, env=env)
-    finally:
-        if saved is None:
-            os.environ.pop("ROS_DOMAIN_ID")
-        else:
-            os.environ["ROS_DOMAIN_ID"] = saved
     why = [(r["dataset"], r["missed_commands"]) for r in rows]
     assert [r["episodes"] for r in rows] == [4, 4, 4], why
     for prev, row in zip(rows, rows[1:]):
@@ -48,14 +42,10 @@ def test_jam_up_sigint_stops_everything_and_finalizes_the_bag(tmp_path):
     p = subprocess.Popen([jam, "up", "--record", str(bag), "--log-dir", str(tmp_path / "run"), "--json"], env=env,
                          stdout=subprocess.PIPE, stderr=subprocess.PIPE, start_new_session=True, text=True)
     try:
-        from jam_bag import BagError, bag_info
+        from jam_bag import bag_info, messages_recorded
 
-        def recording():
-            try:
-                return bag_info(bag)["message_count"] > 2000  # the unfinalized bag, read while it grows
-            except (BagError, OSError, KeyError):
-                return False
-        wait_for(recording, 90, interval=0.5, what="episodes under way and recorded")
+        # the unfinalized bag, read while it grows
+        wait_for(lambda: messages_recorded(bag) > 2000, 90, interval=0.5, what="episodes under way and recorded")
         os.killpg(p.pid, signal.SIGINT)
         out, err = p.communicate(timeout=60)
     finally:

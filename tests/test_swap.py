@@ -43,15 +43,6 @@ def policies(tmp_path):
     return a, b
 
 
-def _recorded(bag) -> int:
-    from jam_bag import BagError, bag_info
-
-    try:
-        return bag_info(bag)["message_count"]
-    except (BagError, OSError, KeyError):
-        return 0
-
-
 def _agent(env, tmp_path, w: int, policy):
     return start([executable("jam_agent", "agent"), "--ros-args", "-r", f"__ns:=/jammer_{w}", "-p",
                   f"policy_path:={policy}"], env, tmp_path / f"agent{w}.log")
@@ -132,7 +123,7 @@ def test_twenty_swaps_under_load_each_switch_every_agent_at_one_step(tmp_path, c
     from jam_agent.checkpoint import load_policy, save_policy
     from jam_agent.policies import default_policy_path
     from jam_agent.team import make_actor
-    from jam_bag import iter_messages
+    from jam_bag import iter_messages, messages_recorded
     from jam_contract import codecs, topics
     from jam_interfaces.msg import DecisionRecord
     from jam_sim.config import load_scenario
@@ -152,7 +143,7 @@ def test_twenty_swaps_under_load_each_switch_every_agent_at_one_step(tmp_path, c
     try:
         with live_system(tmp_path, episodes=0, record=str(bag), policy=str(shipped)) as (system, env, plan):
             start_simulator(system, plan)
-            wait_for(lambda: _recorded(bag) > 2000, 90, interval=0.2, what="episodes under way")
+            wait_for(lambda: messages_recorded(bag) > 2000, 90, interval=0.2, what="episodes under way")
             active, expected = shipped, 0
             for k in range(20):
                 wanted = other if k % 2 == 0 else shipped

@@ -226,6 +226,15 @@ def bag_info(path) -> dict:
     }
 
 
+def messages_recorded(path) -> int:
+    """Messages readable so far in a bag being recorded: 0 while it is still being created (no
+    directory, no first file, no whole chunk yet)."""
+    try:
+        return bag_info(path)["message_count"]
+    except (BagError, OSError):
+        return 0
+
+
 def bag_schemas(path) -> dict[str, str]:
     """{'pkg/msg/Type': ros2msg schema text} for every type in the bag."""
     schemas: dict[str, str] = {}

@@ -77,15 +77,10 @@ def bench_core(cfg: ScenarioConfig, sizes=(1, 64, 256), quick: bool = False) -> 
 @contextlib.contextmanager
 def own_ros_domain():
     """A ROS domain of the benchmark's own (JAM_BENCH_DOMAIN_ID or a random one), restored after."""
-    saved = os.environ.get("ROS_DOMAIN_ID")
-    os.environ["ROS_DOMAIN_ID"] = os.environ.get("JAM_BENCH_DOMAIN_ID", str(random.randint(110, 160)))
-    try:
+    from ..live.launcher import on_domain
+
+    with on_domain(os.environ.get("JAM_BENCH_DOMAIN_ID", str(random.randint(110, 160)))):
         yield dict(os.environ)
-    finally:
-        if saved is None:
-            os.environ.pop("ROS_DOMAIN_ID", None)
-        else:
-            os.environ["ROS_DOMAIN_ID"] = saved
 
 
 def bench_ros(cfg: ScenarioConfig, scenario: str, episodes: int = 3, seed: int = 0, runs: int = 1) -> dict:

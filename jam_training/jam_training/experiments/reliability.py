@@ -93,15 +93,6 @@ def _wait(predicate, timeout: float) -> bool:
     return False
 
 
-def _recorded(bag: Path) -> int:
-    from jam_bag import BagError, bag_info
-
-    try:
-        return bag_info(bag)["message_count"]
-    except (BagError, OSError, KeyError):
-        return 0
-
-
 def bag_loss(bags: list[Path], num_jammers: int, steps: int) -> tuple[int, int]:
     """Messages missing from the episodes the bags hold with START and END (see the module doc), and
     from those split across two bags by a recorder restart (the one under way when it died: up to
@@ -177,10 +168,12 @@ def _longest_silence(bags: list[Path], topic: str) -> float:
 
 def _up_with_kill(out: Path, victim: str, episodes: int = 6) -> tuple[int, dict, float, list[Path]]:
     """`jam up --episodes N --record` with one node kill -9'd once recording is under way."""
+    from jam_bag import messages_recorded
+
     env, bag, logs = _env(), out / "bag", out / "run"
     p = _jam(["up", "--episodes", str(episodes), "--record", str(bag), "--log-dir", str(logs), "--json"], env)
     killed_at = math.nan
-    if _wait(lambda: _recorded(bag) > 3000, 90):
+    if _wait(lambda: messages_recorded(bag) > 3000, 90):
         for pid in _pids(victim, str(logs)):
             os.kill(pid, signal.SIGKILL)
             killed_at = time.monotonic()
@@ -282,7 +275,7 @@ def swaps_under_load(out: Path, calls: int = 20) -> Row:
     from jam_agent.checkpoint import save_policy
     from jam_agent.policies import default_policy_path
     from jam_agent.team import make_actor
-    from jam_bag import iter_messages
+    from jam_bag import iter_messages, messages_recorded
     from jam_contract import codecs, topics
     from jam_interfaces.msg import DecisionRecord
     from jam_training.live.swap import all_swapped, swap_checked
@@ -295,7 +288,7 @@ def swaps_under_load(out: Path, calls: int = 20) -> Row:
         with _live(out, 0, policy=str(shipped)) as (system, plan, cfg):
             save_policy(other, make_actor(cfg, 7), cfg)
             system.start(next(s for s in plan if s.executable == "simulator"))
-            _wait(lambda: _recorded(out / "bag") > 2000, 90)  # episodes under way
+            _wait(lambda: messages_recorded(out / "bag") > 2000, 90)  # episodes under way
             active, expected = shipped, 0
             for k in range(calls):
                 wanted = other if k % 2 == 0 else shipped

@@ -145,17 +145,14 @@ class HostRun:
     def with_cut(self, host: Host, seconds: float, timeout: float = 300.0) -> dict:
         """The whole run, with ``host``'s link cut for ``seconds`` once recording is under way (the
         recorder flushes every second); the simulator's summary."""
-        from jam_bag import BagError, bag_info
+        from jam_bag import messages_recorded
 
-        def recorded() -> int:
-            try:
-                return bag_info(self.out / "bag")["message_count"]
-            except (BagError, OSError, KeyError):
-                return 0
         try:
             self.start()
             deadline = time.monotonic() + 60.0
-            while recorded() <= 300 and time.monotonic() < deadline:
+            while messages_recorded(self.out / "bag") <= 300:
+                if time.monotonic() > deadline:
+                    raise TimeoutError(f"the run in {self.out} recorded no 300 messages within 60 s")
                 time.sleep(0.2)
             host.cut(down=True)
             time.sleep(seconds)
