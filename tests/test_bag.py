@@ -195,8 +195,13 @@ def test_unfinalized_truncated_bag_reads_and_recovers(tmp_path):
 def test_unfinalized_split_bag_recovers_every_file(tmp_path):
     live = tmp_path / "live"
     w = BagWriter(live, max_bag_size_bytes=4000, chunk_size=800)
-    for i in range(500):
+    i, files = 0, 0
+    # 500 messages or more, until the newest (unfinished) file holds one: the sizes vary from run to
+    # run (CDR padding bytes are not set, so compression differs) and a split may just have happened
+    while i < 500 or len(w.file_paths) != files:
+        files = len(w.file_paths)
         w.write(BEARINGS_TOPIC, serialize_message(bearings(i)), T0 + i * 1000, msg_type=BEARINGS)
+        i += 1
     snap = tmp_path / "snap"
     shutil.copytree(live, snap)  # what a SIGKILL would leave: the last file unlisted and unfinished
     w.close()
