@@ -149,3 +149,40 @@ def test_a_staged_policy_takes_over_at_the_committed_step_or_at_a_new_run(cfg, t
     assert again.commit(RUN, 0, 300) is None
     again.decide(obs(RUN + 1, 0, 0))  # the run ended before that step: the next run's first step
     assert again.version == new
+
+
+def test_a_commit_past_the_episode_end_counts_on_and_a_late_cancel_says_so(cfg, tmp_path):
+    """jam swap adds its margin to the furthest agent's step without knowing the episode length: a
+    step past the end counts on into the next episode (read as "the next episode's first step", it
+    came at once for an agent at the end of the episode while the other, already past, refused). A
+    cancel after the committed policy took over reports failure, so jam swap can say the agents split."""
+    from jam_agent.checkpoint import save_policy
+    from jam_agent.team import make_actor
+    from jam_contract.records import Observation
+
+    other = tmp_path / "other.safetensors"
+    save_policy(other, make_actor(cfg, 7), cfg)
+    steps = cfg.world.episode_steps
+
+    def obs(episode, step):
+        return Observation(episode, step, 0, 0.0, np.array([0.1, -0.2]), cfg.sensing.bearing_noise_std, RUN)
+
+    ahead, behind = AgentCore(cfg, 0, 0), AgentCore(cfg, 1, 0)
+    for core in (ahead, behind):
+        core.decide(obs(4, steps - 1))
+        core.load(str(other), hold=True)
+    ahead.decide(obs(5, 0))
+    ahead.decide(obs(5, 1))
+    assert ahead.commit(RUN, 4, steps + 10) is None and behind.commit(RUN, 4, steps + 10) is None
+    assert ahead.pending_at == (RUN, 5, 10)
+    first = behind.version
+    for t in range(0, 10):
+        behind.decide(obs(5, t))
+        assert behind.version == first  # not at the next episode's first step
+    behind.decide(obs(5, 10))
+    assert behind.version != first and not behind.cancel()  # too late: it acts already
+    late = AgentCore(cfg, 0, 0)
+    late.decide(obs(5, 3))
+    late.load(str(other), hold=True)
+    assert "already passed" in late.commit(RUN, 4, steps + 2)
+    assert late.cancel() and late.pending is None  # staged, not yet acting: cancelled

@@ -41,6 +41,7 @@ class AgentCore:
         self.team = JammerTeam(cfg, self.actor, 1, jammer_ids=[jammer], deterministic=bool(deterministic))
         self.pending = None  # (actor, version, acting mode) to take over at a step boundary
         self.pending_at = None  # None: the next step; HOLD: a commit will say; (run, episode, step): then
+        self.committed_took_over = False  # the last committed policy acts already: too late to cancel it
         self.run_id = None  # the simulator run being answered; episode and step count within it
         self.episode = None
         self.last_step = -1
@@ -58,6 +59,7 @@ class AgentCore:
             raise CheckpointError(f"a committed swap is pending for episode {self.pending_at[1]} step "
                                   f"{self.pending_at[2]}; load again once it has taken over")
         ckpt = load_policy(path, self.cfg)
+        self.committed_took_over = False
         if immediate:
             self._activate(ckpt.actor, ckpt.version, ckpt.acting_mode)
         else:
@@ -71,18 +73,25 @@ class AgentCore:
 
     def commit(self, run_id: int, episode: int, step: int) -> Optional[str]:
         """The held policy takes over at the first step at or after (episode, step) of run ``run_id``,
-        or at the first step of another run. None, or why not (nothing held, or already passed)."""
+        or at the first step of another run. A step at or past the episode's end counts on into the
+        next episodes (jam swap adds its margin without knowing the episode length; read as "the next
+        episode's first step" it would come at once for one agent and be passed for the other).
+        None, or why not (nothing held, or already passed)."""
         if self.pending is None or self.pending_at != HOLD:
             return "no policy staged"
+        episode, step = episode + step // self.cfg.world.episode_steps, step % self.cfg.world.episode_steps
         if self.run_id == run_id and self.episode is not None and (self.episode, self.last_step) >= (episode, step):
             return f"step {run_id:#x}/{episode}/{step} already passed (at {self.episode}/{self.last_step})"
-        self.pending_at = (run_id, episode, step)
+        self.pending_at, self.committed_took_over = (run_id, episode, step), False
         return None
 
-    def cancel(self) -> None:
-        """Drop a staged policy (jam swap's roll-back)."""
+    def cancel(self) -> bool:
+        """Drop a staged or committed policy (jam swap's roll-back). False when the committed one
+        acts already: the cancel came too late."""
         if self.pending_at is not None:
             self.pending, self.pending_at = None, None
+            return True
+        return not self.committed_took_over
 
     def _swap_due(self, obs) -> bool:
         at = self.pending_at
@@ -129,6 +138,7 @@ class AgentCore:
         elif obs.step != self.last_step + 1:
             self.reject("skipped steps")
         if self.pending is not None and self._swap_due(obs):  # the swap happens here, between two steps
+            self.committed_took_over = isinstance(self.pending_at, tuple)
             self._activate(*self.pending)
             self.pending, self.pending_at = None, None
             self.counters["swaps"] += 1

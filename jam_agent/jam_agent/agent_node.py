@@ -236,8 +236,9 @@ class AgentNode(LifecycleNode):
                 finally:
                     self._recording_path = False
         elif request.action == R.CANCEL:
-            core.cancel()
-            response.success, response.message, response.policy_version = True, "cancelled", core.version
+            response.success = core.cancel()
+            response.message = "cancelled" if response.success else "too late: the committed policy acts already"
+            response.policy_version = core.version
         elif request.action == R.STATUS:
             pending = "none pending" if core.pending is None else "staged" if core.pending_at == HOLD else \
                 f"committed for {core.pending_at[1]}/{core.pending_at[2]}"

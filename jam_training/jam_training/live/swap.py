@@ -107,7 +107,7 @@ def _swap_all_or_none(node, executor, targets: list[str], path: str, timeout: fl
             if results[t]["success"]:
                 back = call(t, action=Reload.Request.CANCEL)
                 results[t] = {"success": False, "reason": why if back is not None and back.success else
-                              "staged, and cancelling failed (no answer)"}
+                              f"staged, and cancelling failed ({'no answer' if back is None else back.message})"}
         return results
 
     t_first = time.monotonic()
@@ -116,11 +116,17 @@ def _swap_all_or_none(node, executor, targets: list[str], path: str, timeout: fl
               for t, a in answers.items()}
     if not all(r["success"] for r in staged.values()):
         return cancel("rolled back: its staged policy was cancelled (another agent refused)", staged)
-    # staged once more on the first agent: how fast the steps go decides how far ahead the common step is
-    again, elapsed = call(targets[0], policy_path=path, action=Reload.Request.STAGE), time.monotonic() - t_first
+    # staged once more on the first agent: how fast the steps go decides how far ahead the common step
+    # is (measured within one episode: the answers do not say how long an episode is)
     first = answers[targets[0]]
-    if again is not None and again.success:
+    for _ in range(3):
+        again, elapsed = call(targets[0], policy_path=path, action=Reload.Request.STAGE), time.monotonic() - t_first
+        if again is None or not again.success:
+            break
         answers[targets[0]] = again
+        if (again.run_id, again.episode) == (first.run_id, first.episode):
+            break
+        first, t_first = again, time.monotonic()
     runs = {a.run_id for a in answers.values()}
     if len(runs) > 1:  # a new run is just starting: no common step yet
         return cancel("not swapped: the agents are not in one run yet (one is starting); try again", staged)
