@@ -58,6 +58,13 @@ def test_team_reward_counts_adversaries_jammed_by_anyone():
     np.testing.assert_array_equal(team_rewards(jammed, 2), [[2, 2], [1, 1], [-2, -2]])
 
 
+def test_the_all_jammed_bonus_pays_m_more_only_when_every_adversary_is_jammed():
+    jammed = np.array([[True, True, True], [True, True, False], [False, False, False]])
+    np.testing.assert_array_equal(team_rewards(jammed, 2, all_jammed_bonus=True), [[6, 6], [2, 2], [-3, -3]])
+    assert load_scenario("paper_2v3", {"training.train_reward": "team_all_jammed"}).training.train_reward \
+        == "team_all_jammed"
+
+
 def test_running_mean_std_is_exact_over_batches():
     rng = np.random.default_rng(0)
     data = rng.normal(3.0, 2.0, size=(1000, 3))

@@ -171,9 +171,10 @@ class TrainingConfig(_Strict):
     lr_annealing: bool = Field(False, description="learning rates fall linearly to 0 over the training episodes")
     entropy_coef_final: Optional[float] = Field(
         None, ge=0, description="entropy coefficient reached linearly at the end of training; None = constant")
-    train_reward: Literal["scenario", "team"] = Field(
-        "scenario", description="reward the learner optimises: the scenario's reward.mode, or team (k jammed by "
-                                "any jammer, else -M; same for all jammers). Reported metrics are unchanged")
+    train_reward: Literal["scenario", "team", "team_all_jammed"] = Field(
+        "scenario", description="reward the learner optimises: the scenario's reward.mode, team (k jammed by "
+                                "any jammer, else -M; same for all jammers), or team_all_jammed (team, plus M "
+                                "when all M are jammed). Reported metrics are unchanged")
 
 
 class ScenarioConfig(_Strict):

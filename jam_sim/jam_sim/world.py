@@ -288,11 +288,15 @@ def global_state_dim(cfg: ScenarioConfig) -> int:
     return 2 * cfg.num_adversaries + cfg.num_jammers + 1
 
 
-def team_rewards(jammed_any: np.ndarray, num_jammers: int) -> np.ndarray:
+def team_rewards(jammed_any: np.ndarray, num_jammers: int, all_jammed_bonus: bool = False) -> np.ndarray:
     """The team reward of SPEC.md section 3 from jam flags (..., M) by any jammer: k jammed (k >= 1)
-    else -M, the same for every jammer -> (..., W)."""
+    else -M, the same for every jammer -> (..., W). ``all_jammed_bonus``: M more when all M are
+    jammed (with more adversaries than jammers, all jammed otherwise pays one point more than all
+    but one, although it is the event the metric counts)."""
     jammed_any = np.asarray(jammed_any, dtype=bool)
     M = jammed_any.shape[-1]
     k = jammed_any.sum(axis=-1).astype(np.float64)
     r = np.where(k >= 1, k, -float(M))
+    if all_jammed_bonus:
+        r = r + np.where(k == M, float(M), 0.0)
     return np.repeat(r[..., None], num_jammers, axis=-1)

@@ -201,8 +201,8 @@ class Learner:
     @staticmethod
     def training_rewards(batch: RolloutBatch, tcfg: TrainingConfig) -> np.ndarray:
         """(N, T, W): what the learner optimises (the recorded rewards, or the team reward)."""
-        if tcfg.train_reward == "team":
-            return team_rewards(batch.jammed, batch.num_jammers)
+        if tcfg.train_reward in ("team", "team_all_jammed"):
+            return team_rewards(batch.jammed, batch.num_jammers, all_jammed_bonus=tcfg.train_reward == "team_all_jammed")
         return batch.rewards
 
     def _groups(self, batch: RolloutBatch, tcfg: TrainingConfig) -> tuple[list[tuple], dict]:
