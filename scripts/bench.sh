@@ -36,7 +36,8 @@ rows = [
     ("jam bench train", "best recipe at paper scale (5,000 episodes), minutes", f"{train['best_paper_scale_minutes']:.1f}", "<= 5"),
     ("jam bench train", "collect_seconds_per_100_episodes (same episodes, same run)",
      f"{train['collect_seconds_per_100_episodes']:.1f}", ""),
-    ("jam bench train", "best / collect", f"{train['best_over_collect']:.2f}", "<= 1.5"),
+    ("jam bench train", f"best / collect (median of {train['best_runs']} pairs: "
+     + " / ".join(f"{r:.2f}" for r in train["best_over_collect_runs"]) + ")", f"{train['best_over_collect']:.2f}", "<= 1.5"),
     ("jam bench sweep", "4 cells, 1 worker / 2 workers, s", f"{sweep['one_worker_s']:.1f} / {sweep['two_workers_s']:.1f}", ""),
     ("jam bench sweep", "speedup (identical results: " + str(sweep["identical_results"]) + ")", f"{sweep['speedup']:.2f}", ">= 1.6"),
     ("jam bench env", f"torchrl_env_steps_per_s / core_env_steps_per_s, E = {env['num_envs']} (torchrl {env['torchrl']})",

@@ -63,3 +63,14 @@ def test_ros_benchmark_reports_the_median_run_and_every_loss():
     assert out["decision_p99_ms_worst_run"] == {"jammer_0": 2.4}  # a bad run is not hidden by the median
     assert out["messages_lost"] == 1 and out["missed_commands"] == 1
     assert summarize_ros_runs([run(400.0, 1.0, 0)])["lockstep_steps_per_s"] == 400.0
+
+
+def test_training_benchmark_reports_the_pair_of_median_ratio():
+    """Training and collection alone are timed in pairs; the pair of median ratio is reported, its
+    two timings together (not the median of each, which could come from different pairs)."""
+    from jam_training.experiments.bench import summarize_paired_runs
+
+    out = summarize_paired_runs([4.0, 6.0, 4.4], [2.5, 3.0, 3.2])
+    assert out["best_over_collect_runs"] == [1.6, 2.0, 4.4 / 3.2]
+    assert out["best_over_collect"] == 1.6 and out["best_runs"] == 3
+    assert (out["best_seconds_per_100_episodes"], out["collect_seconds_per_100_episodes"]) == (4.0, 2.5)

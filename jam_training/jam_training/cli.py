@@ -98,7 +98,8 @@ def cmd_bench(args) -> int:
     elif args.target == "ros":
         result = bench.bench_ros(cfg, args.scenario, episodes=1 if args.quick else 3, runs=1 if args.quick else 3)
     else:
-        result = bench.bench_train(cfg, args.scenario, loop_episodes=2 if args.quick else 10)
+        result = bench.bench_train(cfg, args.scenario, loop_episodes=2 if args.quick else 10,
+                                   best_runs=1 if args.quick else 3)
     emit(result, args.json, f"jam bench {args.target}")
     return 0
 

@@ -6,6 +6,7 @@ import json
 import os
 import random
 import resource
+import shutil
 import tempfile
 import time
 from pathlib import Path
@@ -150,8 +151,18 @@ def _collect_seconds(cfg: ScenarioConfig, episodes: int, parallel: bool = False)
     return time.perf_counter() - t0
 
 
-def bench_train(cfg: ScenarioConfig, scenario: str, loop_episodes: int = 10) -> dict:
-    """Paper-scale training speed (fast collector + updates) and one live-loop iteration."""
+def summarize_paired_runs(best_seconds: list[float], collect_seconds: list[float]) -> dict:
+    """The pair (training, collection alone) of median ratio, and every pair's ratio: each pair is
+    measured back to back, so the ratio cancels the machine's drift that single timings carry."""
+    ratios = [b / c for b, c in zip(best_seconds, collect_seconds)]
+    k = sorted(range(len(ratios)), key=ratios.__getitem__)[len(ratios) // 2]
+    return {"best_seconds_per_100_episodes": best_seconds[k], "collect_seconds_per_100_episodes": collect_seconds[k],
+            "best_over_collect": ratios[k], "best_over_collect_runs": ratios, "best_runs": len(ratios)}
+
+
+def bench_train(cfg: ScenarioConfig, scenario: str, loop_episodes: int = 10, best_runs: int = 3) -> dict:
+    """Paper-scale training speed (fast collector + updates) and one live-loop iteration. The best
+    recipe and collection alone are measured ``best_runs`` times, in pairs (see summarize_paired_runs)."""
     import csv
 
     from jam_sim.config import apply_recipe, from_dict
@@ -166,6 +177,7 @@ def bench_train(cfg: ScenarioConfig, scenario: str, loop_episodes: int = 10) -> 
     def seconds_per_100(c: ScenarioConfig, name: str, num_threads: int = 1) -> float:
         train_run(c, "mappo", 0, tmp / f"warm_{name}", episodes=c.training.episodes_per_update, progress=False,
                   num_threads=num_threads)
+        shutil.rmtree(tmp / name, ignore_errors=True)  # measured afresh, not resumed
         train_run(c, "mappo", 0, tmp / name, episodes=100, progress=False, num_threads=num_threads)
         with (tmp / name / "curve.csv").open() as f:
             return float(list(csv.DictReader(f))[-1]["seconds"])
@@ -173,16 +185,16 @@ def bench_train(cfg: ScenarioConfig, scenario: str, loop_episodes: int = 10) -> 
     paper = from_dict(apply_recipe(cfg.model_dump(mode="python"), "paper"))
     best = from_dict(apply_recipe(cfg.model_dump(mode="python"), "best"))
     seconds = seconds_per_100(paper, "paper")
-    best_seconds = seconds_per_100(best, "best", threads)
-    collect_seconds = _collect_seconds(best, 100, parallel=threads > 1)
+    pairs = [(seconds_per_100(best, "best", threads), _collect_seconds(best, 100, parallel=threads > 1))
+             for _ in range(max(1, int(best_runs)))]
+    best_summary = summarize_paired_runs([b for b, _ in pairs], [c for _, c in pairs])
+    best_seconds = best_summary["best_seconds_per_100_episodes"]
     with own_ros_domain() as env:
         rows = run_loop(cfg, scenario, [], 0, 2, loop_episodes, tmp / "loop", None, env=env)
     return {"scenario": cfg.name, "seconds_per_100_episodes": seconds,
             "paper_scale_minutes": seconds * cfg.training.episodes / 100 / 60,
-            "best_seconds_per_100_episodes": best_seconds,
-            "best_paper_scale_minutes": best_seconds * best.training.episodes / 100 / 60,
-            "collect_seconds_per_100_episodes": collect_seconds,
-            "best_over_collect": best_seconds / collect_seconds, "best_threads": threads,
+            **best_summary, "best_paper_scale_minutes": best_seconds * best.training.episodes / 100 / 60,
+            "best_threads": threads,
             "loop_iteration_s": max(r["iteration_s"] for r in rows),
             "loop_iterations": [{k: r[k] for k in ("iteration", "episodes", "live_s", "iteration_s")} for r in rows],
             "loop_episodes_per_iteration": loop_episodes}
