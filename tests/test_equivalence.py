@@ -57,6 +57,20 @@ def _bag_arrays(bag, cfg):
     return out
 
 
+def test_the_stopped_system_recorded_every_decision_its_agents_made(recorded, tmp_path_factory):
+    """Stopping a recording system deactivates the agents before it signals them (a signal shuts
+    the context down: no time to wait for acknowledgements), so their last records are in the bag."""
+    from jam_bag import bag_info
+    from jam_contract import topics
+
+    cfg, _, bag = recorded
+    counts = bag_info(bag)["topics"]
+    for w in range(cfg.num_jammers):
+        log = (bag.parent / "logs" / f"jammer_{w}.agent.log").read_text()
+        assert "deactivated: every command and decision acknowledged" in log, log[-2000:]
+        assert counts[topics.jammer_topic(w, topics.DECISION)]["count"] == EPISODES * STEPS
+
+
 def test_live_trajectory_equals_in_process(recorded):
     from jam_agent.team import JammerTeam
     from jam_agent.episodes import run_episode_batch

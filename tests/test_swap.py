@@ -164,5 +164,6 @@ def test_twenty_swaps_under_load_each_switch_every_agent_at_one_step(tmp_path, c
             rows.append((d.episode, d.step, d.policy_version))
         rows.sort()
         changes[w] = [(e, t) for (e, t, v), (_, _, before) in zip(rows[1:], rows) if v != before]
-    assert changes[0] == changes[1], changes  # every switch at one step for both agents
-    assert len(changes[0]) == expected, (changes, [(k, r) for k, (c, r) in enumerate(codes) if c])
+    told = "\n".join(f"swap {k}: exit {c}, {r}" for k, (c, r) in enumerate(codes))  # a string: pytest shows it all
+    assert changes[0] == changes[1], f"{changes}\n{told}"  # every switch at one step for both agents
+    assert len(changes[0]) == expected, f"{changes}\n{told}"

@@ -4,7 +4,9 @@
 
 A lifecycle node (the standard lifecycle_msgs services ``get_state`` / ``change_state``):
 configure loads and checks the configuration and the policy and compiles the filter kernels;
-activate subscribes to the bearings; deactivate unsubscribes; cleanup releases the policy. With
+activate subscribes to the bearings; deactivate unsubscribes and waits until its last commands
+and decisions are acknowledged (a signal shuts the context down first: a node stopped by Ctrl-C
+cannot wait, so `jam up` deactivates its agents before stopping them); cleanup releases the policy. With
 ``autostart`` (default true, as started by hand) it configures and activates itself, and exits
 with status 2 if configuring fails; `jam up` sets it false and drives the transitions.
 
@@ -24,6 +26,7 @@ from pathlib import Path
 
 import rclpy
 from rcl_interfaces.msg import SetParametersResult
+from rclpy.duration import Duration
 from rclpy.executors import ExternalShutdownException
 from rclpy.lifecycle import LifecycleNode, TransitionCallbackReturn
 from rclpy.parameter import Parameter
@@ -40,6 +43,7 @@ from .checkpoint import CheckpointError
 
 ACTION_MODES = {"auto": None, "stochastic": False, "deterministic": True}
 GRAPH_CHECK_S = 1.0  # how often the agent counts the publishers on its topics
+ACK_TIMEOUT_S = 3.0  # deactivate waits at most this long for its last messages to be acknowledged
 SUCCESS, FAILURE = TransitionCallbackReturn.SUCCESS, TransitionCallbackReturn.FAILURE
 
 
@@ -112,6 +116,13 @@ class AgentNode(LifecycleNode):
         self.destroy_subscription(self._subscription)
         self.destroy_timer(self._graph_timer)
         self._subscription = None
+        # the last commands and decisions must reach every reliable subscriber (the recorder) before
+        # the node may go away: one budget for both, so that a dead reader costs it once
+        deadline = time.monotonic() + ACK_TIMEOUT_S
+        acked = all([pub.wait_for_all_acked(Duration(nanoseconds=int(max(0.0, deadline - time.monotonic()) * 1e9)))
+                     for pub in (self.pub_dec, self.pub_cmd)])
+        self.get_logger().info("deactivated: every command and decision acknowledged" if acked else
+                               f"deactivated: not every command and decision acknowledged within {ACK_TIMEOUT_S:.0f} s")
         return super().on_deactivate(state)
 
     def _count_foreign_publishers(self) -> None:

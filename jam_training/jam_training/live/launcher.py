@@ -206,10 +206,26 @@ class System:
         return f"{what}; see {self.log_dir}"
 
     def stop_all(self) -> None:
-        # simulator first (ends the episode, writes its summary), then agents, recorder last
+        """Simulator first (ends the episode, writes its summary); then the agents, deactivated first
+        so that their last records reach the recorder (a signal leaves a node no time to wait for
+        acknowledgements); the recorder last."""
         order = sorted(self.procs, key=lambda k: (0 if "simulator" in k else 2 if "recorder" in k else 1))
+        recording = any("recorder" in k and p.poll() is None for k, p in self.procs.items())
         for key in order:
+            if recording and "simulator" not in key:
+                self.deactivate_agents()
+                recording = False
             self.stop(key)
+
+    def deactivate_agents(self, timeout: float = 10.0) -> list[str]:
+        """Deactivate the running agents; what failed (an agent that does not answer, or is not
+        active, is then stopped anyway)."""
+        agents = {self.key(s): s.fully_qualified_name for s in self.plan if s.executable == "agent"}
+        running = [k for k in agents if k in self.procs and self.procs[k].poll() is None]
+        if not running:
+            return []
+        return deactivate_lifecycle_nodes([agents[k] for k in running], timeout, log_dir=self.log_dir,
+                                          dead=lambda: [k for k in running if self.procs[k].poll() is not None])
 
 
 def activate_lifecycle_nodes(names: list[str], timeout: float, dead=lambda: [], log_dir: Path = Path(".")) -> None:
@@ -217,11 +233,28 @@ def activate_lifecycle_nodes(names: list[str], timeout: float, dead=lambda: [], 
     (``<node>/change_state``), and check that each reports ``active`` (``<node>/get_state``).
     RuntimeError naming the node when one does not come up, refuses a transition, or dies
     (``dead()``: the processes that have exited)."""
+    _drive_lifecycle_nodes(names, ("configure", "activate"), "active", timeout, dead, log_dir)
+
+
+def deactivate_lifecycle_nodes(names: list[str], timeout: float, dead=lambda: [], log_dir: Path = Path(".")) -> list[str]:
+    """Deactivate every lifecycle node in ``names`` (an agent then waits until its last messages
+    are acknowledged) and check that each reports ``inactive``. Each node on its own: returns why
+    any did not (a stop goes on whatever happens)."""
+    return _drive_lifecycle_nodes(names, ("deactivate",), "inactive", timeout, dead, log_dir, strict=False)
+
+
+def _drive_lifecycle_nodes(names: list[str], transitions: tuple[str, ...], wanted: str, timeout: float,
+                           dead, log_dir: Path, strict: bool = True) -> list[str]:
+    """Take every node through ``transitions`` to the state ``wanted``; strict: RuntimeError at the
+    first that does not get there, else the reasons of all that did not."""
     from lifecycle_msgs.msg import State, Transition
     from lifecycle_msgs.srv import ChangeState, GetState
 
     from jam_contract.executors import private_node
 
+    ids = {"configure": Transition.TRANSITION_CONFIGURE, "activate": Transition.TRANSITION_ACTIVATE,
+           "deactivate": Transition.TRANSITION_DEACTIVATE}
+    wanted_id = {"active": State.PRIMARY_STATE_ACTIVE, "inactive": State.PRIMARY_STATE_INACTIVE}[wanted]
     deadline = time.monotonic() + timeout
 
     def call(client, request, what: str):
@@ -238,17 +271,25 @@ def activate_lifecycle_nodes(names: list[str], timeout: float, dead=lambda: [], 
                 raise RuntimeError(f"{client.srv_name} ({what}): {why}; see {log_dir}")
         return future.result()
 
+    def drive(name: str) -> None:
+        client = node.create_client(ChangeState, f"{name}/change_state")
+        for label in transitions:
+            if not call(client, ChangeState.Request(transition=Transition(id=ids[label])), label).success:
+                raise RuntimeError(f"{name} refused to {label}; its log in {log_dir} says why")
+
+    failed: list[str] = []
     with private_node("jam_up_lifecycle") as (node, executor):
-        change = {n: node.create_client(ChangeState, f"{n}/change_state") for n in names}
-        for transition, label in ((Transition.TRANSITION_CONFIGURE, "configure"),
-                                  (Transition.TRANSITION_ACTIVATE, "activate")):
-            for name, client in change.items():
-                if not call(client, ChangeState.Request(transition=Transition(id=transition)), label).success:
-                    raise RuntimeError(f"{name} refused to {label}; its log in {log_dir} says why")
         for name in names:
-            state = call(node.create_client(GetState, f"{name}/get_state"), GetState.Request(), "get_state")
-            if state.current_state.id != State.PRIMARY_STATE_ACTIVE:
-                raise RuntimeError(f"{name} is {state.current_state.label}, not active; see {log_dir}")
+            try:
+                drive(name)
+                state = call(node.create_client(GetState, f"{name}/get_state"), GetState.Request(), "get_state")
+                if state.current_state.id != wanted_id:
+                    raise RuntimeError(f"{name} is {state.current_state.label}, not {wanted}; see {log_dir}")
+            except RuntimeError as err:
+                if strict:
+                    raise
+                failed.append(str(err))
+    return failed
 
 
 def wait_for_subscriptions(node_name: str, wanted: list[str], timeout: float, dead=lambda: []) -> bool:
