@@ -106,11 +106,23 @@ def test_any_recipe_resumes_bit_identically(tmp_path, overrides, monkeypatch):
     assert all(float(r["critic_grad_norm"]) > 0 and float(r["policy_std"]) > 0 for r in rows)
 
 
-def test_threads_speed_up_collection_without_changing_the_result(tmp_path):
-    cfg = load_scenario("paper_2v2", SMALL, recipe="best")
-    one = train_run(cfg, "mappo", 1, tmp_path / "one", episodes=4, progress=False, num_threads=1)
-    two = train_run(cfg, "mappo", 1, tmp_path / "two", episodes=4, progress=False, num_threads=2)
-    assert one["policy_version"] == two["policy_version"]
+@pytest.mark.parametrize("recipe", ["best", "paper"])
+def test_threads_speed_up_collection_and_update_without_changing_the_result(tmp_path, recipe):
+    """Two threads run the collector's filters in parallel and each minibatch's critic beside its
+    actor: actor and critic (weights and Adam state) end bit-identical, over several updates (the
+    critic's values feed the next update's advantages), with separate or joint clipping."""
+    from jam_training.learning.train import load_learner
+
+    cfg = load_scenario("paper_2v2", SMALL, recipe=recipe)
+    one = train_run(cfg, "mappo", 1, tmp_path / "one", episodes=6, progress=False, num_threads=1)
+    two = train_run(cfg, "mappo", 1, tmp_path / "two", episodes=6, progress=False, num_threads=2)
+    assert one["policy_version"] == two["policy_version"] and one["updates"] == 3
+    a, b = (load_learner(tmp_path / run / "checkpoint.safetensors", cfg, "mappo", 1) for run in ("one", "two"))
+    for x, y in zip(a.critics[0].state_dict().values(), b.critics[0].state_dict().values()):
+        assert torch.equal(x, y)
+    for x, y in zip(a.optimizers, b.optimizers):
+        assert all(torch.equal(u, v) for su, sv in zip(x.state_dict()["state"].values(), y.state_dict()["state"].values())
+                   for u, v in zip(su.values(), sv.values()))
 
 
 def test_resume_with_another_configuration_is_refused(tmp_path):

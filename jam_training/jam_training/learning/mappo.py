@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import json
 import math
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from typing import Optional
 
@@ -129,6 +130,29 @@ def _adam(groups) -> torch.optim.Optimizer:
     return torch.optim.Adam(groups, fused=True)  # fused CPU kernel: ~25 % less time per tiny gradient step
 
 
+def _actor_loss(actor, x, a, old_log_prob, adv, clip: float, entropy_coef: float):
+    """PPO's clipped surrogate with the entropy bonus: (log_prob, entropy, ratio, loss)."""
+    logp, ent = actor.log_prob(x, a)
+    ratio = torch.exp(logp - old_log_prob)
+    s1 = ratio * adv
+    s2 = torch.clamp(ratio, 1 - clip, 1 + clip) * adv
+    return logp, ent, ratio, -torch.min(s1, s2).mean() - entropy_coef * ent.mean()
+
+
+def _value_loss(critic, cx, ret, tcfg: TrainingConfig) -> torch.Tensor:
+    v = critic(cx)
+    if tcfg.value_loss == "huber":
+        return F.huber_loss(v, ret, delta=tcfg.huber_delta)
+    return (v - ret).pow(2).mean()
+
+
+def _value_backward(critic, cx, ret, tcfg: TrainingConfig) -> torch.Tensor:
+    """The value loss, after the backward of value_coef times it (as the joint loss weights it)."""
+    loss = _value_loss(critic, cx, ret, tcfg)
+    (tcfg.value_coef * loss).backward()
+    return loss
+
+
 @dataclass
 class Learner:
     """Actor(s), critic(s) and their optimizer(s): MAPPO (shared) or IPPO (per jammer)."""
@@ -144,6 +168,14 @@ class Learner:
     value_norm: RunningMeanStd = field(default_factory=RunningMeanStd)
     actor_input_stats: RunningMeanStd = None
     critic_input_stats: RunningMeanStd = None
+    # critic and actor of a minibatch on two threads (a run alone on the machine: jam train --threads)
+    parallel_update: bool = False
+    _threads: Optional[ThreadPoolExecutor] = field(default=None, repr=False)
+
+    def _pool(self) -> ThreadPoolExecutor:
+        if self._threads is None:
+            self._threads = ThreadPoolExecutor(1, thread_name_prefix="critic")
+        return self._threads
 
     @classmethod
     def create(cls, mode: str, actor_input_dim: int, num_jammers: int, pcfg: PolicyConfig, tcfg: TrainingConfig,
@@ -294,20 +326,20 @@ class Learner:
                 xs, cxs, as_, lps, advs, rets = (t[perm] for t in (x, critic_x, a, old_lp, adv_t, ret_t))
                 for start in range(0, x.shape[0], mb):
                     sl = slice(start, start + mb)
-                    logp, ent = actor.log_prob(xs[sl], as_[sl])
-                    v = critic(cxs[sl])
-                    ratio = torch.exp(logp - lps[sl])
-                    s1 = ratio * advs[sl]
-                    s2 = torch.clamp(ratio, 1 - tcfg.clip, 1 + tcfg.clip) * advs[sl]
-                    actor_loss = -torch.min(s1, s2).mean() - entropy_coef * ent.mean()
-                    if tcfg.value_loss == "huber":
-                        value_loss = F.huber_loss(v, rets[sl], delta=tcfg.huber_delta)
-                    else:
-                        value_loss = (v - rets[sl]).pow(2).mean()
-                    loss = actor_loss + tcfg.value_coef * value_loss
                     for opt in self.optimizers:
                         opt.zero_grad(set_to_none=True)
-                    loss.backward()
+                    actor_args = (actor, xs[sl], as_[sl], lps[sl], advs[sl], tcfg.clip, entropy_coef)
+                    if self.parallel_update:
+                        # the two networks share nothing: the critic's forward and backward on a second
+                        # thread; each op on one thread as before, so the gradients are bit-identical
+                        critic_done = self._pool().submit(_value_backward, critic, cxs[sl], rets[sl], tcfg)
+                        logp, ent, ratio, actor_loss = _actor_loss(*actor_args)
+                        actor_loss.backward()
+                        value_loss = critic_done.result()
+                    else:
+                        logp, ent, ratio, actor_loss = _actor_loss(*actor_args)
+                        value_loss = _value_loss(critic, cxs[sl], rets[sl], tcfg)
+                        (actor_loss + tcfg.value_coef * value_loss).backward()
                     with torch.no_grad():
                         actor_norm, critic_norm = _grad_norm(actor_params), _grad_norm(critic_params)
                     if separate:

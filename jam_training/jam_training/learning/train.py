@@ -129,7 +129,7 @@ def train_run(cfg: ScenarioConfig, strategy: str, seed: int, out_dir, episodes: 
     # Torch stays on one thread whatever num_threads: a multi-threaded GEMM sums in another order, and
     # a run's result must not depend on the machine it ran on. num_threads > 1 (a run alone on the
     # machine) runs the collector's filters in parallel instead: bit-identical, every owner has its own
-    # stream, and the filters are most of the collection time.
+    # stream, and the filters are most of the collection time; and an update's critic beside its actor.
     torch.set_num_threads(1)
     parallel_filters = num_threads > 1
     if parallel_filters:
@@ -150,6 +150,7 @@ def train_run(cfg: ScenarioConfig, strategy: str, seed: int, out_dir, episodes: 
         learner = new_learner(cfg, strategy, seed)
         with paths.curve.open("w", newline="") as f:
             csv.writer(f).writerow(CURVE_FIELDS)
+    learner.parallel_update = parallel_filters  # bit-identical either way (test_training)
     writer = None
     if tensorboard:
         from torch.utils.tensorboard import SummaryWriter
