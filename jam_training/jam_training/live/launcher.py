@@ -209,12 +209,13 @@ class System:
         """Simulator first (ends the episode, writes its summary); then the agents, deactivated first
         so that their last records reach the recorder (a signal leaves a node no time to wait for
         acknowledgements); the recorder last."""
-        order = sorted(self.procs, key=lambda k: (0 if "simulator" in k else 2 if "recorder" in k else 1))
-        recording = any("recorder" in k and p.poll() is None for k, p in self.procs.items())
-        for key in order:
-            if recording and "simulator" not in key:
-                self.deactivate_agents()
-                recording = False
+        simulators = [k for k in self.procs if "simulator" in k]
+        rest = sorted((k for k in self.procs if k not in simulators), key=lambda k: "recorder" in k)
+        for key in simulators:
+            self.stop(key)
+        if any("recorder" in k and self.procs[k].poll() is None for k in rest):
+            self.deactivate_agents()
+        for key in rest:
             self.stop(key)
 
     def deactivate_agents(self, timeout: float = 10.0) -> list[str]:
