@@ -135,6 +135,29 @@ def test_resume_with_another_configuration_is_refused(tmp_path):
         train_run(other, "mappo", 0, tmp_path / "run", episodes=4, progress=False)
 
 
+def test_own_then_unowned_puts_the_adversaries_nobody_owns_in_the_same_slots_for_every_jammer():
+    from jam_agent.observation import InputFormat, ObservationBuilder, adversary_order_of
+
+    assert [adversary_order_of("own_then_unowned", w, 2, 3) for w in range(2)] == [[0, 2, 1], [1, 2, 0]]
+    assert [adversary_order_of("own_then_unowned", w, 2, 4) for w in range(2)] == [[0, 2, 3, 1], [1, 2, 3, 0]]
+    assert [adversary_order_of("own_first", w, 2, 3) for w in range(2)] == [[0, 1, 2], [1, 2, 0]]
+    for w in range(3):  # more jammers than adversaries, and 2v2: the same as own_first
+        assert adversary_order_of("own_then_unowned", w, 3, 2) == adversary_order_of("own_first", w, 3, 2)
+    assert adversary_order_of("own_then_unowned", 1, 2, 2) == adversary_order_of("own_first", 1, 2, 2) == [1, 0]
+    # the builder lists each jammer's beliefs in that order: adversary 2 (unowned in 2v3) sits in slot 1
+    cfg = load_scenario("paper_2v3", {"policy.adversary_order": "own_then_unowned"}, recipe="best")
+    fmt = InputFormat.from_config(cfg)
+    plain = ObservationBuilder(cfg, fmt._replace(adversary_order="fixed"), 1)
+    ordered = ObservationBuilder(cfg, fmt, 1)
+    bearings = np.array([[[0.1, -0.2, 0.3], [0.2, 0.0, -0.3]]])
+    plain.reset([5]), ordered.reset([5])
+    x, y = plain(bearings, np.zeros((1, 2))), ordered(bearings, np.zeros((1, 2)))
+    per = (x.shape[-1] - 1 - 2) // 3  # phi, then per-adversary features, then the one-hot index
+    slots = lambda a, w: a[0, w, 1:1 + 3 * per].reshape(3, per)  # noqa: E731
+    for w, order in enumerate(([0, 2, 1], [1, 2, 0])):
+        np.testing.assert_array_equal(slots(y, w), slots(x, w)[order])
+
+
 def test_best_recipe_policy_file_carries_its_whole_input_format(tmp_path):
     cfg = load_scenario("paper_2v2", SMALL, recipe="best")
     train_run(cfg, "mappo", 0, tmp_path / "run", episodes=2, progress=False)

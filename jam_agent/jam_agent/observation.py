@@ -25,7 +25,7 @@ class InputFormat(NamedTuple):
 
     encoding: str
     index_size: int  # one-hot jammer index entries (0 = no index)
-    adversary_order: str  # "fixed" (index order) or "own_first" (jammer w's own adversary w mod M first)
+    adversary_order: str  # "fixed", "own_first" or "own_then_unowned" (adversary_order_of)
     belief_velocity: bool
     process_noise_std: Optional[float]  # the filters' p_p (None: the scenario's)
 
@@ -34,6 +34,26 @@ class InputFormat(NamedTuple):
         """The format a policy trained on ``cfg`` reads."""
         return cls(cfg.filter.encoding, cfg.num_jammers if cfg.policy.jammer_index else 0,
                    cfg.policy.adversary_order, cfg.policy.belief_velocity, cfg.filter.process_noise_std)
+
+
+def adversary_order_of(order: str, jammer: int, num_jammers: int, num_adversaries: int) -> list[int]:
+    """The adversaries in the order jammer ``jammer`` lists them - conventions fixed in advance, as the
+    heuristic's, so no jammer learns anything about another at run time.
+
+    fixed: index order. own_first: its own adversary (jammer mod M) first, then cyclic order.
+    own_then_unowned: its own first, then the adversaries no jammer owns, then the other jammers' own
+    (index order) - so with more adversaries than jammers, the ones nobody tracks by convention sit in
+    the same input slots for every jammer. For 2 jammers and 2 adversaries the last two agree.
+    """
+    M, own = num_adversaries, jammer % num_adversaries
+    if order == "fixed":
+        return list(range(M))
+    if order == "own_first":
+        return [(own + i) % M for i in range(M)]
+    if order == "own_then_unowned":
+        owned = sorted({w % M for w in range(num_jammers)})
+        return [own] + [a for a in range(M) if a not in owned] + [a for a in owned if a != own]
+    raise ValueError(f"unknown adversary order '{order}'")
 
 
 def observation_dim(encoding: str, num_adversaries: int, observation: Observation = "belief",
@@ -98,9 +118,9 @@ class ObservationBuilder:
         # the filters predict with the p_p the policy was trained with (a swap changes it between steps)
         self.filters.process_noise_std = (self.cfg.filter.process_noise_std if fmt.process_noise_std is None
                                           else fmt.process_noise_std)
-        # per owner jammer, the adversary order of its input: own (w mod M) first, or index order
+        # per owner jammer, the adversary order of its input
         self._order = None if fmt.adversary_order == "fixed" else \
-            np.array([[(j + i) % self.M for i in range(self.M)] for j in self.jammer_ids])
+            np.array([adversary_order_of(fmt.adversary_order, j, self.cfg.num_jammers, self.M) for j in self.jammer_ids])
         self._owner_rows = np.arange(self.W)[:, None]  # with _order: a gather, per owner jammer
         self.dim = observation_dim(fmt.encoding, self.M, self.observation, fmt.index_size, fmt.belief_velocity)
 

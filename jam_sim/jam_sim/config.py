@@ -121,10 +121,11 @@ class PolicyConfig(_Strict):
     jammer_index: bool = Field(False, description="the actor also sees its own jammer's one-hot index")
     belief_velocity: bool = Field(
         False, description="the actor also sees how each belief mean moved since the last step (wrapped, rad)")
-    adversary_order: Literal["fixed", "own_first"] = Field(
+    adversary_order: Literal["fixed", "own_first", "own_then_unowned"] = Field(
         "fixed", description="fixed: adversaries in index order (paper); own_first: jammer w lists adversary "
                              "w mod M first, then the rest in cyclic order (a convention fixed in advance, as the "
-                             "heuristic's; with jammer_index the leader stays identifiable)")
+                             "heuristic's; with jammer_index the leader stays identifiable); own_then_unowned: "
+                             "own first, then the adversaries no jammer owns, then the other jammers' own")
     critic_input: Literal["beliefs", "global_state", "both"] = Field(
         "beliefs", description="beliefs: all jammers' actor inputs (paper); global_state: true positions, all beams "
                                "and the time; both: the two concatenated (training only: CTDE)")
