@@ -158,6 +158,13 @@ def test_own_then_unowned_puts_the_adversaries_nobody_owns_in_the_same_slots_for
         np.testing.assert_array_equal(slots(y, w), slots(x, w)[order])
 
 
+def test_at_2v2_own_then_unowned_trains_the_very_policy_own_first_does(tmp_path):
+    """So the best recipe's 2v2 runs stand whichever of the two orders it names."""
+    runs = [train_run(load_scenario("paper_2v2", {**SMALL, "policy.adversary_order": order}, recipe="best"), "mappo",
+                      3, tmp_path / order, episodes=4, progress=False) for order in ("own_first", "own_then_unowned")]
+    assert runs[0]["policy_version"] == runs[1]["policy_version"]
+
+
 def test_best_recipe_policy_file_carries_its_whole_input_format(tmp_path):
     cfg = load_scenario("paper_2v2", SMALL, recipe="best")
     train_run(cfg, "mappo", 0, tmp_path / "run", episodes=2, progress=False)
