@@ -74,3 +74,26 @@ def test_training_benchmark_reports_the_pair_of_median_ratio():
     assert out["best_over_collect_runs"] == [1.6, 2.0, 4.4 / 3.2]
     assert out["best_over_collect"] == 1.6 and out["best_runs"] == 3
     assert (out["best_seconds_per_100_episodes"], out["collect_seconds_per_100_episodes"]) == (4.0, 2.5)
+
+
+def test_an_earlier_recipes_ablation_table_keeps_its_rows_and_says_what_they_were_trained_with(tmp_path):
+    """Rows whose change is no longer in today's list (an earlier best recipe) still appear, after their
+    base, with their difference to it; the table's about.txt is its caption."""
+    def row(name, base, change, seeds):
+        d = tmp_path / "abl" / "paper_2v2" / name.replace(" ", "_")
+        d.mkdir(parents=True)
+        m = sum(seeds) / len(seeds)
+        (d / "eval.json").write_text(json.dumps({
+            "row": name, "base": base, "change": change, "training_episodes": 50, "seeds": len(seeds),
+            "episodes": 3, "all_jammed_pct": {"mean": m, "ci95": 1.0, "n": len(seeds)},
+            "per_seed": [{"all_jammed_pct": v} for v in seeds]}))
+
+    row("best - a change since retired", "best", "a change since retired", [80.0, 84.0])
+    row("best recipe", "best", None, [90.0, 92.0])
+    row("paper recipe", "paper", None, [60.0, 64.0])
+    (tmp_path / "abl" / "about.txt").write_text("trained with discount 0.99\n")
+    page = write_report(tmp_path / "runs", tmp_path / "docs", [tmp_path / "abl"]).read_text()
+    lines = [ln for ln in page.splitlines() if ln.startswith("| paper recipe") or ln.startswith("| best")]
+    assert [ln.split(" | ")[0] for ln in lines] == ["| paper recipe", "| best recipe", "| best - a change since retired"]
+    assert "| -9.0 ± " in lines[2]  # per seed: 80 - 90 and 84 - 92
+    assert "(trained with discount 0.99):" in page

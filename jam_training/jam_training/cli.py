@@ -266,9 +266,10 @@ def cmd_marl(args) -> int:
 def cmd_report(args) -> int:
     if args.what == "reliability":
         return _report_reliability(args)
-    from .experiments.report import write_report
+    from .experiments.report import ABLATION_TABLES, write_report
 
-    print(write_report(Path(args.results), Path(args.docs), [Path(a) for a in args.ablation]))
+    tables = ABLATION_TABLES if args.ablation is None else [Path(a) for a in args.ablation]
+    print(write_report(Path(args.results), Path(args.docs), tables))
     return 0
 
 
@@ -435,7 +436,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--quick", action="store_true", help="reliability: only the checks that take seconds")
     p.add_argument("--json", action="store_true")
     p.add_argument("--results", default="results/runs")
-    p.add_argument("--ablation", nargs="+", default=["results/ablation_5000", "results/ablation"],
+    p.add_argument("--ablation", nargs="+", default=None,
                    help="ablation results directories: one table each")
     p.add_argument("--docs", default="docs")
     p.set_defaults(func=cmd_report)

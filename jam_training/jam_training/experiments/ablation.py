@@ -27,6 +27,7 @@ CHANGES: dict[str, tuple[str, ...]] = {
     "relative belief encoding": ("filter.encoding",),
     "filter process noise p_p 0.08": ("filter.process_noise_std",),
     "own-first adversary order": ("policy.adversary_order",),
+    "discount 0 (the beam's choice changes no future state)": ("training.discount",),
     "jammer index in the actor input": ("policy.jammer_index",),
     "team training reward": ("training.train_reward",),
     "critic on beliefs + global state": ("policy.critic_input",),
@@ -126,17 +127,17 @@ def ablation_table(root: Path = ABLATION_RESULTS, scenario: str = "paper_2v2") -
     if not evals:
         return []
     lines = ["| row | all jammed % (deterministic) | change vs its base (points) | scale |", "|---|---|---|---|"]
-    for row in ablation_rows(scenario):
-        r = evals.get(row["name"])
-        if r is None:
-            continue
+    order = {row["name"]: k for k, row in enumerate(ablation_rows(scenario))}
+    # today's rows in table order; a row of an earlier recipe's table after its own base's
+    for r in sorted(evals.values(), key=lambda r: (r["base"] == "best", r["change"] is not None,
+                                                   order.get(r["row"], len(order)), r["row"])):
         m = r["all_jammed_pct"]
-        base = evals.get("paper recipe" if row["base"] == "paper" else "best recipe")
-        if row["change"] is None or base is None:
+        base = evals.get("paper recipe" if r["base"] == "paper" else "best recipe")
+        if r["change"] is None or base is None:
             delta = "-"
         else:  # a difference of the per-seed means: seed k of both rows shares its training and eval episodes
             d = mean_ci([a["all_jammed_pct"] - b["all_jammed_pct"] for a, b in zip(r["per_seed"], base["per_seed"])])
             delta = f"{d['mean']:+.1f} ± {d['ci95']:.1f}" if d["n"] > 1 else f"{d['mean']:+.1f}"
-        lines.append(f"| {row['name']} | {m['mean']:.1f} ± {m['ci95']:.1f} | {delta} | {r['training_episodes']} "
+        lines.append(f"| {r['row']} | {m['mean']:.1f} ± {m['ci95']:.1f} | {delta} | {r['training_episodes']} "
                      f"training episodes x {r['seeds']} seeds; {r['episodes']} eval episodes each |")
     return lines

@@ -130,6 +130,9 @@ HEADER = ["# Results", "",
           "Intervals are 95 % Student-t intervals over seeds (training seeds for trained strategies, "
           "evaluation seed sets for baselines). Every evaluation of a cell uses the same evaluation episodes "
           "(common random numbers). \"all jammed\" is the paper's \"both jammed\" for two adversaries.", ""]
+# one table each: today's best recipe, then the tables of the best recipe before discount 0 joined it
+ABLATION_TABLES = (Path("results/ablation_5000"), Path("results/ablation"), Path("results/ablation_discount099_5000"),
+                   Path("results/ablation_discount099_400"))
 BEST_AND_BASELINES = ["mappo_det@best", "mappo@best", "mappo", "heuristic", "heuristic@best"]
 NOISE_FIGURES = (  # (file, metric, y label, title, scenario prefixes, strategies)
     ("fig5_all_jammed_vs_noise", "all_jammed_pct", "all adversaries jammed %", "Fig. 5", ["paper_2v2"], ORDER),
@@ -258,12 +261,13 @@ def _ablation(roots: list[Path]) -> list[str]:
              "episodes), with its 95 % interval. Regenerate: `jam ablate --results DIR` (the scale is in "
              "the last column; one table per results directory, each at one scale)."]
     for root, table in tables:
-        lines += ["", f"From `{root}`:", "", *table]
+        about = root / "about.txt"  # what the rows of an earlier recipe's table were trained with
+        lines += ["", f"From `{root}`" + (f" ({about.read_text().strip()})" if about.exists() else "") + ":", "", *table]
     return lines + [""]
 
 
 def write_report(root: Path = Path("results/runs"), docs: Path = Path("docs"),
-                 ablation: Sequence[Path] = (Path("results/ablation_5000"), Path("results/ablation"))) -> Path:
+                 ablation: Sequence[Path] = ABLATION_TABLES) -> Path:
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
