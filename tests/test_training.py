@@ -197,3 +197,29 @@ def test_train_run_resumes_where_it_stopped(tmp_path):
     rows = (tmp_path / "part" / "curve.csv").read_text().strip().splitlines()
     assert [r.split(",")[0] for r in rows[1:]] == ["1", "2", "3"]  # the redone update replaced it
     assert json.loads((tmp_path / "part" / "done.json").read_text())["episodes"] == 6
+
+
+def test_a_run_directory_is_trained_by_one_process_at_a_time(tmp_path):
+    """A second trainer on a run another process is training is refused before it touches the run
+    (two sweeps over the same results once appended the same rows twice to a curve.csv)."""
+    import subprocess
+    import sys
+
+    from jam_training.learning.train import RunBusy, train_run
+
+    run = tmp_path / "run"
+    run.mkdir()
+    holder = subprocess.Popen([sys.executable, "-c", "import fcntl, sys, time; f = open(sys.argv[1], 'a'); "
+                               "fcntl.flock(f, fcntl.LOCK_EX); print('locked', flush=True); time.sleep(60)",
+                               str(run / ".lock")], stdout=subprocess.PIPE, text=True)
+    try:
+        assert holder.stdout.readline().strip() == "locked"
+        cfg = load_scenario("paper_2v2", {"world.episode_steps": 20, "filter.num_particles": 32,
+                                          "training.episodes_per_update": 2})
+        with pytest.raises(RunBusy, match="another process is training this run"):
+            train_run(cfg, "mappo", 0, run, episodes=2, progress=False)
+        assert not (run / "curve.csv").exists()
+    finally:
+        holder.kill()
+        holder.wait()
+    assert train_run(cfg, "mappo", 0, run, episodes=2, progress=False)["episodes"] == 2  # the lock went with it

@@ -8,7 +8,9 @@ A run directory holds:
 """
 from __future__ import annotations
 
+import contextlib
 import csv
+import fcntl
 import json
 import sys
 import time
@@ -21,7 +23,7 @@ import torch
 
 from jam_agent.checkpoint import CheckpointError, load_policy, save_policy
 from jam_agent.team import JammerTeam, actor_input_dim
-from jam_sim.config import ScenarioConfig
+from jam_sim.config import ConfigError, ScenarioConfig
 from jam_sim.world import global_state_dim
 
 from ..strategies import training_strategy
@@ -122,9 +124,38 @@ def _truncate_curve(path: Path, updates: int) -> None:
         csv.writer(f).writerows(kept)
 
 
+class RunBusy(ConfigError):
+    """The run directory is being trained by another process (a second `jam train` or sweep on it)."""
+
+
+@contextlib.contextmanager
+def _exclusive(root: Path):
+    """An advisory lock on a run directory while this process trains it: without it, two sweeps over
+    the same results both resume the same run and append the same rows to its curve.csv. The kernel
+    releases it when the process ends, however it ends."""
+    f = open(root / ".lock", "a")
+    try:
+        fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        f.close()
+        raise RunBusy(f"{root}: another process is training this run; wait for it or stop it") from None
+    try:
+        yield
+    finally:
+        f.close()
+
+
 def train_run(cfg: ScenarioConfig, strategy: str, seed: int, out_dir, episodes: Optional[int] = None,
               progress: bool = True, tensorboard: bool = False, num_threads: int = 1) -> dict:
-    """Train (or resume) one run; returns the final summary. Safe to interrupt at any point."""
+    """Train (or resume) one run; returns the final summary. Safe to interrupt at any point; RunBusy
+    while another process trains the same directory."""
+    Path(out_dir).mkdir(parents=True, exist_ok=True)
+    with _exclusive(Path(out_dir)):
+        return _train_run(cfg, strategy, seed, out_dir, episodes, progress, tensorboard, num_threads)
+
+
+def _train_run(cfg: ScenarioConfig, strategy: str, seed: int, out_dir, episodes: Optional[int],
+               progress: bool, tensorboard: bool, num_threads: int) -> dict:
     observation = training_strategy(strategy).observation  # ValueError for a strategy that is not trained
     # Torch stays on one thread whatever num_threads: a multi-threaded GEMM sums in another order, and
     # a run's result must not depend on the machine it ran on. num_threads > 1 (a run alone on the
