@@ -11,10 +11,16 @@ policy:
   init: orthogonal
   input_normalization: true
   jammer_index: true
-  adversary_order: own_first  # the heuristic's fixed convention; the index keeps the leader known
+  adversary_order: own_then_unowned  # the heuristic's convention (own = w mod M first), then the adversaries
+                                     # no jammer owns in the same slots for every jammer; = own_first at 2v2
   critic_input: both
   critic_hidden: [128, 128]
 training:
+  # a per-step bandit: adversaries ignore the beams and, with no slew limit (the SPEC's default), a beam
+  # can be re-aimed anywhere each step, so no action changes a future state and the immediate reward is
+  # the exact objective; the paper's 0.99 only adds about 20 steps of other actions' noise to each
+  # advantage (docs/results_notes.md: what it buys at 2v3 and 2v4)
+  discount: 0.0
   separate_optimizers: true
   actor_max_grad_norm: 0.5
   critic_max_grad_norm: 10.0
