@@ -26,7 +26,7 @@ ABLATION_RESULTS = Path("results/ablation")
 CHANGES: dict[str, tuple[str, ...]] = {
     "relative belief encoding": ("filter.encoding",),
     "filter process noise p_p 0.08": ("filter.process_noise_std",),
-    "own-first adversary order": ("policy.adversary_order",),
+    "own-then-unowned adversary order (own-first at 2v2)": ("policy.adversary_order",),
     "discount 0 (the beam's choice changes no future state)": ("training.discount",),
     "jammer index in the actor input": ("policy.jammer_index",),
     "team training reward": ("training.train_reward",),
