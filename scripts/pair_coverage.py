@@ -10,34 +10,35 @@ import argparse
 
 import numpy as np
 
-from jam_agent.episodes import run_episode_batch
 from jam_sim.angles import wrap
 from jam_sim.config import load_scenario
-from jam_sim.world import BatchedWorld, _true_bearings
+from jam_sim.world import BatchedWorld
 from jam_training.evaluation.evaluate import evaluation_seed
 from jam_training.evaluation.policies import make_controller
 
 
 def coverage(cfg, controller, episodes: int) -> dict:
+    """Steps the world as jam_agent.episodes.run_episode_batch does, reading the world's own jam flags
+    per jammer and its true bearings after each step."""
     seeds = [evaluation_seed(0, k) for k in range(episodes)]
-    _, traj = run_episode_batch(cfg, controller, seeds, record=True)
-    s = traj.stacked()
     world = BatchedWorld(cfg, len(seeds))
-    world.reset(seeds)
-    g = world.geometry
-    T, E = s["positions"].shape[:2]
+    bearings = world.reset(seeds)
+    controller.reset(seeds)
     W, M, hw = cfg.num_jammers, cfg.num_adversaries, cfg.beam.half_width
-    true = np.empty((T, E, W, M))
-    for t in range(T):
-        _true_bearings(s["positions"][t], g.positions, g.facings, g.signs, true[t])
-    covered = np.abs(wrap(true - s["beams"][..., None])) <= hw  # (T, E, W, M), after each step
-    out = {"all jammed %": 100 * covered.any(axis=2).all(-1).mean()}
-    for w in range(W):
-        for u in range(W, M):
-            fit = np.abs(wrap(true[..., w, w] - true[..., w, u])) <= 2 * hw
-            both = covered[..., w, w] & covered[..., w, u]
-            out[f"jammer {w}: {w} and {u} fit %"] = 100 * fit.mean()
-            out[f"jammer {w}: covers {w} and {u} when they fit %"] = 100 * both[fit].mean()
+    all_jammed, fit, both = [], {}, {}
+    for _ in range(cfg.world.episode_steps):
+        res = world.step(controller.decide(bearings, world.beams.copy(), world).actions)
+        bearings, true = res.bearings, world.true_bearings()
+        all_jammed.append(res.jammed_any.all(-1))
+        for w in range(W):
+            for u in range(W, M):
+                f = np.abs(wrap(true[:, w, w] - true[:, w, u])) <= 2 * hw
+                fit.setdefault((w, u), []).append(f)
+                both.setdefault((w, u), []).append(f & res.jammed[:, w, w] & res.jammed[:, w, u])
+    out = {"all jammed %": 100 * np.mean(all_jammed)}
+    for (w, u), f in fit.items():
+        out[f"jammer {w}: {w} and {u} fit %"] = 100 * np.mean(f)
+        out[f"jammer {w}: covers {w} and {u} when they fit %"] = 100 * np.sum(both[(w, u)]) / max(np.sum(f), 1)
     return out
 
 
