@@ -97,3 +97,36 @@ def test_an_earlier_recipes_ablation_table_keeps_its_rows_and_says_what_they_wer
     assert [ln.split(" | ")[0] for ln in lines] == ["| paper recipe", "| best recipe", "| best - a change since retired"]
     assert "| -9.0 ± " in lines[2]  # per seed: 80 - 90 and 84 - 92
     assert "(trained with discount 0.99):" in page
+
+
+def test_fig4_takes_the_30_degree_curves_from_the_long_runs_and_tables_what_they_buy(tmp_path, monkeypatch):
+    """The paper's Fig. 4 runs to 15,000 episodes at 30°: where long runs exist, their curves replace
+    the Table III runs' at that beam (the other beams keep theirs), and a table sets the long runs'
+    evaluation beside the same strategy's at the Table III budget."""
+    from jam_training.experiments import report
+
+    def run(root, key, episodes, all_jammed):
+        for seed in (0, 1):
+            d = root / key / "mappo_best" / f"seed{seed}"
+            d.mkdir(parents=True)
+            (d / "curve.csv").write_text("episodes,mean_episode_reward,all_jammed_pct\n" + "".join(
+                f"{e},{-100 + e / 100},{50}\n" for e in range(1000, episodes + 1, 1000)))
+        metric = {"mean": all_jammed, "ci95": 0.5, "n": 2}
+        (root / key / "mappo_best" / "eval_mappo_det.json").write_text(json.dumps({
+            "strategy": "mappo_det", "recipe": "best", "seeds": 2, "episodes": 100, "training_episodes": episodes,
+            "bearing_noise_std": 0.1, "all_jammed_pct": metric, "leader_jammed_pct": metric,
+            "follower_jammed_pct": metric, "mean_episode_reward": metric,
+            "per_seed": [{"all_jammed_pct": all_jammed}] * 2}))
+
+    run(tmp_path / "runs", "paper_2v2", 5000, 98.2)
+    run(tmp_path / "runs", "paper_2v2_beam15", 5000, 90.6)
+    run(tmp_path / "long", "paper_2v2", 15000, 98.7)
+    plotted = []
+    monkeypatch.setattr(report, "_plot_curves", lambda ax, curves, lab: (plotted.append(lab), ax.plot([0], [0], label=lab)))
+    page = write_report(tmp_path / "runs", tmp_path / "docs", [], tmp_path / "long").read_text()
+    assert plotted == ["MAPPO best recipe, beam 15°, 5,000 episodes", "MAPPO best recipe, beam 30°, 15,000 episodes"]
+    row = next(ln for ln in page.splitlines() if ln.startswith("| MAPPO (deterministic), best recipe") and "98.7" in ln)
+    assert "(5000 training episodes x 2 seeds; 100 eval episodes each) | 98.7 ± 0.5 (15000 training" in row
+    plotted.clear()
+    write_report(tmp_path / "runs", tmp_path / "docs2", [], tmp_path / "none")  # no long runs: the 5,000 curves
+    assert "MAPPO best recipe, beam 30°, 5,000 episodes" in plotted

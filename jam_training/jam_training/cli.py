@@ -269,7 +269,7 @@ def cmd_report(args) -> int:
     from .experiments.report import ABLATION_TABLES, write_report
 
     tables = ABLATION_TABLES if args.ablation is None else [Path(a) for a in args.ablation]
-    print(write_report(Path(args.results), Path(args.docs), tables))
+    print(write_report(Path(args.results), Path(args.docs), tables, Path(args.long_runs)))
     return 0
 
 
@@ -438,6 +438,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--results", default="results/runs")
     p.add_argument("--ablation", nargs="+", default=None,
                    help="ablation results directories: one table each")
+    p.add_argument("--long-runs", default="results/fig4_15k",
+                   help="Fig. 4's 30° runs trained to 15,000 episodes (jam sweep --results)")
     p.add_argument("--docs", default="docs")
     p.set_defaults(func=cmd_report)
 

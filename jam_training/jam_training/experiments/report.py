@@ -130,6 +130,8 @@ HEADER = ["# Results", "",
           "Intervals are 95 % Student-t intervals over seeds (training seeds for trained strategies, "
           "evaluation seed sets for baselines). Every evaluation of a cell uses the same evaluation episodes "
           "(common random numbers). \"all jammed\" is the paper's \"both jammed\" for two adversaries.", ""]
+# Fig. 4's 30° runs to 15,000 training episodes, as the paper's (`jam sweep ... --episodes 15000 --results`)
+FIG4_LONG_RUNS = Path("results/fig4_15k")
 # one table each: today's best recipe, then the tables of the best recipe before discount 0 joined it
 ABLATION_TABLES = (Path("results/ablation_5000"), Path("results/ablation"), Path("results/ablation_discount099_5000"),
                    Path("results/ablation_discount099_400"))
@@ -169,27 +171,47 @@ def _table_iii(evals: dict) -> list[str]:
     return lines
 
 
-def _fig4(plt, root: Path, figs: Path) -> list[str]:
+def _fig4(plt, root: Path, figs: Path, long_root: Path = FIG4_LONG_RUNS) -> list[str]:
+    """The paper's Fig. 4: learning curves per beamwidth; the 30° beam from the 15,000-episode runs of
+    long_root where there are some, as the paper's runs to 15,000 there, and the rest from root."""
     fig, ax = plt.subplots(figsize=(9, 4))
     plotted = False
     for key, beam in (("paper_2v2_beam15", "15°"), ("paper_2v2", "30°"), ("paper_2v2_beam45", "45°")):
         for trained, recipe in (("mappo", "paper recipe"), ("mappo_best", "best recipe")):
-            c = load_curves(root, key, trained)
+            c = load_curves(long_root, key, trained) if key == "paper_2v2" else []
+            c = c or load_curves(root, key, trained)
             if c:
-                _plot_curves(ax, c, f"MAPPO {recipe}, beam {beam}")
+                episodes = min(int(x[-1, 0]) for x in c)
+                _plot_curves(ax, c, f"MAPPO {recipe}, beam {beam}, {episodes:,} episodes")
                 plotted = True
     lines = []
     if plotted:
         ax.set_xlabel("training episode")
         ax.set_ylabel("cumulative average of the summed episode reward")
-        ax.set_title("Fig. 4: learning curves, p_m = 0.1")
+        ax.set_title("Fig. 4: learning curves, 2v2, p_m = 0.1")
         ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0))  # clear of the curves
         fig.tight_layout()
         fig.savefig(figs / "fig4_learning_curves.png", dpi=120)
         lines = ["## Fig. 4: learning curves for three beamwidths", "", "![Fig. 4](figures/fig4_learning_curves.png)",
-                 ""]
+                 "", "Band: the seeds' minimum to maximum. Each curve's training budget is in its legend."]
+        lines += _long_runs_table(long_root, load_evals(root))
     plt.close(fig)
-    return lines
+    return lines + [""] if lines else []
+
+
+def _long_runs_table(long_root: Path, evals: dict) -> list[str]:
+    """What training to 15,000 episodes buys: the long runs' evaluations beside the same strategy's at
+    the budget of results/runs (same evaluation episodes)."""
+    longer = load_evals(long_root)
+    rows = []
+    for (key, sid), r in sorted(longer.items(), key=lambda kv: ORDER.index(kv[0][1]) if kv[0][1] in ORDER else 99):
+        short = evals.get((key, sid))
+        rows.append(f"| {label(sid, r)} | {_fmt(short['all_jammed_pct']) if short else '-'} "
+                    f"({_scale(short) if short else 'not run'}) | {_fmt(r['all_jammed_pct'])} ({_scale(r)}) |")
+    if not rows:
+        return []
+    return ["", f"All jammed % after the longer training (`{long_root}`, 2v2, beam 30°, p_m = 0.1):", "",
+            "| strategy | at the Table III budget | after the longer training |", "|---|---|---|", *rows]
 
 
 def _by_noise(evals: dict, prefix: str, strategy: str) -> list:
@@ -267,7 +289,7 @@ def _ablation(roots: list[Path]) -> list[str]:
 
 
 def write_report(root: Path = Path("results/runs"), docs: Path = Path("docs"),
-                 ablation: Sequence[Path] = ABLATION_TABLES) -> Path:
+                 ablation: Sequence[Path] = ABLATION_TABLES, long_runs: Path = FIG4_LONG_RUNS) -> Path:
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -275,7 +297,7 @@ def write_report(root: Path = Path("results/runs"), docs: Path = Path("docs"),
     evals = load_evals(root)
     figs = docs / "figures"
     figs.mkdir(parents=True, exist_ok=True)
-    lines = HEADER + _table_iii(evals) + _fig4(plt, root, figs)
+    lines = HEADER + _table_iii(evals) + _fig4(plt, root, figs, Path(long_runs))
     for figure in NOISE_FIGURES:
         lines += _noise_figure(plt, evals, figs, *figure)
     lines += _targets(evals) + _ablation([Path(a) for a in ablation])
