@@ -2,6 +2,7 @@
 import json
 import math
 
+import numpy as np
 import pytest
 
 from jam_sim.config import load_scenario
@@ -24,6 +25,36 @@ def test_baselines_order_as_expected():
     assert res["oracle"] >= res["heuristic"] > res["fixed"]
     assert res["heuristic"] > res["random"]
     assert res["oracle"] > 90
+
+
+def _decide_on_beliefs(controller, means):
+    """One decision of a filter-based baseline whose filters believe ``means`` (E, W, M)."""
+    E, W, M = means.shape
+    controller.filters.step = lambda bearings: (means.reshape(E * W, M), None)
+    return controller.decide(np.zeros((E, W, M)), np.zeros((E, W))).actions
+
+
+def test_heuristic_unowned_adds_the_unowned_adversaries_that_fit_with_its_own():
+    from jam_agent.baselines import Heuristic, HeuristicUnowned
+
+    cfg = load_scenario("paper_2v3")  # beam 30°: a span up to 0.9 x 0.524 rad fits
+    # jammer 0: own (0) at 0.0 and unowned (2) at 0.3 fit, adversary 1 does not; jammer 1: own (1) at
+    # -0.5 and adversary 2 at 0.5 do not fit; the heuristic covers only its own in both
+    means = np.array([[[0.0, 1.5, 0.3], [0.0, -0.5, 0.5]]])
+    assert _decide_on_beliefs(HeuristicUnowned(cfg, 1), means) == pytest.approx(np.array([[0.15, -0.5]]))
+    assert _decide_on_beliefs(Heuristic(cfg, 1), means) == pytest.approx(np.array([[0.0, -0.5]]))
+    cfg4 = load_scenario("paper_2v4")  # unowned 2 and 3: both when they fit, else the narrowest one
+    means = np.array([[[0.0, 1.5, 0.2, 0.4], [0.0, 0.0, 0.3, -0.2]]])  # jammer 1: own 1 at 0.0
+    assert _decide_on_beliefs(HeuristicUnowned(cfg4, 1), means) == pytest.approx(np.array([[0.2, -0.1]]))
+
+
+def test_heuristic_unowned_is_the_heuristic_when_no_adversary_is_unowned():
+    cfg = load_scenario("paper_2v2", {"world.episode_steps": 60})
+    a, b = (evaluate(cfg, s, 4, 2, progress=False) for s in ("heuristic", "heuristic_unowned"))
+    assert a["per_seed"] == b["per_seed"]
+    cfg = load_scenario("paper_2v3", {"world.episode_steps": 60})
+    a, b = (evaluate(cfg, s, 4, 1, progress=False) for s in ("heuristic", "heuristic_unowned"))
+    assert a["per_seed"] != b["per_seed"]
 
 
 def test_oracle_is_labelled_centralized():

@@ -1,5 +1,6 @@
 """The baseline controllers: random (beam uniform in the front half-plane each step), fixed (beam
-straight ahead), heuristic (hand-written, decentralized, on its own particle filters), and oracle -
+straight ahead), heuristic (hand-written, decentralized, on its own particle filters), heuristic_unowned
+(the heuristic, also covering the adversaries no jammer owns when they fit with its own), and oracle -
 CENTRALIZED: it sees the true positions of every adversary and sets all beams jointly; an upper
 bound, not a decentralized strategy.
 
@@ -80,6 +81,42 @@ class Heuristic:
         return _to_beam(target, beams)
 
 
+class HeuristicUnowned(Heuristic):
+    """The heuristic, and with more adversaries than jammers also the adversaries nobody owns.
+
+    When all believed bearings fit in one beam it covers them all, as the heuristic does. Otherwise
+    jammer w covers its own adversary w mod M together with as many of the adversaries no jammer
+    owns (m >= W) as fit in the beam with it, aiming at the middle of their span; of equally many,
+    the narrowest span. With M <= W nobody's adversary is unowned and it is the heuristic exactly.
+    Still decentralized: its own beliefs, its index, and a convention fixed in advance.
+    """
+
+    def __init__(self, cfg: ScenarioConfig, num_envs: int):
+        super().__init__(cfg, num_envs)
+        unowned = np.arange(self.W, self.M)
+        # every subset of the unowned adversaries, as rows of a mask (M - W is small: 2v4 has 4 rows)
+        self.subsets = np.array([[(k >> i) & 1 for i in range(unowned.size)] for k in range(2 ** unowned.size)],
+                                dtype=bool).reshape(2 ** unowned.size, unowned.size)
+        self.unowned = unowned
+
+    def decide(self, bearings, beams, world=None):
+        mean, _ = self.filters.step(np.asarray(bearings).reshape(self.E * self.W, self.M))
+        mean = wrap(mean).reshape(self.E, self.W, self.M)
+        lo, hi = mean.min(axis=-1), mean.max(axis=-1)
+        fit = self.width * 0.9
+        own = mean[:, np.arange(self.W), np.arange(self.W) % self.M]
+        # the unowned adversaries' bearings relative to the own one, and each subset's span with it
+        rel = wrap(mean[..., self.unowned] - own[..., None])  # (E, W, U)
+        inside = self.subsets[None, None]  # (1, 1, S, U)
+        low = np.where(inside, rel[:, :, None], 0.0).min(-1, initial=0.0)  # (E, W, S); the own one is at 0
+        high = np.where(inside, rel[:, :, None], 0.0).max(-1, initial=0.0)
+        size = np.where(high - low <= fit, self.subsets.sum(-1), -1)  # subsets that do not fit: never chosen
+        best = np.lexsort((high - low, -size), axis=-1)[..., 0]  # most adversaries, then narrowest
+        pick = np.take_along_axis(low + high, best[..., None], -1)[..., 0]
+        target = np.where((hi - lo) <= fit, 0.5 * (lo + hi), own + 0.5 * pick)
+        return _to_beam(wrap(target), beams)
+
+
 class Oracle:
     """CENTRALIZED upper bound: true positions, extrapolated one step straight ahead, and a joint
     search over candidate beams (at each adversary, and at the middle of each pair that fits)."""
@@ -123,7 +160,8 @@ class Oracle:
         return _to_beam(target, beams)
 
 
-BASELINES = {"random": RandomBeam, "fixed": FixedBeam, "heuristic": Heuristic, "oracle": Oracle}
+BASELINES = {"random": RandomBeam, "fixed": FixedBeam, "heuristic": Heuristic, "heuristic_unowned": HeuristicUnowned,
+             "oracle": Oracle}
 
 
 def make_baseline(name: str, cfg: ScenarioConfig, num_envs: int):

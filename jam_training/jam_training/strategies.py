@@ -11,7 +11,8 @@ jam_agent.baselines (tests/test_structure.py checks that both lists agree).
 
 Trained (decentralized): mappo, mappo_det (the mean action of a MAPPO policy), ippo, nopf.
 Baselines: random (beam uniform in the front half-plane each step), fixed (beam straight ahead),
-heuristic (hand-written, decentralized), and oracle - CENTRALIZED: it sees the true positions of
+heuristic (hand-written, decentralized), heuristic_unowned (the heuristic, also covering the
+adversaries no jammer owns where they fit with its own), and oracle - CENTRALIZED: it sees the true positions of
 every adversary and sets all beams jointly; an upper bound, not a decentralized strategy.
 """
 from __future__ import annotations
@@ -71,6 +72,7 @@ STRATEGIES: dict[str, Strategy] = {s.name: s for s in (
     Strategy("random", "random beam"),
     Strategy("fixed", "fixed beam"),
     Strategy("heuristic", "decentralized heuristic"),
+    Strategy("heuristic_unowned", "decentralized heuristic + the unowned adversaries that fit"),
     Strategy("oracle", "centralized oracle (not decentralized)", centralized=True),
 )}
 ALL_STRATEGIES = tuple(STRATEGIES)

@@ -14,7 +14,7 @@ from ..strategies import BASELINES, STRATEGIES
 PAPER_TABLE_III = {"mappo": {"leader_jammed_pct": 70, "follower_jammed_pct": 38, "all_jammed_pct": 25},
                    "mappo_det": {"leader_jammed_pct": 74, "follower_jammed_pct": 27, "all_jammed_pct": 20}}
 ORDER = ["mappo_det@best", "mappo@best", "mappo", "mappo_det", "benchmarl_mappo", "ippo", "nopf", "heuristic",
-         "heuristic@best", "fixed", "random", "oracle"]
+         "heuristic@best", "heuristic_unowned", "fixed", "random", "oracle"]
 
 
 def strategy_id(strategy: str, recipe) -> str:
@@ -116,8 +116,10 @@ def _targets(evals: dict) -> list[str]:
             row(f"beats the heuristic at {what}", "not run", False)
             continue
         d = b["all_jammed_pct"]["mean"] - h["all_jammed_pct"]["mean"]
-        hb = evals.get((key, "heuristic@best"))
+        hb, hu = evals.get((key, "heuristic@best")), evals.get((key, "heuristic_unowned"))
         extra = f"; heuristic with the recipe's filter {_fmt(hb['all_jammed_pct'])}" if hb else ""
+        if hu and key.startswith(("paper_2v3", "paper_2v4")):  # where it differs from the heuristic
+            extra += f"; heuristic + the unowned that fit {_fmt(hu['all_jammed_pct'])}"
         row(f"beats the heuristic at {what} (all jammed %)",
             f"{_fmt(b['all_jammed_pct'])} vs {_fmt(h['all_jammed_pct'])} ({d:+.1f} points{extra}; {_scale(b)})", d > 0)
     return out + [""]
@@ -135,7 +137,7 @@ FIG4_LONG_RUNS = Path("results/fig4_15k")
 # one table each: today's best recipe, then the tables of the best recipe before discount 0 joined it
 ABLATION_TABLES = (Path("results/ablation_5000"), Path("results/ablation"), Path("results/ablation_discount099_5000"),
                    Path("results/ablation_discount099_400"))
-BEST_AND_BASELINES = ["mappo_det@best", "mappo@best", "mappo", "heuristic", "heuristic@best"]
+BEST_AND_BASELINES = ["mappo_det@best", "mappo@best", "mappo", "heuristic", "heuristic@best", "heuristic_unowned"]
 NOISE_FIGURES = (  # (file, metric, y label, title, scenario prefixes, strategies)
     ("fig5_all_jammed_vs_noise", "all_jammed_pct", "all adversaries jammed %", "Fig. 5", ["paper_2v2"], ORDER),
     ("fig6_reward_vs_noise", "mean_episode_reward", "episode reward (sum over jammers)", "Fig. 6", ["paper_2v2"], ORDER),
