@@ -78,3 +78,16 @@ def test_sweep_command_runs_a_tiny_grid(tmp_path, capsys):
     assert main(["sweep", "--seeds", "a,b", "--results", str(tmp_path)]) == 2
     assert main(["sweep", "--place", "nonsense", "--results", str(tmp_path)]) == 2
     assert main(["sweep", "--workers", "0", "--results", str(tmp_path)]) == 2
+
+
+def test_sweep_and_ablate_dry_runs_list_what_is_left_and_start_nothing(capsys, tmp_path):
+    assert main(["sweep", "--scenarios", "paper_2v2", "--strategies", "mappo,heuristic", "--seeds", "0,1",
+                 "--episodes", "50", "--results", str(tmp_path / "runs"), "--dry-run", "--json"]) == 0
+    plan = json.loads(capsys.readouterr().out)
+    assert plan["train"] == ["paper_2v2/mappo/seed0", "paper_2v2/mappo/seed1"]
+    assert plan["evaluate"] == ["paper_2v2/mappo/eval_mappo.json", "paper_2v2/heuristic/eval.json"]
+    assert main(["ablate", "--rows", "best_recipe", "--seeds", "0", "--results", str(tmp_path / "abl"),
+                 "--dry-run"]) == 0
+    out = capsys.readouterr().out
+    assert "1 training run(s) of 5000 episodes to do" in out and "train    best_recipe/seed0" in out
+    assert not (tmp_path / "runs").exists() and not (tmp_path / "abl").exists()

@@ -8,7 +8,7 @@ import pytest
 from jam_sim.config import load_scenario
 from jam_training.evaluation.evaluate import evaluate, mean_ci
 from jam_training.experiments.report import write_report
-from jam_training.experiments.sweep import run_sweep
+from jam_training.experiments.sweep import plan_sweep, run_sweep
 
 
 def test_mean_ci_uses_student_t():
@@ -67,7 +67,16 @@ def test_sweep_resumes_and_report_is_generated(tmp_path):
     root, docs = tmp_path / "runs", tmp_path / "docs"
     kw = dict(scenarios=["paper_2v2"], noises=[None], strategies=["mappo", "mappo_det", "fixed"], seeds=[0, 1],
               episodes=10, eval_episodes=3, workers=2, root=root, log=lambda s: None, progress=False)
+    plan_kw = {k: kw[k] for k in ("scenarios", "noises", "strategies", "seeds", "episodes", "eval_episodes", "root")}
+    plan = plan_sweep(**plan_kw)  # --dry-run: mappo_det acts with mappo's runs, so 2 runs, 3 evaluations
+    assert plan["train"] == ["paper_2v2/mappo/seed0", "paper_2v2/mappo/seed1"]
+    assert plan["evaluate"] == ["paper_2v2/mappo/eval_mappo.json", "paper_2v2/mappo/eval_mappo_det.json",
+                                "paper_2v2/fixed/eval.json"]
+    assert not root.exists()  # a dry run writes nothing
     first = run_sweep(**kw).evaluations
+    assert plan_sweep(**plan_kw)["train"] == [] and plan_sweep(**plan_kw)["evaluate"] == []
+    again_longer = plan_sweep(**{**plan_kw, "episodes": 20, "eval_episodes": 4})
+    assert len(again_longer["train"]) == 2 and len(again_longer["evaluate"]) == 3
     assert {r["strategy"] for r in first} == {"mappo", "mappo_det", "fixed"}
     done = json.loads((root / "paper_2v2" / "mappo" / "seed1" / "done.json").read_text())
     assert done["episodes"] == 10
@@ -161,3 +170,15 @@ def test_fig4_takes_the_30_degree_curves_from_the_long_runs_and_tables_what_they
     plotted.clear()
     write_report(tmp_path / "runs", tmp_path / "docs2", [], tmp_path / "none")  # no long runs: the 5,000 curves
     assert "MAPPO best recipe, beam 30°, 5,000 episodes" in plotted
+
+
+def test_ablation_dry_run_lists_the_rows_left_to_train_and_evaluate(tmp_path):
+    from jam_training.experiments.ablation import plan_ablation
+
+    plan = plan_ablation("paper_2v2", [0, 1], 10, 3, tmp_path, only=["paper_recipe", "best_recipe"])
+    assert plan["train"] == ["paper_recipe/seed0", "paper_recipe/seed1", "best_recipe/seed0", "best_recipe/seed1"]
+    assert plan["evaluate"] == ["paper_recipe", "best_recipe"]
+    done = tmp_path / "paper_2v2" / "paper_recipe" / "seed1"
+    done.mkdir(parents=True)
+    (done / "done.json").write_text(json.dumps({"episodes": 10}))
+    assert "paper_recipe/seed1" not in plan_ablation("paper_2v2", [0, 1], 10, 3, tmp_path, only=["paper_recipe"])["train"]

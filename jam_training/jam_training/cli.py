@@ -208,14 +208,29 @@ def cmd_ship(args) -> int:
     return 0
 
 
+def _print_plan(plan: dict, as_json: bool, what: str) -> int:
+    """A --dry-run's plan: what is left to train and evaluate, as JSON or one line each."""
+    from .experiments.sweep import plan_lines
+
+    if as_json:
+        print_json(plan)
+    else:
+        print("\n".join(plan_lines(plan, what)))
+    return 0
+
+
 def cmd_sweep(args) -> int:
     from .experiments.cluster import SweepInterrupted
-    from .experiments.sweep import check_sweep, run_sweep
+    from .experiments.sweep import check_sweep, plan_sweep, run_sweep
 
     noises, seeds = _floats_or_none(args.noise, "--noise"), _ints(args.seeds, "--seeds")
     scenarios, strategies = args.scenarios.split(","), args.strategies.split(",")
     overrides = parse_overrides(args.set)
     check_sweep(scenarios, strategies, overrides, args.recipe, args.workers, args.place)
+    if args.dry_run:
+        plan = plan_sweep(scenarios, noises, strategies, seeds, args.episodes, args.eval_episodes,
+                          root=Path(args.results), recipe=args.recipe or "paper", overrides=overrides)
+        return _print_plan(plan, args.json, "sweep")
     try:
         with contextlib.redirect_stdout(sys.stderr):  # Ray's own messages too: stdout is for the result
             result = run_sweep(scenarios, noises, strategies, seeds, args.episodes, args.eval_episodes, args.workers,
@@ -234,12 +249,16 @@ def cmd_sweep(args) -> int:
 
 
 def cmd_ablate(args) -> int:
-    from .experiments.ablation import result_line, run_ablation
+    from .experiments.ablation import plan_ablation, result_line, run_ablation
 
     seeds = _ints(args.seeds, "--seeds")
+    only = args.rows.split(",") if args.rows else None
+    if args.dry_run:
+        plan = plan_ablation(args.scenario, seeds, args.episodes, args.eval_episodes, Path(args.results), only)
+        return _print_plan(plan, args.json, "ablation")
     with contextlib.redirect_stdout(sys.stderr):
         results = run_ablation(args.scenario, seeds, args.episodes, args.eval_episodes, args.workers,
-                               Path(args.results), args.rows.split(",") if args.rows else None, address=args.address,
+                               Path(args.results), only, address=args.address,
                                progress=not args.json)
     if args.json:
         print_json(results)
@@ -402,6 +421,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE", help="override a field in every cell")
     p.add_argument("--recipe", default=None, help=f"training recipe: {' | '.join(recipe_names())} (default paper)")
     p.add_argument("--results", default="results/runs", help="where runs are saved")
+    p.add_argument("--dry-run", action="store_true", help="list the runs and evaluations left to do, and stop")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_sweep)
 
@@ -413,6 +433,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_ray_args(p)
     p.add_argument("--rows", help="comma-separated row slugs (default: every row)")
     p.add_argument("--results", default="results/ablation")
+    p.add_argument("--dry-run", action="store_true", help="list the runs and evaluations left to do, and stop")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_ablate)
 

@@ -69,23 +69,54 @@ def ablation_rows(scenario: str = "paper_2v2") -> list[dict]:
     return rows
 
 
-def run_ablation(scenario: str, seeds: list[int], episodes: int, eval_episodes: int, workers: Optional[int] = None,
-                 root: Path = ABLATION_RESULTS, only: Optional[list[str]] = None,
-                 log=lambda s: print(s, file=sys.stderr, flush=True), address: Optional[str] = None,
-                 progress: bool = True) -> list[dict]:
-    """Train every row x seed not finished yet (Ray tasks, as `jam sweep`), then evaluate each row."""
-    root = Path(root).resolve()
-    rows = [r for r in ablation_rows(scenario) if not only or slug(r["name"]) in only or r["name"] in only]
-    todo = []
+def _ablation_jobs(rows: list[dict], scenario: str, seeds: list[int], episodes: int, root: Path) -> list[Job]:
+    """The row x seed runs not finished yet (train_run resumes each from its checkpoint)."""
+    jobs = []
     for row in rows:
         for seed in seeds:
             out = root / scenario / slug(row["name"]) / f"seed{seed}"
             done = out / "done.json"
             if done.exists() and json.loads(done.read_text()).get("episodes", 0) >= episodes:
                 continue
-            todo.append(Job(f"{slug(row['name'])}/seed{seed}", train_cell, dict(
+            jobs.append(Job(f"{slug(row['name'])}/seed{seed}", train_cell, dict(
                 scenario=scenario, overrides=row["overrides"], recipe=row["recipe"], strategy="mappo", seed=seed,
                 out_dir=str(out), episodes=episodes)))
+    return jobs
+
+
+def _current_row(row_dir: Path, eval_episodes: int, seeds: int, episodes: int) -> Optional[dict]:
+    """A row's saved evaluation if it is of this budget (else it is redone)."""
+    target = row_dir / "eval.json"
+    if not target.exists():
+        return None
+    prev = json.loads(target.read_text())
+    return prev if (prev["episodes"], prev["seeds"], prev["training_episodes"]) == (eval_episodes, seeds, episodes) \
+        else None
+
+
+def _selected_rows(scenario: str, only: Optional[list[str]]) -> list[dict]:
+    return [r for r in ablation_rows(scenario) if not only or slug(r["name"]) in only or r["name"] in only]
+
+
+def plan_ablation(scenario: str, seeds: list[int], episodes: int, eval_episodes: int, root: Path = ABLATION_RESULTS,
+                  only: Optional[list[str]] = None) -> dict:
+    """What run_ablation would do now, without doing it (`jam ablate --dry-run`), as plan_sweep."""
+    root = Path(root).resolve()
+    rows = _selected_rows(scenario, only)
+    return {"root": str(root), "train": [j.name for j in _ablation_jobs(rows, scenario, seeds, episodes, root)],
+            "training_episodes": episodes, "eval_episodes": eval_episodes,
+            "evaluate": [slug(r["name"]) for r in rows
+                         if _current_row(root / scenario / slug(r["name"]), eval_episodes, len(seeds), episodes) is None]}
+
+
+def run_ablation(scenario: str, seeds: list[int], episodes: int, eval_episodes: int, workers: Optional[int] = None,
+                 root: Path = ABLATION_RESULTS, only: Optional[list[str]] = None,
+                 log=lambda s: print(s, file=sys.stderr, flush=True), address: Optional[str] = None,
+                 progress: bool = True) -> list[dict]:
+    """Train every row x seed not finished yet (Ray tasks, as `jam sweep`), then evaluate each row."""
+    root = Path(root).resolve()
+    rows = _selected_rows(scenario, only)
+    todo = _ablation_jobs(rows, scenario, seeds, episodes, root)
     with Cluster(address) as cluster:
         log(f"ablation: {len(rows)} rows x {len(seeds)} seeds, {len(todo)} training run(s) to do")
         for r in cluster.run(todo, workers, progress, unit="run"):
@@ -94,12 +125,10 @@ def run_ablation(scenario: str, seeds: list[int], episodes: int, eval_episodes: 
     results = []
     for row in rows:
         row_dir = root / scenario / slug(row["name"])
-        target = row_dir / "eval.json"
-        if target.exists():
-            prev = json.loads(target.read_text())
-            if (prev["episodes"], prev["seeds"], prev["training_episodes"]) == (eval_episodes, len(seeds), episodes):
-                results.append(prev)
-                continue
+        prev = _current_row(row_dir, eval_episodes, len(seeds), episodes)
+        if prev is not None:
+            results.append(prev)
+            continue
         if not all((row_dir / f"seed{s}" / "policy.safetensors").exists() for s in seeds):
             log(f"  skip eval {row['name']}: not every seed trained")
             continue
@@ -107,7 +136,7 @@ def run_ablation(scenario: str, seeds: list[int], episodes: int, eval_episodes: 
         r = evaluate(cfg, "mappo_det", eval_episodes, len(seeds), str(row_dir), progress=False)
         r.update(row=row["name"], base=row["base"], change=row["change"], overrides=row["overrides"],
                  training_episodes=episodes, recipe=row["recipe"])
-        target.write_text(json.dumps(r, indent=1))
+        (row_dir / "eval.json").write_text(json.dumps(r, indent=1))
         log(f"  evaluated {row['name']}: all jammed {r['all_jammed_pct']['mean']:.1f} %")
         results.append(r)
     return results

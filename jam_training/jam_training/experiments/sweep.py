@@ -121,6 +121,66 @@ class SweepResult:
         return out
 
 
+def _training_jobs(cells: list[Cell], seeds: list[int], episodes: int, root: Path, recipe: str,
+                   overrides: dict, where) -> list[Job]:
+    """The (cell, seed) runs not finished yet; train_run resumes each from its checkpoint."""
+    jobs, seen = [], set()
+    for cell in cells:
+        if not cell.spec.trained:
+            continue
+        for seed in seeds:
+            out = run_dir(cell, seed, root)
+            done = out / "done.json"
+            if out in seen or (done.exists() and json.loads(done.read_text()).get("episodes", 0) >= episodes):
+                continue
+            seen.add(out)
+            name = str(out.relative_to(root))
+            jobs.append(Job(name, train_cell, dict(scenario=cell.scenario, overrides={**overrides, **cell.overrides()},
+                                                   recipe=recipe, strategy=cell.spec.run_name,
+                                                   seed=seed, out_dir=str(out), episodes=episodes), where(name)))
+    return jobs
+
+
+def _evaluation_target(cell: Cell, seeds: list[int], root: Path) -> tuple[Path, Optional[str]]:
+    """Where a cell's evaluation is saved, and the directory of its runs (None: a baseline)."""
+    if cell.spec.trained:
+        runs = run_dir(cell, seeds[0], root).parent
+        return runs / f"eval_{cell.strategy}.json", str(runs)
+    return root / cell.dir / "eval.json", None
+
+
+def _current_evaluation(target: Path, eval_episodes: int, seeds: int, training_episodes: int) -> Optional[dict]:
+    """The saved evaluation if it is of this budget (else it is redone)."""
+    if not target.exists():
+        return None
+    prev = json.loads(target.read_text())
+    same = (prev.get("episodes"), prev.get("seeds"), prev.get("training_episodes")) == (
+        eval_episodes, seeds, training_episodes)
+    return prev if same else None
+
+
+def plan_sweep(scenarios: list[str], noises: list[Optional[float]], strategies: list[str], seeds: list[int],
+               episodes: int, eval_episodes: int = 100, root: Path = RESULTS, recipe: str = "paper",
+               overrides: Optional[dict] = None) -> dict:
+    """What run_sweep would do now, without doing it (`jam sweep --dry-run`): the training runs not
+    finished yet and the cells whose evaluation is missing or of another budget."""
+    root = Path(root).resolve()
+    cells = [Cell(sc, nz, st, recipe) for sc, nz, st in itertools.product(scenarios, noises, strategies)]
+    train = _training_jobs(cells, seeds, episodes, root, recipe, dict(overrides or {}), placement(None))
+    evaluate_ = [str(t.relative_to(root)) for cell in cells for t, _ in [_evaluation_target(cell, seeds, root)]
+                 if _current_evaluation(t, eval_episodes, len(seeds), episodes if cell.spec.trained else 0) is None]
+    return {"root": str(root), "train": [j.name for j in train], "training_episodes": episodes,
+            "evaluate": evaluate_, "eval_episodes": eval_episodes}
+
+
+def plan_lines(plan: dict, what: str = "sweep") -> list[str]:
+    """A plan of plan_sweep (or plan_ablation) in lines."""
+    return [f"{what} (dry run) in {plan['root']}: {len(plan['train'])} training run(s) of "
+            f"{plan['training_episodes']} episodes to do, {len(plan['evaluate'])} evaluation(s) of "
+            f"{plan['eval_episodes']} episodes per seed to do", *(f"  train    {n}" for n in plan["train"]),
+            *(f"  evaluate {n}" for n in plan["evaluate"])]
+
+
 def run_sweep(scenarios: list[str], noises: list[Optional[float]], strategies: list[str], seeds: list[int],
               episodes: int, eval_episodes: int = 100, workers: Optional[int] = None, root: Path = RESULTS,
               log=_log, recipe: str = "paper", address: Optional[str] = None,
@@ -136,26 +196,8 @@ def run_sweep(scenarios: list[str], noises: list[Optional[float]], strategies: l
     cells = [Cell(sc, nz, st, recipe) for sc, nz, st in itertools.product(scenarios, noises, strategies)]
     where = placement(place)
     base = dict(overrides or {})
-
-    def cell_overrides(cell: Cell) -> dict:
-        return {**base, **cell.overrides()}
-
     # 1. training, resumable: train_run resumes from a checkpoint and skips finished runs
-    train_jobs, seen = [], set()
-    for cell in cells:
-        if not cell.spec.trained:
-            continue
-        for seed in seeds:
-            out = run_dir(cell, seed, root)
-            done = out / "done.json"
-            if out in seen or (done.exists() and json.loads(done.read_text()).get("episodes", 0) >= episodes):
-                continue
-            seen.add(out)
-            name = str(out.relative_to(root))
-            train_jobs.append(Job(name, train_cell, dict(scenario=cell.scenario, overrides=cell_overrides(cell),
-                                                         recipe=recipe, strategy=cell.spec.run_name,
-                                                         seed=seed, out_dir=str(out), episodes=episodes),
-                                  where(name)))
+    train_jobs = _training_jobs(cells, seeds, episodes, root, recipe, base, where)
     failures: list[JobResult] = []
     results: list[dict] = []
     with Cluster(address) as cluster:
@@ -169,25 +211,19 @@ def run_sweep(scenarios: list[str], noises: list[Optional[float]], strategies: l
         for cell in cells:
             extra = {"training_episodes": episodes if cell.spec.trained else 0, "key": cell.key,
                      "recipe": recipe}
+            target, policy = _evaluation_target(cell, seeds, root)
             if cell.spec.trained:
                 runs = [run_dir(cell, s, root) for s in seeds]
                 if any(r in failed_dirs for r in runs) or not all((r / "policy.safetensors").exists() for r in runs):
                     log(f"  skip eval {cell.key} {cell.strategy}: not every seed trained")
                     continue
-                target = runs[0].parent / f"eval_{cell.strategy}.json"
-                policy = str(runs[0].parent)
-            else:
-                target = root / cell.dir / "eval.json"
-                policy = None
-            if target.exists():
-                prev = json.loads(target.read_text())
-                if prev.get("episodes") == eval_episodes and prev.get("seeds") == len(seeds) \
-                        and prev.get("training_episodes") == extra["training_episodes"]:
-                    results.append(prev)
-                    continue
+            prev = _current_evaluation(target, eval_episodes, len(seeds), extra["training_episodes"])
+            if prev is not None:
+                results.append(prev)
+                continue
             name = str(target.relative_to(root))
             eval_jobs.append(Job(name, evaluate_cell, dict(
-                scenario=cell.scenario, overrides=cell_overrides(cell), recipe=recipe, strategy=cell.strategy,
+                scenario=cell.scenario, overrides={**base, **cell.overrides()}, recipe=recipe, strategy=cell.strategy,
                 eval_episodes=eval_episodes, seeds=len(seeds), policy=policy, target=str(target), extra=extra),
                 where(name)))
         evaluated = cluster.run(eval_jobs, workers, progress, unit="cell")
