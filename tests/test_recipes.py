@@ -27,13 +27,23 @@ def _rows(path: Path) -> list[dict]:
 
 
 def test_paper_recipe_reproduces_the_committed_table_iii_run(tmp_path):
-    """The first two updates of the committed MAPPO seed 0 (5000-episode Table III run), redone."""
+    """The first two updates of the committed MAPPO seed 0 (5000-episode Table III run), redone.
+
+    What the episodes give (jamming, reward) is reproduced exactly, both updates. The losses only to
+    float32 rounding: torch's CPU kernels sum in an order that depends on the CPU's instruction set
+    (MKL and ATen dispatch AVX2 or AVX-512 kernels), so the committed numbers are bit for bit only on
+    the kind of CPU that made them; on another, the actor loss and KL (small differences of near-equal
+    terms) move by about 1e-5 absolute, the value loss and entropy by 1e-4 relative at most."""
     cfg = load_scenario("paper_2v2", recipe="paper")
     train_run(cfg, "mappo", 0, tmp_path / "run", episodes=20, progress=False)
     committed, redone = _rows(COMMITTED)[:2], _rows(tmp_path / "run" / "curve.csv")
     for old, new in zip(committed, redone, strict=True):
-        for k in ("all_jammed_pct", "mean_episode_reward", "actor_loss", "value_loss", "entropy", "approx_kl"):
-            assert float(new[k]) == float(old[k]), k  # bit for bit, not approximately
+        for k in ("all_jammed_pct", "mean_episode_reward"):
+            assert float(new[k]) == float(old[k]), k
+        for k in ("value_loss", "entropy"):
+            assert float(new[k]) == pytest.approx(float(old[k]), rel=1e-3), k
+        for k in ("actor_loss", "approx_kl"):
+            assert float(new[k]) == pytest.approx(float(old[k]), abs=5e-5), k
 
 
 def test_recipes_are_named_layers_between_scenario_and_overrides():
