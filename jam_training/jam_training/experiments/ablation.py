@@ -18,7 +18,7 @@ from jam_sim.config import ScenarioConfig, load_scenario
 
 from ..evaluation.evaluate import evaluate, mean_ci
 from .cluster import Cluster, Job
-from .sweep import train_cell
+from .sweep import current_evaluation, run_finished, train_cell
 
 ABLATION_RESULTS = Path("results/ablation")
 
@@ -75,8 +75,7 @@ def _ablation_jobs(rows: list[dict], scenario: str, seeds: list[int], episodes: 
     for row in rows:
         for seed in seeds:
             out = root / scenario / slug(row["name"]) / f"seed{seed}"
-            done = out / "done.json"
-            if done.exists() and json.loads(done.read_text()).get("episodes", 0) >= episodes:
+            if run_finished(out, episodes):
                 continue
             jobs.append(Job(f"{slug(row['name'])}/seed{seed}", train_cell, dict(
                 scenario=scenario, overrides=row["overrides"], recipe=row["recipe"], strategy="mappo", seed=seed,
@@ -86,12 +85,7 @@ def _ablation_jobs(rows: list[dict], scenario: str, seeds: list[int], episodes: 
 
 def _current_row(row_dir: Path, eval_episodes: int, seeds: int, episodes: int) -> Optional[dict]:
     """A row's saved evaluation if it is of this budget (else it is redone)."""
-    target = row_dir / "eval.json"
-    if not target.exists():
-        return None
-    prev = json.loads(target.read_text())
-    return prev if (prev["episodes"], prev["seeds"], prev["training_episodes"]) == (eval_episodes, seeds, episodes) \
-        else None
+    return current_evaluation(row_dir / "eval.json", eval_episodes, seeds, episodes)
 
 
 def _selected_rows(scenario: str, only: Optional[list[str]]) -> list[dict]:

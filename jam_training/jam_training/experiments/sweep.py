@@ -121,6 +121,12 @@ class SweepResult:
         return out
 
 
+def run_finished(out: Path, episodes: int) -> bool:
+    """A run directory trained to at least ``episodes`` (done.json says so)."""
+    done = out / "done.json"
+    return done.exists() and json.loads(done.read_text()).get("episodes", 0) >= episodes
+
+
 def _training_jobs(cells: list[Cell], seeds: list[int], episodes: int, root: Path, recipe: str,
                    overrides: dict, where) -> list[Job]:
     """The (cell, seed) runs not finished yet; train_run resumes each from its checkpoint."""
@@ -130,8 +136,7 @@ def _training_jobs(cells: list[Cell], seeds: list[int], episodes: int, root: Pat
             continue
         for seed in seeds:
             out = run_dir(cell, seed, root)
-            done = out / "done.json"
-            if out in seen or (done.exists() and json.loads(done.read_text()).get("episodes", 0) >= episodes):
+            if out in seen or run_finished(out, episodes):
                 continue
             seen.add(out)
             name = str(out.relative_to(root))
@@ -149,7 +154,7 @@ def _evaluation_target(cell: Cell, seeds: list[int], root: Path) -> tuple[Path, 
     return root / cell.dir / "eval.json", None
 
 
-def _current_evaluation(target: Path, eval_episodes: int, seeds: int, training_episodes: int) -> Optional[dict]:
+def current_evaluation(target: Path, eval_episodes: int, seeds: int, training_episodes: int) -> Optional[dict]:
     """The saved evaluation if it is of this budget (else it is redone)."""
     if not target.exists():
         return None
@@ -168,7 +173,7 @@ def plan_sweep(scenarios: list[str], noises: list[Optional[float]], strategies: 
     cells = [Cell(sc, nz, st, recipe) for sc, nz, st in itertools.product(scenarios, noises, strategies)]
     train = _training_jobs(cells, seeds, episodes, root, recipe, dict(overrides or {}), placement(None))
     evaluate_ = [str(t.relative_to(root)) for cell in cells for t, _ in [_evaluation_target(cell, seeds, root)]
-                 if _current_evaluation(t, eval_episodes, len(seeds), episodes if cell.spec.trained else 0) is None]
+                 if current_evaluation(t, eval_episodes, len(seeds), episodes if cell.spec.trained else 0) is None]
     return {"root": str(root), "train": [j.name for j in train], "training_episodes": episodes,
             "evaluate": evaluate_, "eval_episodes": eval_episodes}
 
@@ -217,7 +222,7 @@ def run_sweep(scenarios: list[str], noises: list[Optional[float]], strategies: l
                 if any(r in failed_dirs for r in runs) or not all((r / "policy.safetensors").exists() for r in runs):
                     log(f"  skip eval {cell.key} {cell.strategy}: not every seed trained")
                     continue
-            prev = _current_evaluation(target, eval_episodes, len(seeds), extra["training_episodes"])
+            prev = current_evaluation(target, eval_episodes, len(seeds), extra["training_episodes"])
             if prev is not None:
                 results.append(prev)
                 continue
