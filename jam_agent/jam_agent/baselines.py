@@ -71,9 +71,13 @@ class Heuristic:
         self.filters.reset([BatchedParticleFilter.owner_stream(int(s), w) for s in np.broadcast_to(seeds, (self.E,))
                             for w in range(self.W)])
 
-    def decide(self, bearings, beams, world=None):
+    def believed_bearings(self, bearings) -> np.ndarray:
+        """One step of every jammer's filters: the believed bearings (E, W, M), wrapped."""
         mean, _ = self.filters.step(np.asarray(bearings).reshape(self.E * self.W, self.M))
-        mean = wrap(mean).reshape(self.E, self.W, self.M)
+        return wrap(mean).reshape(self.E, self.W, self.M)
+
+    def decide(self, bearings, beams, world=None):
+        mean = self.believed_bearings(bearings)
         lo, hi = mean.min(axis=-1), mean.max(axis=-1)
         span_ok = (hi - lo) <= self.width * 0.9
         own = mean[:, np.arange(self.W), np.arange(self.W) % self.M]
@@ -100,8 +104,7 @@ class HeuristicUnowned(Heuristic):
         self.unowned = unowned
 
     def decide(self, bearings, beams, world=None):
-        mean, _ = self.filters.step(np.asarray(bearings).reshape(self.E * self.W, self.M))
-        mean = wrap(mean).reshape(self.E, self.W, self.M)
+        mean = self.believed_bearings(bearings)
         lo, hi = mean.min(axis=-1), mean.max(axis=-1)
         fit = self.width * 0.9
         own = mean[:, np.arange(self.W), np.arange(self.W) % self.M]
