@@ -196,7 +196,11 @@ def test_train_run_resumes_where_it_stopped(tmp_path):
     assert resumed["policy_version"] == full["policy_version"]  # bit-identical to an uninterrupted run
     rows = (tmp_path / "part" / "curve.csv").read_text().strip().splitlines()
     assert [r.split(",")[0] for r in rows[1:]] == ["1", "2", "3"]  # the redone update replaced it
-    assert json.loads((tmp_path / "part" / "done.json").read_text())["episodes"] == 6
+    done = json.loads((tmp_path / "part" / "done.json").read_text())
+    assert done["episodes"] == 6
+    # what the last digits depend on is on record (the committed runs once failed bit for bit on AVX2)
+    assert done["platform"]["torch_cpu_capability"] == torch.backends.cpu.get_cpu_capability()
+    assert done["platform"]["torch"] == torch.__version__ and done["platform"]["machine"]
 
 
 def test_a_run_directory_is_trained_by_one_process_at_a_time(tmp_path):

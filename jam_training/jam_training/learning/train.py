@@ -4,7 +4,8 @@ A run directory holds:
   checkpoint.safetensors  actor(s) + critic(s) + optimizer state + metadata (resume from here)
   policy.safetensors      the shared actor alone, for agent nodes (IPPO: policy_jammer_<w>.safetensors)
   curve.csv               one row per update: episodes, jamming metrics of the collected batch, losses
-  done.json               written when the run has finished all its episodes
+  done.json               written when the run has finished all its episodes, with the platform
+                          that finished it (torch's CPU kernels round differently per instruction set)
 """
 from __future__ import annotations
 
@@ -12,6 +13,7 @@ import contextlib
 import csv
 import fcntl
 import json
+import platform
 import sys
 import time
 from dataclasses import dataclass
@@ -145,6 +147,20 @@ def _exclusive(root: Path):
         f.close()
 
 
+def training_platform() -> dict:
+    """What a run's last digits depend on: library versions and the CPU kernels torch dispatches to
+    (AVX2 and AVX-512 sum in other orders, so float32 losses differ in the last bits between them)."""
+    import numba
+
+    cpu = ""
+    with contextlib.suppress(OSError):
+        cpu = next((line.split(":", 1)[1].strip() for line in Path("/proc/cpuinfo").read_text().splitlines()
+                    if line.startswith("model name")), "")
+    return {"torch": torch.__version__, "numpy": np.__version__, "numba": numba.__version__,
+            "python": platform.python_version(), "machine": platform.machine(), "cpu": cpu,
+            "torch_cpu_capability": torch.backends.cpu.get_cpu_capability()}
+
+
 def train_run(cfg: ScenarioConfig, strategy: str, seed: int, out_dir, episodes: Optional[int] = None,
               progress: bool = True, tensorboard: bool = False, num_threads: int = 1) -> dict:
     """Train (or resume) one run; returns the final summary. Safe to interrupt at any point; RunBusy
@@ -217,7 +233,8 @@ def _train_run(cfg: ScenarioConfig, strategy: str, seed: int, out_dir, episodes:
     save_learner(paths.checkpoint, learner, cfg, strategy, observation, seed)
     version = export_policies(paths, learner, cfg, observation, strategy)
     summary = {"strategy": strategy, "seed": seed, "scenario": cfg.name, "episodes": learner.episodes,
-               "updates": learner.updates, "policy_version": version, "policy": str(paths.policy)}
+               "updates": learner.updates, "policy_version": version, "policy": str(paths.policy),
+               "platform": training_platform()}  # of the process that finished it (a resume may move)
     paths.done.write_text(json.dumps(summary, indent=1))
     return summary
 
