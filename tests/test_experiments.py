@@ -172,6 +172,43 @@ def test_fig4_takes_the_30_degree_curves_from_the_long_runs_and_tables_what_they
     assert "MAPPO best recipe, beam 30°, 5,000 episodes" in plotted
 
 
+def test_noise_figures_give_each_strategy_one_look_a_panel_per_scenario_and_every_budget(tmp_path, monkeypatch):
+    """Figs. 5-7: a strategy has the same colour, line and marker in every panel and figure (baselines
+    dashed), 2v3 and 2v4 are panels on one shared y scale, and the table gives each row's budget, per
+    p_m where the cells were trained at different budgets."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from matplotlib.axes import Axes
+
+    def cell(key, sid, noise, episodes, seeds):
+        strategy, _, recipe = sid.partition("@")
+        metric = {"mean": 40.0, "ci95": 2.0, "n": seeds}
+        (tmp_path / "runs" / key / sid).mkdir(parents=True)
+        (tmp_path / "runs" / key / sid / f"eval_{strategy}.json").write_text(json.dumps({
+            "strategy": strategy, "recipe": recipe or None, "seeds": seeds, "episodes": 100,
+            "training_episodes": episodes, "bearing_noise_std": noise, "all_jammed_pct": metric,
+            "leader_jammed_pct": metric, "follower_jammed_pct": metric, "mean_episode_reward": metric}))
+
+    for scenario in ("paper_2v3", "paper_2v4"):
+        cell(scenario, "mappo_det@best", 0.1, 5000, 4)
+        cell(f"{scenario}_pm0.2", "mappo_det@best", 0.2, 400, 2)
+        cell(scenario, "heuristic", 0.1, None, 4)
+    styles = []
+    real_errorbar = Axes.errorbar
+    monkeypatch.setattr(Axes, "errorbar", lambda ax, x, y, **kw: (
+        styles.append((ax.get_subplotspec().colspan.start, kw["color"], kw["linestyle"], kw["marker"])), real_errorbar(ax, x, y, **kw))[1])
+    page = write_report(tmp_path / "runs", tmp_path / "docs", [], tmp_path / "none").read_text()
+    fig7b = styles[len(styles) // 2:]  # Fig. 7 then Fig. 7b: the same series, in order
+    assert [s[0] for s in fig7b] == [0, 0, 1, 1]  # 2v3 in the first panel, 2v4 in the second
+    assert fig7b[0][1:] == fig7b[2][1:] and fig7b[1][1:] == fig7b[3][1:]  # one look in both panels
+    assert fig7b[0][2:] == ("-", "o") and fig7b[1][2:] == ("--", "s") and fig7b[0][1] != fig7b[1][1]
+    assert styles[: len(styles) // 2] == fig7b  # and in both figures
+    row = next(ln for ln in page.splitlines() if ln.startswith("| MAPPO (deterministic), best recipe, 2v4 |"))
+    assert row.endswith("| p_m 0.1: 5000 training episodes x 4 seeds; 100 eval episodes each; "
+                        "p_m 0.2: 400 training episodes x 2 seeds; 100 eval episodes each |")
+
+
 def test_ablation_dry_run_lists_the_rows_left_to_train_and_evaluate(tmp_path):
     from jam_training.experiments.ablation import plan_ablation
 

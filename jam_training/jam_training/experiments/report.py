@@ -69,9 +69,10 @@ def _fmt(m: dict, digits: int = 1) -> str:
 
 
 def _scale(r: dict) -> str:
-    seeds = f"{r['seeds']} seed{'' if r['seeds'] == 1 else 's'}" + (" (no interval)" if r['seeds'] == 1 else "")
-    if r["strategy"] in BASELINES:
-        return f"not trained; {r['episodes']} eval episodes x {seeds}"
+    one = " (no interval)" if r["seeds"] == 1 else ""
+    if r["strategy"] in BASELINES:  # its seeds are evaluation sets (of r['episodes'] episodes each)
+        return f"not trained; {r['episodes']} eval episodes x {r['seeds']} set{'' if r['seeds'] == 1 else 's'}{one}"
+    seeds = f"{r['seeds']} seed{'' if r['seeds'] == 1 else 's'}{one}"
     return f"{r.get('training_episodes', '?')} training episodes x {seeds}; {r['episodes']} eval episodes each"
 
 
@@ -223,16 +224,37 @@ def _by_noise(evals: dict, prefix: str, strategy: str) -> list:
     return sorted(pts, key=lambda p: p[0])
 
 
+def _style(colors, sid: str) -> dict:
+    """One look per strategy in every figure: its own colour (ORDER's place in a 13+ colour palette),
+    solid with circles when trained, dashed with squares for a baseline."""
+    i = ORDER.index(sid) if sid in ORDER else len(ORDER)
+    trained = sid.partition("@")[0] not in BASELINES
+    return dict(color=colors[i % len(colors)], linestyle="-" if trained else "--", marker="o" if trained else "s")
+
+
+def _budget(r: dict) -> str:
+    if r["strategy"] in BASELINES:
+        return f"{r['episodes']} eval ep. x {r['seeds']} sets"
+    return f"{r.get('training_episodes', '?')} ep. x {r['seeds']} seed{'' if r['seeds'] == 1 else 's'}"
+
+
+def _budget_by_noise(pts) -> str:
+    """A series' budget: one, or each with the p_m values it holds at."""
+    by_scale: dict = {}
+    for p, r in pts:
+        by_scale.setdefault(_scale(r), []).append(f"{p:g}")
+    if len(by_scale) == 1:
+        return next(iter(by_scale))
+    return "; ".join(f"p_m {', '.join(ps)}: {scale}" for scale, ps in by_scale.items())
+
+
 def _noise_figure(plt, evals: dict, figs: Path, fig_name, metric, ylabel, title, prefixes, strategies) -> list[str]:
-    import textwrap
-
-    from cycler import cycler
-
-    fig, ax = plt.subplots(figsize=(9, 4))
-    # ten colours, then the same ten dashed: no two lines alike however many strategies there are
-    ax.set_prop_cycle(cycler(linestyle=["-", "--"]) * cycler(color=plt.cm.tab10.colors))
-    rows = []
-    for prefix in prefixes:
+    tab20 = plt.cm.tab20.colors
+    colors = tab20[0::2] + tab20[1::2]  # the ten strong colours first, then their light twins
+    # one panel per scenario, on one shared y scale; a strategy looks the same in every panel
+    fig, axes = plt.subplots(1, len(prefixes), figsize=(max(9.0, 5.0 * len(prefixes)), 4.2), sharey=True, squeeze=False)
+    rows, handles = [], {}
+    for prefix, ax in zip(prefixes, axes[0]):
         for s in strategies:
             pts = _by_noise(evals, prefix, s)
             if not pts:
@@ -240,32 +262,38 @@ def _noise_figure(plt, evals: dict, figs: Path, fig_name, metric, ylabel, title,
             y = [r[metric]["mean"] for _, r in pts]
             e = [0 if r[metric].get("ci95") is None or math.isnan(r[metric]["ci95"] or math.nan)
                  else r[metric]["ci95"] for _, r in pts]
-            lab = label(s, pts[0][1]) + ("" if len(prefixes) == 1 else f", {prefix[-3:]}")
-            ax.errorbar([p for p, _ in pts], y, yerr=_errorbars_in_percent(y, e) if metric.endswith("_pct") else e,
-                        marker="o", capsize=3, label=lab)
-            rows.append((lab, pts))
+            budgets = sorted({_budget(r) for _, r in pts})
+            lab = label(s, pts[0][1])
+            line = ax.errorbar([p for p, _ in pts], y, yerr=_errorbars_in_percent(y, e) if metric.endswith("_pct")
+                               else e, capsize=3, **_style(colors, s))
+            handles.setdefault(lab, {"line": line, "budgets": set()})["budgets"].update(budgets)
+            rows.append((lab + ("" if len(prefixes) == 1 else f", {prefix[-3:]}"), pts))
+        ax.set_xlabel("bearing noise p_m (rad)")
+        if len(prefixes) > 1:
+            ax.set_title(prefix[-3:])
+        if metric.endswith("_pct"):
+            ax.set_ylim(0, 100)
     lines = []
     if rows:
         noises = sorted({p for _, pts in rows for p, _ in pts})
-        scales = sorted({_scale(r) for _, pts in rows for _, r in pts})
-        ax.set_xlabel("bearing noise p_m (rad)")
-        ax.set_ylabel(ylabel)
-        ax.set_title(f"{title}: {ylabel} against p_m")
-        if metric.endswith("_pct"):
-            ax.set_ylim(0, 100)
-        ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0))  # clear of the data
-        note = textwrap.fill("scale (points differ, see the table): " + "; ".join(scales), 140)
-        fig.text(0.01, 0.01, note, fontsize=6, va="bottom")
-        fig.tight_layout(rect=(0, 0.03 * (note.count("\n") + 2), 1, 1))
-        fig.savefig(figs / f"{fig_name}.png", dpi=120)
+        axes[0][0].set_ylabel(ylabel)
+        fig.suptitle(f"{title}: {ylabel} against p_m")
+        legend = [f"{lab} ({' / '.join(sorted(h['budgets'])) if len(h['budgets']) < 3 else 'budgets: see table'})"
+                  for lab, h in handles.items()]
+        fig.tight_layout()
+        # below the panels, clear of the data; the saved image grows to hold it
+        fig.legend([h["line"] for h in handles.values()], legend, fontsize=7, ncol=2, loc="upper center",
+                   bbox_to_anchor=(0.5, 0.0), frameon=False)
+        fig.savefig(figs / f"{fig_name}.png", dpi=120, bbox_inches="tight")
         lines += [f"## {title}: {ylabel} against p_m", "", f"![{title}](figures/{fig_name}.png)", "",
-                  "| strategy | " + " | ".join(f"p_m = {p:g}" for p in noises) + " |",
-                  "|---|" + "---|" * len(noises)]
+                  "| strategy | " + " | ".join(f"p_m = {p:g}" for p in noises) + " | budget |",
+                  "|---|" + "---|" * len(noises) + "---|"]
         for lab, pts in rows:
             at = dict(pts)
             lines.append(f"| {lab} | " + " | ".join(_fmt(at[p][metric], 0 if 'reward' in metric else 1)
-                                                  if p in at else "-" for p in noises) + " |")
-        lines += ["", "Scale: " + "; ".join(scales) + ".", ""]
+                                                  if p in at else "-" for p in noises)
+                         + f" | {_budget_by_noise(pts)} |")
+        lines += [""]
     plt.close(fig)
     return lines
 
