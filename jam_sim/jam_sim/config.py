@@ -176,6 +176,19 @@ class TrainingConfig(_Strict):
         "scenario", description="reward the learner optimises: the scenario's reward.mode, team (k jammed by "
                                 "any jammer, else -M; same for all jammers), or team_all_jammed (team, plus M "
                                 "when all M are jammed). Reported metrics are unchanged")
+    imitation_teacher: Optional[Literal["heuristic", "heuristic_unowned", "oracle"]] = Field(
+        None, description="warm start: before PPO the actor regresses onto this baseline's actions, taken on "
+                          "its own inputs (the oracle is a privileged teacher, used in training only); None = off")
+    imitation_episodes: int = Field(0, ge=0, description="teacher episodes of the warm start (environment "
+                                                         "interactions on top of training.episodes)")
+    imitation_epochs: int = Field(20, ge=1, description="passes over the teacher's samples")
+
+    @model_validator(mode="after")
+    def _teacher_has_episodes(self) -> "TrainingConfig":
+        if (self.imitation_teacher is None) != (self.imitation_episodes == 0):
+            raise ValueError("imitation_teacher and imitation_episodes go together: a teacher needs episodes > 0, "
+                             "episodes need a teacher")
+        return self
 
 
 class ScenarioConfig(_Strict):

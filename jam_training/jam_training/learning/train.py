@@ -4,6 +4,7 @@ A run directory holds:
   checkpoint.safetensors  actor(s) + critic(s) + optimizer state + metadata (resume from here)
   policy.safetensors      the shared actor alone, for agent nodes (IPPO: policy_jammer_<w>.safetensors)
   curve.csv               one row per update: episodes, jamming metrics of the collected batch, losses
+  imitation.json          the warm start's teacher, episodes and fit (training.imitation_teacher only)
   done.json               written when the run has finished all its episodes, with the platform
                           that finished it (torch's CPU kernels round differently per instruction set)
 """
@@ -29,6 +30,7 @@ from jam_sim.config import ConfigError, ScenarioConfig
 from jam_sim.world import global_state_dim
 
 from ..strategies import training_strategy
+from .imitation import imitation_warm_start
 from .mappo import Learner
 from .rollouts import RolloutBatch, collect
 
@@ -65,6 +67,10 @@ class RunPaths:
     @property
     def done(self) -> Path:
         return self.root / "done.json"
+
+    @property
+    def imitation(self) -> Path:
+        return self.root / "imitation.json"
 
 
 def new_learner(cfg: ScenarioConfig, strategy: str, seed: int) -> Learner:
@@ -195,6 +201,9 @@ def _train_run(cfg: ScenarioConfig, strategy: str, seed: int, out_dir, episodes:
         _truncate_curve(paths.curve, learner.updates)  # rows past the checkpoint are redone
     else:
         learner = new_learner(cfg, strategy, seed)
+        if tcfg.imitation_teacher is not None:  # redone identically if the run stops before its first checkpoint
+            paths.imitation.write_text(json.dumps(
+                imitation_warm_start(learner, cfg, seed, observation, training_seed), indent=1))
         with paths.curve.open("w", newline="") as f:
             csv.writer(f).writerow(CURVE_FIELDS)
     learner.parallel_update = parallel_filters  # bit-identical either way (test_training)
@@ -235,6 +244,8 @@ def _train_run(cfg: ScenarioConfig, strategy: str, seed: int, out_dir, episodes:
     summary = {"strategy": strategy, "seed": seed, "scenario": cfg.name, "episodes": learner.episodes,
                "updates": learner.updates, "policy_version": version, "policy": str(paths.policy),
                "platform": training_platform()}  # of the process that finished it (a resume may move)
+    if paths.imitation.exists():  # the warm start's teacher episodes come on top of the PPO episodes
+        summary["imitation"] = json.loads(paths.imitation.read_text())
     paths.done.write_text(json.dumps(summary, indent=1))
     return summary
 
