@@ -19,10 +19,10 @@ step() { echo "== $1" >&2; shift; jam "$@"; }
 
 step "Fig. 4 at 15,000 episodes (30° beam), best recipe" \
   sweep --recipe best --scenarios paper_2v2 --strategies mappo_det,mappo --seeds $SEEDS --episodes 15000 \
-  --eval-episodes 100 --results results/fig4_15k "$@"
+  --eval-episodes 100 --results results/runs_15k "$@"
 step "Fig. 4 at 15,000 episodes (30° beam), paper recipe" \
   sweep --scenarios paper_2v2 --strategies mappo,mappo_det --seeds $SEEDS --episodes 15000 \
-  --eval-episodes 100 --results results/fig4_15k "$@"
+  --eval-episodes 100 --results results/runs_15k "$@"
 step "Fig. 7: best recipe at 2v3 / 2v4 for every p_m" \
   sweep --recipe best --scenarios paper_2v3,paper_2v4 --noise 0.05,0.2,0.3 --strategies mappo_det,mappo \
   --seeds $SEEDS --episodes 5000 --eval-episodes 100 "$@"

@@ -165,8 +165,20 @@ def test_fig4_takes_the_30_degree_curves_from_the_long_runs_and_tables_what_they
     monkeypatch.setattr(report, "_plot_curves", lambda ax, curves, lab: (plotted.append(lab), ax.plot([0], [0], label=lab)))
     page = write_report(tmp_path / "runs", tmp_path / "docs", [], tmp_path / "long").read_text()
     assert plotted == ["MAPPO best recipe, beam 15°, 5,000 episodes", "MAPPO best recipe, beam 30°, 15,000 episodes"]
-    row = next(ln for ln in page.splitlines() if ln.startswith("| MAPPO (deterministic), best recipe") and "98.7" in ln)
-    assert "(5000 training episodes x 2 seeds; 100 eval episodes each) | 98.7 ± 0.5 (15000 training" in row
+    row = next(ln for ln in page.splitlines() if ln.startswith("| 2v2 | MAPPO (deterministic), best recipe"))
+    assert row.startswith("| 2v2 | MAPPO (deterministic), best recipe | 98.2 ± 0.5 (5000 training episodes x 2 seeds; "
+                          "100 eval episodes each) | 98.7 ± 0.5 (15000 training")
+    assert row.endswith("| 98.7 / 98.7 | - |")  # per seed; no hand rule evaluated in this cell
+    assert (report._cell("paper_2v4_pm0.2"), report._cell("paper_2v2_beam15")) == ("2v4, p_m 0.2", "2v2, beam 15°")
+    for name, value in (("heuristic", 94.1), ("heuristic_unowned", 94.1)):
+        metric = {"mean": value, "ci95": 0.9, "n": 4}
+        (tmp_path / "runs" / "paper_2v2" / name).mkdir()
+        (tmp_path / "runs" / "paper_2v2" / name / "eval.json").write_text(json.dumps({
+            "strategy": name, "seeds": 4, "episodes": 100, "bearing_noise_std": 0.1, "all_jammed_pct": metric,
+            "leader_jammed_pct": metric, "follower_jammed_pct": metric, "mean_episode_reward": metric}))
+    page = write_report(tmp_path / "runs", tmp_path / "docs3", [], tmp_path / "long").read_text()
+    row = next(ln for ln in page.splitlines() if ln.startswith("| 2v2 | MAPPO (deterministic), best recipe"))
+    assert row.endswith("| 94.1 ± 0.9 (decentralized heuristic) |")  # the cell's best hand rule beside it
     plotted.clear()
     write_report(tmp_path / "runs", tmp_path / "docs2", [], tmp_path / "none")  # no long runs: the 5,000 curves
     assert "MAPPO best recipe, beam 30°, 5,000 episodes" in plotted

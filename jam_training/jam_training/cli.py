@@ -459,8 +459,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--results", default="results/runs")
     p.add_argument("--ablation", nargs="+", default=None,
                    help="ablation results directories: one table each")
-    p.add_argument("--long-runs", default="results/fig4_15k",
-                   help="Fig. 4's 30° runs trained to 15,000 episodes (jam sweep --results)")
+    p.add_argument("--long-runs", default="results/runs_15k",
+                   help="runs trained to 15,000 episodes (jam sweep --results): Fig. 4 takes its 30° curves from there; a table sets each beside its 5,000-episode evaluation")
     p.add_argument("--docs", default="docs")
     p.set_defaults(func=cmd_report)
 

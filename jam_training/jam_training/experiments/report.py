@@ -133,8 +133,9 @@ HEADER = ["# Results", "",
           "Intervals are 95 % Student-t intervals over seeds (training seeds for trained strategies, "
           "evaluation seed sets for baselines). Every evaluation of a cell uses the same evaluation episodes "
           "(common random numbers). \"all jammed\" is the paper's \"both jammed\" for two adversaries.", ""]
-# Fig. 4's 30° runs to 15,000 training episodes, as the paper's (`jam sweep ... --episodes 15000 --results`)
-FIG4_LONG_RUNS = Path("results/fig4_15k")
+# runs to 15,000 training episodes (`jam sweep ... --episodes 15000 --results`): Fig. 4's 30° beam, as the
+# paper's, and any other cell trained longer; each beside its 5,000-episode evaluation
+LONG_RUNS = Path("results/runs_15k")
 # one table each: today's best recipe, then the tables of the best recipe before discount 0 joined it
 ABLATION_TABLES = (Path("results/ablation_5000"), Path("results/ablation"), Path("results/ablation_discount099_5000"),
                    Path("results/ablation_discount099_400"))
@@ -174,7 +175,7 @@ def _table_iii(evals: dict) -> list[str]:
     return lines
 
 
-def _fig4(plt, root: Path, figs: Path, long_root: Path = FIG4_LONG_RUNS) -> list[str]:
+def _fig4(plt, root: Path, figs: Path, long_root: Path = LONG_RUNS) -> list[str]:
     """The paper's Fig. 4: learning curves per beamwidth; the 30° beam from the 15,000-episode runs of
     long_root where there are some, as the paper's runs to 15,000 there, and the rest from root."""
     fig, ax = plt.subplots(figsize=(9, 4))
@@ -202,19 +203,33 @@ def _fig4(plt, root: Path, figs: Path, long_root: Path = FIG4_LONG_RUNS) -> list
     return lines + [""] if lines else []
 
 
+def _cell(key: str) -> str:
+    """A results key as the tables name it: paper_2v4_pm0.2 -> 2v4, p_m 0.2."""
+    parts = key.removeprefix("paper_").split("_")
+    return ", ".join([parts[0]] + [p.replace("pm", "p_m ").replace("beam", "beam ") + ("°" if p.startswith("beam")
+                                                                                     else "") for p in parts[1:]])
+
+
 def _long_runs_table(long_root: Path, evals: dict) -> list[str]:
-    """What training to 15,000 episodes buys: the long runs' evaluations beside the same strategy's at
-    the budget of results/runs (same evaluation episodes)."""
+    """What training to 15,000 episodes buys: each long run's evaluation beside the same strategy's at
+    the budget of results/runs, and the cell's best hand rule (same evaluation episodes)."""
     longer = load_evals(long_root)
     rows = []
-    for (key, sid), r in sorted(longer.items(), key=lambda kv: ORDER.index(kv[0][1]) if kv[0][1] in ORDER else 99):
+    rank = lambda kv: (kv[0][0], ORDER.index(kv[0][1]) if kv[0][1] in ORDER else 99)  # noqa: E731
+    for (key, sid), r in sorted(longer.items(), key=rank):
         short = evals.get((key, sid))
-        rows.append(f"| {label(sid, r)} | {_fmt(short['all_jammed_pct']) if short else '-'} "
-                    f"({_scale(short) if short else 'not run'}) | {_fmt(r['all_jammed_pct'])} ({_scale(r)}) |")
+        hands = [evals[(key, h)] for h in ("heuristic", "heuristic_unowned") if (key, h) in evals]
+        hand = max(hands, key=lambda h: h["all_jammed_pct"]["mean"]) if hands else None
+        seeds = " / ".join(f"{p['all_jammed_pct']:.1f}" for p in r.get("per_seed", []))
+        rows.append(f"| {_cell(key)} | {label(sid, r)} | {_fmt(short['all_jammed_pct']) if short else '-'} "
+                    f"({_scale(short) if short else 'not run'}) | {_fmt(r['all_jammed_pct'])} ({_scale(r)}) | {seeds} | "
+                    + (f"{_fmt(hand['all_jammed_pct'])} ({label(hand['strategy'])}) |" if hand else "- |"))
     if not rows:
         return []
-    return ["", f"All jammed % after the longer training (`{long_root}`, 2v2, beam 30°, p_m = 0.1):", "",
-            "| strategy | at the Table III budget | after the longer training |", "|---|---|---|", *rows]
+    return ["", f"All jammed % after the longer training (`{long_root}`; p_m = 0.1 and beam 30° unless the cell "
+            "says otherwise):", "",
+            "| cell | strategy | at the 5,000-episode budget | after the longer training | per seed | best hand rule |",
+            "|---|---|---|---|---|---|", *rows]
 
 
 def _by_noise(evals: dict, prefix: str, strategy: str) -> list:
@@ -319,7 +334,7 @@ def _ablation(roots: list[Path]) -> list[str]:
 
 
 def write_report(root: Path = Path("results/runs"), docs: Path = Path("docs"),
-                 ablation: Sequence[Path] = ABLATION_TABLES, long_runs: Path = FIG4_LONG_RUNS) -> Path:
+                 ablation: Sequence[Path] = ABLATION_TABLES, long_runs: Path = LONG_RUNS) -> Path:
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
