@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # Every training run behind docs/results.md at paper scale (issue 7): 4 seeds x 5000 episodes per
-# cell of Table III and Figs. 4-7, Fig. 4's 30° beam to 15,000 episodes, and the ablation table.
+# cell of Table III and Figs. 4-7, Fig. 4's 30° beam to 15,000 episodes (and the best recipe at 2v3 / 2v4),
+# and the ablation table.
 # One resumable job: finished runs are skipped, unfinished ones resume from their checkpoint, so it
 # can be stopped and started again at any time. Most useful first. Then `jam report`.
 #
@@ -22,6 +23,9 @@ step "Fig. 4 at 15,000 episodes (30° beam), best recipe" \
   --eval-episodes 100 --results results/runs_15k "$@"
 step "Fig. 4 at 15,000 episodes (30° beam), paper recipe" \
   sweep --scenarios paper_2v2 --strategies mappo,mappo_det --seeds $SEEDS --episodes 15000 \
+  --eval-episodes 100 --results results/runs_15k "$@"
+step "Best recipe at 2v3 / 2v4 to 15,000 episodes (5,000 leave it below heuristic_unowned at 2v4)" \
+  sweep --recipe best --scenarios paper_2v3,paper_2v4 --strategies mappo_det,mappo --seeds $SEEDS --episodes 15000 \
   --eval-episodes 100 --results results/runs_15k "$@"
 step "Fig. 7: best recipe at 2v3 / 2v4 for every p_m" \
   sweep --recipe best --scenarios paper_2v3,paper_2v4 --noise 0.05,0.2,0.3 --strategies mappo_det,mappo \
