@@ -84,6 +84,15 @@ def test_sweep_resumes_and_report_is_generated(tmp_path):
     again = run_sweep(**kw).evaluations  # nothing to train or evaluate again
     assert (root / "paper_2v2" / "mappo" / "seed0" / "policy.safetensors").stat().st_mtime_ns == stamp
     assert [r["all_jammed_pct"] for r in again] == [r["all_jammed_pct"] for r in first]
+    # a sweep of seed 1 alone evaluates seed 1 (on its own evaluation set, as among all seeds), not
+    # the first run it finds, and does not take the saved two-seed evaluation for its own
+    only1 = {r["strategy"]: r for r in run_sweep(**{**kw, "seeds": [1]}).evaluations}
+    both = {r["strategy"]: r for r in first}
+    for strategy in ("mappo", "mappo_det", "fixed"):
+        assert only1[strategy]["seed_ids"] == [1] and both[strategy]["seed_ids"] == [0, 1]
+        assert only1[strategy]["per_seed"] == both[strategy]["per_seed"][1:]
+    assert only1["mappo"]["policies"] == [[str(root / "paper_2v2" / "mappo" / "seed1" / "policy.safetensors")]]
+    run_sweep(**kw)  # seeds 0 and 1 again: evaluated again, as they were
     page = write_report(root, docs).read_text()
     assert "Table III" in page and "MAPPO (stochastic)" in page and "70 / 38 / 25" in page
     assert "10 training episodes x 2 seeds" in page

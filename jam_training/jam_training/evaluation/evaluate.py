@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import math
 import sys
-from typing import Optional
+from typing import Optional, Sequence, Union
 
 import numpy as np
 
@@ -68,14 +68,22 @@ def evaluate_seed_task(config: dict, strategy: str, seed_index: int, episodes: i
     return evaluate_seed(from_dict(config), strategy, seed_index, episodes, files)
 
 
-def seed_policies(cfg: ScenarioConfig, strategy: str, seeds: int, policy: Optional[str] = None) -> list:
+def seed_ids(seeds: Union[int, Sequence[int]]) -> list[int]:
+    """The seeds of an evaluation: a count n means seeds 0..n-1. Training seed k is evaluated on
+    evaluation seed set k, so a seed's result does not depend on which other seeds are evaluated."""
+    return list(range(seeds)) if isinstance(seeds, int) else [int(k) for k in seeds]
+
+
+def seed_policies(cfg: ScenarioConfig, strategy: str, seeds: Union[int, Sequence[int]],
+                  policy: Optional[str] = None) -> list:
     """Per seed, the policy files of a trained strategy's training seed; None for a baseline."""
     if not get_strategy(strategy).trained:
-        return [None] * seeds
+        return [None] * len(seed_ids(seeds))
     return policy_files(policy, strategy, cfg.name, seeds, cfg.training.recipe)
 
 
-def summarize(cfg: ScenarioConfig, strategy: str, episodes: int, per_seed: list[dict], files: list) -> dict:
+def summarize(cfg: ScenarioConfig, strategy: str, episodes: int, per_seed: list[dict], files: list,
+              seeds: Optional[Sequence[int]] = None) -> dict:
     """The evaluation record (eval.json): each metric's mean and 95 % interval over the seeds."""
     s = get_strategy(strategy)
     out = {"strategy": strategy, "label": s.label, "scenario": cfg.name,
@@ -85,23 +93,26 @@ def summarize(cfg: ScenarioConfig, strategy: str, episodes: int, per_seed: list[
     for k in METRICS:
         out[k] = mean_ci([r[k] for r in per_seed])
     out["per_seed"] = [{k: r[k] for k in METRICS} for r in per_seed]
+    out["seed_ids"] = list(seeds) if seeds is not None else list(range(len(per_seed)))
     if s.trained:
         out["policies"] = [[str(f) for f in fs] for fs in files]
         out["recipe"] = cfg.training.recipe
     return out
 
 
-def evaluate(cfg: ScenarioConfig, strategy: str, episodes: int, seeds: int, policy: Optional[str] = None,
-             envs: int = 50, progress: bool = True) -> dict:
-    """Per seed: a trained strategy's policy of that training seed (baselines: a fresh seed set), in
-    this process (jam_training.experiments.evaluations runs the seeds as Ray tasks: the same result)."""
+def evaluate(cfg: ScenarioConfig, strategy: str, episodes: int, seeds: Union[int, Sequence[int]],
+             policy: Optional[str] = None, envs: int = 50, progress: bool = True) -> dict:
+    """Per seed (a count, or the training seeds): a trained strategy's policy of that training seed
+    (baselines: a fresh seed set), in this process (jam_training.experiments.evaluations runs the
+    seeds as Ray tasks: the same result)."""
     from tqdm import tqdm
 
+    ids = seed_ids(seeds)
     files = seed_policies(cfg, strategy, seeds, policy)
-    bar = tqdm(total=episodes * seeds, desc=f"eval {strategy}", unit="ep", disable=not progress, file=sys.stderr)
-    per_seed = [evaluate_seed(cfg, strategy, j, episodes, files[j], envs, bar.update) for j in range(seeds)]
+    bar = tqdm(total=episodes * len(ids), desc=f"eval {strategy}", unit="ep", disable=not progress, file=sys.stderr)
+    per_seed = [evaluate_seed(cfg, strategy, k, episodes, files[j], envs, bar.update) for j, k in enumerate(ids)]
     bar.close()
-    return summarize(cfg, strategy, episodes, per_seed, files)
+    return summarize(cfg, strategy, episodes, per_seed, files, ids)
 
 
 def summary_table(result: dict, cfg: ScenarioConfig) -> dict:

@@ -6,7 +6,7 @@ results/runs (or given); a baseline is a controller of jam_agent.baselines.
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Optional
+from typing import Optional, Sequence, Union
 
 from jam_agent.baselines import make_baseline
 from jam_agent.checkpoint import CheckpointError, load_policy
@@ -19,25 +19,33 @@ from ..strategies import get_strategy
 RUNS = Path("results/runs")
 
 
-def policy_files(policy: Optional[str], strategy: str, scenario: str, seeds: int,
+def policy_files(policy: Optional[str], strategy: str, scenario: str, seeds: Union[int, Sequence[int]],
                  recipe: str = "paper") -> list[list[Path]]:
     """Per training seed, the checkpoint(s) to act with: one shared file, or one per jammer (IPPO).
 
     ``policy`` is a file (used for every seed), a run directory (policy.safetensors), or a root
     holding seed*/ run directories; default: results/runs/<scenario>/<trained strategy>[_<recipe>]/.
+    ``seeds``: how many (the first runs found), or which training seeds (their seed<k>/ runs).
     """
     s = get_strategy(strategy)
     root = Path(policy) if policy else RUNS / scenario / s.dir_name(recipe)
+    count = seeds if isinstance(seeds, int) else len(seeds)
     if root.is_file():
-        return [[root]] * seeds
+        return [[root]] * count
     runs = [root] if (root / "policy.safetensors").exists() else sorted(
         (d for d in root.glob("seed*") if (d / "policy.safetensors").exists()), key=lambda d: int(d.name[4:]))
     if not runs:
         raise FileNotFoundError(f"no trained '{s.run_name}' policy under {root} (train one with `jam train`)")
-    if len(runs) < seeds:
-        raise FileNotFoundError(f"{seeds} seeds asked, {len(runs)} trained '{s.run_name}' runs under {root}")
+    if not isinstance(seeds, int) and runs != [root]:  # exactly these seeds' runs, whichever others exist
+        found = {d.name: d for d in runs}
+        missing = [f"seed{k}" for k in seeds if f"seed{k}" not in found]
+        if missing:
+            raise FileNotFoundError(f"no trained '{s.run_name}' run {', '.join(missing)} under {root}")
+        runs = [found[f"seed{k}"] for k in seeds]
+    if len(runs) < count:
+        raise FileNotFoundError(f"{count} seeds asked, {len(runs)} trained '{s.run_name}' runs under {root}")
     out = []
-    for d in runs[:seeds]:
+    for d in runs[:count]:
         per_jammer = sorted(d.glob("policy_jammer_*.safetensors"))
         out.append(per_jammer if s.trainer == "ippo" and per_jammer else [d / "policy.safetensors"])
     return out

@@ -83,7 +83,7 @@ def _ablation_jobs(rows: list[dict], scenario: str, seeds: list[int], episodes: 
     return jobs
 
 
-def _current_row(row_dir: Path, eval_episodes: int, seeds: int, episodes: int) -> Optional[dict]:
+def _current_row(row_dir: Path, eval_episodes: int, seeds: list[int], episodes: int) -> Optional[dict]:
     """A row's saved evaluation if it is of this budget (else it is redone)."""
     return current_evaluation(row_dir / "eval.json", eval_episodes, seeds, episodes)
 
@@ -100,7 +100,7 @@ def plan_ablation(scenario: str, seeds: list[int], episodes: int, eval_episodes:
     return {"root": str(root), "train": [j.name for j in _ablation_jobs(rows, scenario, seeds, episodes, root)],
             "training_episodes": episodes, "eval_episodes": eval_episodes,
             "evaluate": [slug(r["name"]) for r in rows
-                         if _current_row(root / scenario / slug(r["name"]), eval_episodes, len(seeds), episodes) is None]}
+                         if _current_row(root / scenario / slug(r["name"]), eval_episodes, seeds, episodes) is None]}
 
 
 def run_ablation(scenario: str, seeds: list[int], episodes: int, eval_episodes: int, workers: Optional[int] = None,
@@ -119,7 +119,7 @@ def run_ablation(scenario: str, seeds: list[int], episodes: int, eval_episodes: 
     results = []
     for row in rows:
         row_dir = root / scenario / slug(row["name"])
-        prev = _current_row(row_dir, eval_episodes, len(seeds), episodes)
+        prev = _current_row(row_dir, eval_episodes, seeds, episodes)
         if prev is not None:
             results.append(prev)
             continue
@@ -127,7 +127,7 @@ def run_ablation(scenario: str, seeds: list[int], episodes: int, eval_episodes: 
             log(f"  skip eval {row['name']}: not every seed trained")
             continue
         cfg = load_scenario(scenario, row["overrides"], recipe=row["recipe"])
-        r = evaluate(cfg, "mappo_det", eval_episodes, len(seeds), str(row_dir), progress=False)
+        r = evaluate(cfg, "mappo_det", eval_episodes, list(seeds), str(row_dir), progress=False)
         r.update(row=row["name"], base=row["base"], change=row["change"], overrides=row["overrides"],
                  training_episodes=episodes, recipe=row["recipe"])
         (row_dir / "eval.json").write_text(json.dumps(r, indent=1))

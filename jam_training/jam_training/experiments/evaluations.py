@@ -9,7 +9,8 @@ from typing import Optional
 
 from jam_sim.config import ScenarioConfig
 
-from ..evaluation.evaluate import METRICS, evaluate, evaluate_seed_task, evaluation_seed, seed_policies, summarize
+from ..evaluation.evaluate import (METRICS, evaluate, evaluate_seed_task, evaluation_seed, seed_ids, seed_policies,
+                                   summarize)
 from ..live.launcher import run_up
 from .cluster import Cluster, Job
 
@@ -19,16 +20,17 @@ def evaluate_on_ray(cfg: ScenarioConfig, strategy: str, episodes: int, seeds: in
     """``evaluate`` with each seed a Ray task (at most ``workers`` at a time, on the cluster at
     ``address`` or a local Ray); RuntimeError naming every seed that failed."""
     files = seed_policies(cfg, strategy, seeds, policy)
+    ids = seed_ids(seeds)
     config = cfg.model_dump(mode="json")
-    jobs = [Job(f"{strategy}/seed{j}", evaluate_seed_task, dict(
-        config=config, strategy=strategy, seed_index=j, episodes=episodes,
-        files=None if fs is None else [str(f) for f in fs])) for j, fs in enumerate(files)]
+    jobs = [Job(f"{strategy}/seed{k}", evaluate_seed_task, dict(
+        config=config, strategy=strategy, seed_index=k, episodes=episodes,
+        files=None if fs is None else [str(f) for f in fs])) for k, fs in zip(ids, files)]
     with Cluster(address) as cluster:
         results = cluster.run(jobs, workers, progress, unit="seed")
     failed = [r for r in results if not r.ok]
     if failed:
         raise RuntimeError("; ".join(f"{r.name}: {r.error}" for r in failed))
-    return summarize(cfg, strategy, episodes, [r.value for r in results], files)
+    return summarize(cfg, strategy, episodes, [r.value for r in results], files, ids)
 
 
 def run_evaluation(cfg: ScenarioConfig, strategy: str, episodes: int, seeds: int, policy: Optional[str] = None,

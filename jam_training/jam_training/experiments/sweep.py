@@ -14,7 +14,7 @@ import json
 import sys
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Optional
+from typing import Optional, Sequence
 
 from jam_sim.config import ConfigError, load_scenario
 
@@ -84,7 +84,7 @@ def train_cell(scenario: str, overrides: dict, recipe: str, strategy: str, seed:
     return summary
 
 
-def evaluate_cell(scenario: str, overrides: dict, recipe: str, strategy: str, eval_episodes: int, seeds: int,
+def evaluate_cell(scenario: str, overrides: dict, recipe: str, strategy: str, eval_episodes: int, seeds: list[int],
                   policy: Optional[str], target: str, extra: dict) -> dict:
     """One cell's evaluation (every seed), written to ``target`` (a Ray task)."""
     cfg = load_scenario(scenario, overrides, recipe=recipe)
@@ -154,13 +154,14 @@ def _evaluation_target(cell: Cell, seeds: list[int], root: Path) -> tuple[Path, 
     return root / cell.dir / "eval.json", None
 
 
-def current_evaluation(target: Path, eval_episodes: int, seeds: int, training_episodes: int) -> Optional[dict]:
-    """The saved evaluation if it is of this budget (else it is redone)."""
+def current_evaluation(target: Path, eval_episodes: int, seeds: Sequence[int], training_episodes: int) -> Optional[dict]:
+    """The saved evaluation if it is of these seeds and this budget (else it is redone)."""
     if not target.exists():
         return None
     prev = json.loads(target.read_text())
-    same = (prev.get("episodes"), prev.get("seeds"), prev.get("training_episodes")) == (
-        eval_episodes, seeds, training_episodes)
+    prev_seeds = prev.get("seed_ids", list(range(prev.get("seeds", 0))))  # older files: seeds 0..n-1
+    same = (prev.get("episodes"), prev_seeds, prev.get("training_episodes")) == (
+        eval_episodes, [int(k) for k in seeds], training_episodes)
     return prev if same else None
 
 
@@ -173,7 +174,7 @@ def plan_sweep(scenarios: list[str], noises: list[Optional[float]], strategies: 
     cells = [Cell(sc, nz, st, recipe) for sc, nz, st in itertools.product(scenarios, noises, strategies)]
     train = _training_jobs(cells, seeds, episodes, root, recipe, dict(overrides or {}), placement(None))
     evaluate_ = [str(t.relative_to(root)) for cell in cells for t, _ in [_evaluation_target(cell, seeds, root)]
-                 if current_evaluation(t, eval_episodes, len(seeds), episodes if cell.spec.trained else 0) is None]
+                 if current_evaluation(t, eval_episodes, seeds, episodes if cell.spec.trained else 0) is None]
     return {"root": str(root), "train": [j.name for j in train], "training_episodes": episodes,
             "evaluate": evaluate_, "eval_episodes": eval_episodes}
 
@@ -222,14 +223,14 @@ def run_sweep(scenarios: list[str], noises: list[Optional[float]], strategies: l
                 if any(r in failed_dirs for r in runs) or not all((r / "policy.safetensors").exists() for r in runs):
                     log(f"  skip eval {cell.key} {cell.strategy}: not every seed trained")
                     continue
-            prev = current_evaluation(target, eval_episodes, len(seeds), extra["training_episodes"])
+            prev = current_evaluation(target, eval_episodes, seeds, extra["training_episodes"])
             if prev is not None:
                 results.append(prev)
                 continue
             name = str(target.relative_to(root))
             eval_jobs.append(Job(name, evaluate_cell, dict(
                 scenario=cell.scenario, overrides={**base, **cell.overrides()}, recipe=recipe, strategy=cell.strategy,
-                eval_episodes=eval_episodes, seeds=len(seeds), policy=policy, target=str(target), extra=extra),
+                eval_episodes=eval_episodes, seeds=list(seeds), policy=policy, target=str(target), extra=extra),
                 where(name)))
         evaluated = cluster.run(eval_jobs, workers, progress, unit="cell")
     failures += [r for r in evaluated if not r.ok]
