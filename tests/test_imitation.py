@@ -48,7 +48,7 @@ def test_the_warm_start_fits_the_teachers_actions_on_held_out_episodes_and_keeps
     learner = new_learner(cfg, "mappo", 0)
     log_std = learner.actors[0].log_std.detach().clone()
     held_out = [training_seed(0, 10_000 + k) for k in range(3)]  # neither teacher nor PPO episodes
-    info = imitation_warm_start(learner, cfg, 0, "belief", training_seed)
+    info = imitation_warm_start(learner, cfg, 0, "belief")
     x, a = _teacher_samples(cfg, learner, held_out)  # the inputs as normalised after the warm start
     fresh = new_learner(cfg, "mappo", 0)
     fresh.actors[0].norm.load_state_dict(learner.actors[0].norm.state_dict())  # so that only the fit differs

@@ -17,7 +17,7 @@ from jam_agent.team import Decision, JammerTeam
 from jam_sim.config import ScenarioConfig
 
 from .mappo import Learner
-from .rollouts import collect
+from .rollouts import collect, training_seed
 
 TEACHER_EPISODE_OFFSET = 900_000  # training-seed slots of teacher episodes: disjoint from PPO's (< 900,000)
 MINIBATCH = 256
@@ -60,8 +60,7 @@ def _fit(actor, x: torch.Tensor, target: torch.Tensor, epochs: int, generator: t
     return loss_sum / max(n, 1)
 
 
-def imitation_warm_start(learner: Learner, cfg: ScenarioConfig, run_seed: int, observation: str,
-                         training_seed) -> dict:
+def imitation_warm_start(learner: Learner, cfg: ScenarioConfig, run_seed: int, observation: str) -> dict:
     """Fit the learner's actor(s) to ``cfg.training.imitation_teacher`` on imitation_episodes episodes
     (environment seeds training_seed(run_seed, TEACHER_EPISODE_OFFSET + k)). Deterministic under the
     seed. Returns what the teacher jammed and the fit's final error."""
@@ -72,7 +71,7 @@ def imitation_warm_start(learner: Learner, cfg: ScenarioConfig, run_seed: int, o
     ids = TEACHER_EPISODE_OFFSET + np.arange(n)
     batch = collect(cfg, TeacherLabelled(student, teacher), [training_seed(run_seed, int(k)) for k in ids],
                     episode_ids=ids)
-    learner._update_input_stats(batch)  # the actor normalises its input with the teacher's statistics
+    learner.update_input_stats(batch)  # the actor normalises its input with the teacher's statistics
     x = torch.from_numpy(batch.inputs)  # (N, T, W, D)
     a = torch.from_numpy(batch.actions).float()  # (N, T, W)
     gen = torch.Generator().manual_seed(int(run_seed) * 100_003 + 7)

@@ -292,7 +292,7 @@ class Learner:
     def _minibatch_size(self, n: int, tcfg: TrainingConfig) -> int:
         return math.ceil(n / tcfg.num_minibatches) if tcfg.num_minibatches else tcfg.minibatch_size
 
-    def _update_input_stats(self, batch: RolloutBatch) -> None:
+    def update_input_stats(self, batch: RolloutBatch) -> None:
         """After the update, so that the next batch is collected and trained with the same statistics."""
         if self.actor_input_stats is None:
             return
@@ -364,7 +364,7 @@ class Learner:
                 gains.append(torch.min(ratio * adv_t, torch.clamp(ratio, 1 - tcfg.clip, 1 + tcfg.clip) * adv_t)
                              .mean().item())
             stats["surrogate_gain"] = float(np.mean(gains))
-        self._update_input_stats(batch)
+        self.update_input_stats(batch)
         self.updates += 1
         self.episodes += N
         stats.update(diag, gradient_steps=steps)

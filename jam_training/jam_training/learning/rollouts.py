@@ -17,6 +17,10 @@ from jam_sim.config import ScenarioConfig
 from jam_sim.metrics import JamMetrics
 
 
+def training_seed(run_seed: int, episode: int) -> int:
+    """Environment seed of training episode ``episode`` of run ``run_seed`` (disjoint from evaluation)."""
+    return 1_000_003 * (int(run_seed) + 1) + int(episode)
+
 
 @dataclass
 class RolloutBatch:

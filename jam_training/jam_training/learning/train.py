@@ -32,17 +32,12 @@ from jam_sim.world import global_state_dim
 from ..strategies import training_strategy
 from .imitation import imitation_warm_start
 from .mappo import Learner
-from .rollouts import RolloutBatch, collect
+from .rollouts import RolloutBatch, collect, training_seed
 
 METRIC_FIELDS = ["leader_jammed_pct", "follower_jammed_pct", "all_jammed_pct", "mean_episode_reward"]
 STAT_FIELDS = ["actor_loss", "value_loss", "entropy", "approx_kl", "clip_frac", "explained_variance",
                "actor_grad_norm", "critic_grad_norm", "policy_std", "surrogate_gain"]
 CURVE_FIELDS = ["update", "episodes", *METRIC_FIELDS, *STAT_FIELDS, "seconds"]
-
-
-def training_seed(run_seed: int, episode: int) -> int:
-    """Environment seed of training episode ``episode`` of run ``run_seed`` (disjoint from evaluation)."""
-    return 1_000_003 * (int(run_seed) + 1) + int(episode)
 
 
 @dataclass
@@ -203,7 +198,7 @@ def _train_run(cfg: ScenarioConfig, strategy: str, seed: int, out_dir, episodes:
         learner = new_learner(cfg, strategy, seed)
         if tcfg.imitation_teacher is not None:  # redone identically if the run stops before its first checkpoint
             paths.imitation.write_text(json.dumps(
-                imitation_warm_start(learner, cfg, seed, observation, training_seed), indent=1))
+                imitation_warm_start(learner, cfg, seed, observation), indent=1))
         with paths.curve.open("w", newline="") as f:
             csv.writer(f).writerow(CURVE_FIELDS)
     learner.parallel_update = parallel_filters  # bit-identical either way (test_training)
