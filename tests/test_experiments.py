@@ -93,7 +93,7 @@ def test_sweep_resumes_and_report_is_generated(tmp_path):
         assert only1[strategy]["per_seed"] == both[strategy]["per_seed"][1:]
     assert only1["mappo"]["policies"] == [[str(root / "paper_2v2" / "mappo" / "seed1" / "policy.safetensors")]]
     run_sweep(**kw)  # seeds 0 and 1 again: evaluated again, as they were
-    page = write_report(root, docs).read_text()
+    page = write_report(root, docs, [], root / "no_long_runs").read_text()  # nothing from the repository
     assert "Table III" in page and "MAPPO (stochastic)" in page and "70 / 38 / 25" in page
     assert "10 training episodes x 2 seeds" in page
     assert (docs / "figures" / "fig4_learning_curves.png").stat().st_size > 1000
@@ -141,7 +141,7 @@ def test_an_earlier_recipes_ablation_table_keeps_its_rows_and_says_what_they_wer
     row("best recipe", "best", None, [90.0, 92.0])
     row("paper recipe", "paper", None, [60.0, 64.0])
     (tmp_path / "abl" / "about.txt").write_text("trained with discount 0.99\n")
-    page = write_report(tmp_path / "runs", tmp_path / "docs", [tmp_path / "abl"]).read_text()
+    page = write_report(tmp_path / "runs", tmp_path / "docs", [tmp_path / "abl"], tmp_path / "no_long_runs").read_text()
     lines = [ln for ln in page.splitlines() if ln.startswith("| paper recipe") or ln.startswith("| best")]
     assert [ln.split(" | ")[0] for ln in lines] == ["| paper recipe", "| best recipe", "| best - a change since retired"]
     assert "| -9.0 ± " in lines[2]  # per seed: 80 - 90 and 84 - 92
@@ -191,6 +191,26 @@ def test_fig4_takes_the_30_degree_curves_from_the_long_runs_and_tables_what_they
     plotted.clear()
     write_report(tmp_path / "runs", tmp_path / "docs2", [], tmp_path / "none")  # no long runs: the 5,000 curves
     assert "MAPPO best recipe, beam 30°, 5,000 episodes" in plotted
+
+
+def test_stability_table_finds_each_long_runs_largest_update_and_the_std_jump_after_it(tmp_path):
+    """The table under Fig. 4 that shows why the paper recipe's seeds trade places: per seed, the update
+    with the largest KL, the policy std before it and after, and the batches' all-jammed % around it."""
+    from jam_training.experiments.report import _stability_table
+
+    header = "update,episodes,all_jammed_pct,approx_kl,policy_std\n"
+    for trained, spike in (("mappo", 40), ("mappo_best", None)):
+        d = tmp_path / "paper_2v2" / trained / "seed0"
+        d.mkdir(parents=True)
+        rows = [(u, u * 10, 80.0 if spike is None or u < spike else 10.0, 5.0 if u == spike else 0.01,
+                 2.0 if spike is not None and u > spike else 0.06) for u in range(1, 101)]
+        (d / "curve.csv").write_text(header + "".join(",".join(map(str, r)) + "\n" for r in rows))
+    table = _stability_table(tmp_path)
+    paper = next(ln for ln in table if ln.startswith("| paper | 0 |"))
+    assert paper == "| paper | 0 | 1,000 | 5 | 400 | 0.060 -> 2.000 | 80 -> 10 |"
+    best = next(ln for ln in table if ln.startswith("| best | 0 |"))
+    assert "| 0.01 | 10 | 0.060 -> 0.060 | 80 -> 80 |" in best  # the first of equal KLs; nothing jumps
+    assert _stability_table(tmp_path / "none") == []
 
 
 def test_noise_figures_give_each_strategy_one_look_a_panel_per_scenario_and_every_budget(tmp_path, monkeypatch):

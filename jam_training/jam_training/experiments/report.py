@@ -198,7 +198,7 @@ def _fig4(plt, root: Path, figs: Path, long_root: Path = LONG_RUNS) -> list[str]
         fig.savefig(figs / "fig4_learning_curves.png", dpi=120)
         lines = ["## Fig. 4: learning curves for three beamwidths", "", "![Fig. 4](figures/fig4_learning_curves.png)",
                  "", "Band: the seeds' minimum to maximum. Each curve's training budget is in its legend."]
-        lines += _long_runs_table(long_root, load_evals(root))
+        lines += _long_runs_table(long_root, load_evals(root)) + _stability_table(long_root)
     plt.close(fig)
     return lines + [""] if lines else []
 
@@ -230,6 +230,41 @@ def _long_runs_table(long_root: Path, evals: dict) -> list[str]:
             "says otherwise):", "",
             "| cell | strategy | at the 5,000-episode budget | after the longer training | per seed | best hand rule |",
             "|---|---|---|---|---|---|", *rows]
+
+
+def _worst_update(rows: list[dict], window: int = 20) -> str:
+    """One run's largest single-update KL, where it happened, and what the policy's std and the
+    training batches' all-jammed % were over the `window` updates before it and after it."""
+    kl = [float(r["approx_kl"]) for r in rows]
+    i = int(np.argmax(kl))
+    before, after = rows[max(0, i - window):i] or rows[:1], rows[i:i + window]
+    jammed = lambda rs: np.mean([float(r["all_jammed_pct"]) for r in rs])  # noqa: E731
+    std = "-"
+    if rows[0].get("policy_std") not in (None, ""):
+        std = (f"{np.median([float(r['policy_std']) for r in before]):.3f} -> "
+               f"{max(float(r['policy_std']) for r in after):.3f}")
+    return f"{kl[i]:.3g} | {int(float(rows[i]['episodes'])):,} | {std} | {jammed(before):.0f} -> {jammed(after):.0f}"
+
+
+def _stability_table(long_root: Path, key: str = "paper_2v2") -> list[str]:
+    """Why a long run's seeds trade places: each seed's largest single-update KL, from curve.csv."""
+    rows = []
+    for trained in ("mappo", "mappo_best"):
+        for f in sorted((long_root / key / trained).glob("seed*/curve.csv")):
+            with f.open() as fh:
+                curve = list(csv.DictReader(fh))
+            if curve and "approx_kl" in curve[0]:
+                recipe = "best" if trained.endswith("_best") else "paper"
+                rows.append(f"| {recipe} | {f.parent.name.removeprefix('seed')} | {int(float(curve[-1]['episodes'])):,} | "
+                            f"{_worst_update(curve)} |")
+    if not rows:
+        return []
+    return ["", f"Training stability of these runs ({_cell(key)}; `curve.csv`, one row per update of "
+            "the shared actor): each seed's largest approximate KL between the policy before and after one "
+            "update, the policy's standard deviation (rad; median of the 20 updates before, largest of the 20 "
+            "from it on) and the all-jammed % of the training batches over the same updates:", "",
+            "| recipe | seed | training episodes | largest KL of one update | at episode | policy std | "
+            "all jammed % (training batches) |", "|---|---|---|---|---|---|---|", *rows]
 
 
 def _by_noise(evals: dict, prefix: str, strategy: str) -> list:
