@@ -90,6 +90,51 @@ def test_evaluation_on_ray_gives_the_same_numbers(local_ray):
     assert here["per_seed"] == there["per_seed"] and here["all_jammed_pct"] == there["all_jammed_pct"]
 
 
+def test_after_jobs_makes_each_job_once_when_what_it_waits_for_has_ended():
+    from jam_training.experiments.cluster import AfterJobs, Job, JobResult
+
+    made = []
+
+    def make(key, failed):
+        made.append((key, sorted(failed)))
+        return None if key == "skip" else Job(f"eval/{key}", print, {})
+
+    after = AfterJobs([("a", {"a/0", "a/1"}), ("b", {"b/0"}), ("baseline", set()), ("skip", set())], make)
+    assert [j.name for j in after()] == ["eval/baseline"]  # waits for nothing: at once; None: no job
+    assert after(JobResult("a/0", True)) == []
+    assert [j.name for j in after(JobResult("b/0", False))] == ["eval/b"]  # made with the failure to see
+    assert [j.name for j in after(JobResult("a/1", True))] == ["eval/a"]
+    assert after(JobResult("eval/a", True)) == []  # nothing is made twice
+    assert made == [("baseline", []), ("skip", []), ("b", ["b/0"]), ("a", ["b/0"])]
+    assert after.key_of == {"eval/baseline": "baseline", "eval/b": "b", "eval/a": "a"}
+
+
+def test_a_cell_is_evaluated_as_soon_as_its_seeds_are_trained(local_ray, tmp_path):
+    """A long sweep leaves each finished cell's evaluation behind, to commit, while it goes on: with
+    one worker, the first cell's evaluation runs before the second cell trains."""
+    result = run_sweep(["paper_2v2"], [None, 0.2], ["mappo"], [0], 2, eval_episodes=2, workers=1, root=tmp_path,
+                       overrides=TINY, log=lambda s: None, progress=False)
+    first = tmp_path / "paper_2v2" / "mappo"
+    second = tmp_path / "paper_2v2_pm0.2" / "mappo"
+    assert (first / "eval_mappo.json").stat().st_mtime_ns < (second / "seed0" / "done.json").stat().st_mtime_ns
+    assert [(r["key"], r["strategy"]) for r in result.evaluations] == [("paper_2v2", "mappo"), ("paper_2v2_pm0.2", "mappo")]
+    assert result.trained == 2 and result.failures == []
+
+
+def test_an_ablation_row_is_evaluated_as_soon_as_its_seeds_are_trained(local_ray, tmp_path):
+    from jam_training.experiments.ablation import run_ablation
+
+    rows = run_ablation("paper_2v2", [0], 2, 2, workers=1, root=tmp_path, only=["paper_recipe", "best_recipe"],
+                        log=lambda s: None, progress=False)
+    assert [r["row"] for r in rows] == ["paper recipe", "best recipe"]
+    cell = tmp_path / "paper_2v2"
+    assert (cell / "paper_recipe" / "eval.json").stat().st_mtime_ns < (
+        cell / "best_recipe" / "seed0" / "done.json").stat().st_mtime_ns
+    again = run_ablation("paper_2v2", [0], 2, 2, workers=1, root=tmp_path, only=["paper_recipe", "best_recipe"],
+                         log=lambda s: None, progress=False)  # nothing to train or evaluate: the saved rows
+    assert [r["all_jammed_pct"]["mean"] for r in again] == [r["all_jammed_pct"]["mean"] for r in rows]
+
+
 @pytest.mark.slow
 def test_jam_sweep_on_local_ray_then_nothing_to_do(tmp_path):
     """The issue's own command: two cells on a local Ray; the second run finds them finished."""

@@ -17,7 +17,7 @@ from typing import Any, Optional
 from jam_sim.config import ScenarioConfig, load_scenario
 
 from ..evaluation.evaluate import evaluate, mean_ci
-from .cluster import Cluster, Job
+from .cluster import AfterJobs, Cluster, Job
 from .sweep import current_evaluation, run_finished, train_cell
 
 ABLATION_RESULTS = Path("results/ablation")
@@ -107,33 +107,50 @@ def run_ablation(scenario: str, seeds: list[int], episodes: int, eval_episodes: 
                  root: Path = ABLATION_RESULTS, only: Optional[list[str]] = None,
                  log=lambda s: print(s, file=sys.stderr, flush=True), address: Optional[str] = None,
                  progress: bool = True) -> list[dict]:
-    """Train every row x seed not finished yet (Ray tasks, as `jam sweep`), then evaluate each row."""
+    """Train every row x seed not finished yet (Ray tasks, as `jam sweep`) and evaluate each row as
+    soon as its last seed is trained."""
     root = Path(root).resolve()
     rows = _selected_rows(scenario, only)
     todo = _ablation_jobs(rows, scenario, seeds, episodes, root)
-    with Cluster(address) as cluster:
-        log(f"ablation: {len(rows)} rows x {len(seeds)} seeds, {len(todo)} training run(s) to do")
-        for r in cluster.run(todo, workers, progress, unit="run"):
-            if not r.ok:
-                log(f"  FAILED {r.name}: {r.error}")
-    results = []
-    for row in rows:
-        row_dir = root / scenario / slug(row["name"])
+    saved: dict[int, dict] = {}  # row index -> its evaluation, already current
+
+    def evaluation(i: int, failed: set[str]) -> Optional[Job]:
+        row, row_dir = rows[i], root / scenario / slug(rows[i]["name"])
         prev = _current_row(row_dir, eval_episodes, seeds, episodes)
         if prev is not None:
-            results.append(prev)
-            continue
-        if not all((row_dir / f"seed{s}" / "policy.safetensors").exists() for s in seeds):
+            saved[i] = prev
+            return None
+        if any(f"{slug(row['name'])}/seed{s}" in failed for s in seeds) or not all(
+                (row_dir / f"seed{s}" / "policy.safetensors").exists() for s in seeds):
             log(f"  skip eval {row['name']}: not every seed trained")
-            continue
-        cfg = load_scenario(scenario, row["overrides"], recipe=row["recipe"])
-        r = evaluate(cfg, "mappo_det", eval_episodes, list(seeds), str(row_dir), progress=False)
-        r.update(row=row["name"], base=row["base"], change=row["change"], overrides=row["overrides"],
-                 training_episodes=episodes, recipe=row["recipe"])
-        (row_dir / "eval.json").write_text(json.dumps(r, indent=1))
-        log(f"  evaluated {row['name']}: all jammed {r['all_jammed_pct']['mean']:.1f} %")
-        results.append(r)
-    return results
+            return None
+        return Job(f"{slug(row['name'])}/eval.json", evaluate_row, dict(
+            scenario=scenario, row=row, seeds=list(seeds), eval_episodes=eval_episodes, training_episodes=episodes,
+            row_dir=str(row_dir)))
+
+    names = {j.name for j in todo}
+    evaluations = AfterJobs([(i, {f"{slug(row['name'])}/seed{s}" for s in seeds} & names)
+                             for i, row in enumerate(rows)], evaluation)
+    with Cluster(address) as cluster:
+        log(f"ablation: {len(rows)} rows x {len(seeds)} seeds, {len(todo)} training run(s) to do")
+        for r in cluster.run(evaluations() + todo, workers, progress, unit="job", then=evaluations):
+            if not r.ok:
+                log(f"  FAILED {r.name}: {r.error}")
+            elif r.name in evaluations.key_of:
+                saved[evaluations.key_of[r.name]] = r.value
+                log(f"  evaluated {r.value['row']}: all jammed {r.value['all_jammed_pct']['mean']:.1f} %")
+    return [saved[i] for i in sorted(saved)]  # in table order
+
+
+def evaluate_row(scenario: str, row: dict, seeds: list[int], eval_episodes: int, training_episodes: int,
+                 row_dir: str) -> dict:
+    """One row's evaluation (the deterministic policy of every seed), written to its eval.json (a Ray task)."""
+    cfg = load_scenario(scenario, row["overrides"], recipe=row["recipe"])
+    r = evaluate(cfg, "mappo_det", eval_episodes, list(seeds), row_dir, progress=False)
+    r.update(row=row["name"], base=row["base"], change=row["change"], overrides=row["overrides"],
+             training_episodes=training_episodes, recipe=row["recipe"])
+    (Path(row_dir) / "eval.json").write_text(json.dumps(r, indent=1))
+    return r
 
 
 def result_line(r: dict) -> str:

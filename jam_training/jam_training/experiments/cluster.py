@@ -57,6 +57,30 @@ def placement(patterns: Optional[list[str]]) -> Callable[[str], dict]:
     return lambda name: {r: 0.001 for p, r in rules if fnmatch.fnmatch(name, p)}
 
 
+class AfterJobs:
+    """Jobs that wait for others, as Cluster.run's ``then``: ``make(key, failed)`` is called once for
+    each key, as soon as every job it waits for has ended (at once for a key that waits for none),
+    with the names of the jobs that failed so far; it returns the key's job, or None."""
+
+    def __init__(self, waits: list[tuple[Any, set[str]]], make: Callable[[Any, set[str]], Optional[Job]]):
+        self._waiting = [(key, set(names)) for key, names in waits]
+        self._make = make
+        self.failed: set[str] = set()
+        self.key_of: dict[str, Any] = {}  # the name of each job made -> its key
+
+    def __call__(self, finished: Optional[JobResult] = None) -> list[Job]:
+        if finished is not None:
+            if not finished.ok:
+                self.failed.add(finished.name)
+            for _, names in self._waiting:
+                names.discard(finished.name)
+        ready = [key for key, names in self._waiting if not names]
+        self._waiting = [(key, names) for key, names in self._waiting if names]
+        made = [(key, self._make(key, self.failed)) for key in ready]
+        self.key_of.update((job.name, key) for key, job in made if job is not None)
+        return [job for _, job in made if job is not None]
+
+
 class Cluster:
     """A connection to Ray for the length of a ``with`` block; a local Ray started here stops at its end."""
 
@@ -95,9 +119,12 @@ class Cluster:
     def cpus(self) -> int:
         return max(1, int(self.ray.cluster_resources().get("CPU", 1)))
 
-    def run(self, jobs: list[Job], workers: Optional[int] = None, progress: bool = True,
-            unit: str = "job") -> list[JobResult]:
-        """Every job, at most ``workers`` at a time (default: the cluster's CPUs); results in job order."""
+    def run(self, jobs: list[Job], workers: Optional[int] = None, progress: bool = True, unit: str = "job",
+            then: Optional[Callable[[JobResult], list[Job]]] = None) -> list[JobResult]:
+        """Every job, at most ``workers`` at a time (default: the cluster's CPUs); results in job order.
+        ``then(result)``, called as each job ends, may return jobs that depend on it (a cell's evaluation
+        once its last seed is trained): they run next, before the jobs still queued, and their results
+        follow the others'."""
         ray = self.ray
         from tqdm import tqdm
 
@@ -127,6 +154,12 @@ class Cluster:
                         results[i] = JobResult(job.name, False, error=_reason(err), seconds=seconds)
                         bar.write(f"  FAILED {job.name}: {results[i].error}", file=sys.stderr)
                     bar.update(1)
+                    follow = then(results[i]) if then else []
+                    if follow:
+                        queue[:0] = [(len(results) + k, j) for k, j in enumerate(follow)]
+                        results += [None] * len(follow)
+                        bar.total += len(follow)
+                        bar.refresh()
         except KeyboardInterrupt:
             for ref in pending:
                 ray.cancel(ref, force=True)

@@ -20,7 +20,7 @@ from jam_sim.config import ConfigError, load_scenario
 
 from ..evaluation.evaluate import evaluate
 from ..strategies import ALL_STRATEGIES, Strategy, get_strategy
-from .cluster import Cluster, Job, JobResult, placement
+from .cluster import AfterJobs, Cluster, Job, JobResult, placement
 
 RESULTS = Path("results/runs")
 
@@ -139,7 +139,7 @@ def _training_jobs(cells: list[Cell], seeds: list[int], episodes: int, root: Pat
             if out in seen or run_finished(out, episodes):
                 continue
             seen.add(out)
-            name = str(out.relative_to(root))
+            name = _run_name(cell, seed, root)
             jobs.append(Job(name, train_cell, dict(scenario=cell.scenario, overrides={**overrides, **cell.overrides()},
                                                    recipe=recipe, strategy=cell.spec.run_name,
                                                    seed=seed, out_dir=str(out), episodes=episodes), where(name)))
@@ -192,9 +192,10 @@ def run_sweep(scenarios: list[str], noises: list[Optional[float]], strategies: l
               log=_log, recipe: str = "paper", address: Optional[str] = None,
               overrides: Optional[dict] = None, place: Optional[list[str]] = None,
               progress: bool = True) -> SweepResult:
-    """Train every (cell, seed) not finished yet, then evaluate each cell, as Ray tasks (at most
-    ``workers`` at a time). A cell that fails (invalid configuration, or a worker lost more often
-    than Ray retries) fails alone; its error is in the result's summary.
+    """Train every (cell, seed) not finished yet and evaluate each cell as soon as its last seed is
+    trained, as Ray tasks (at most ``workers`` at a time): a long sweep leaves each finished cell's
+    evaluation behind while it goes on, to commit. A cell that fails (invalid configuration, or a
+    worker lost more often than Ray retries) fails alone; its error is in the result's summary.
 
     A baseline acts on the recipe's configuration too (its filter, if the recipe tunes it); under a
     recipe other than the paper's it is saved as <baseline>_<recipe>, beside the scenario's own."""
@@ -202,41 +203,58 @@ def run_sweep(scenarios: list[str], noises: list[Optional[float]], strategies: l
     cells = [Cell(sc, nz, st, recipe) for sc, nz, st in itertools.product(scenarios, noises, strategies)]
     where = placement(place)
     base = dict(overrides or {})
-    # 1. training, resumable: train_run resumes from a checkpoint and skips finished runs
+    # training is resumable: train_run resumes from a checkpoint and skips finished runs
     train_jobs = _training_jobs(cells, seeds, episodes, root, recipe, base, where)
-    failures: list[JobResult] = []
-    results: list[dict] = []
+    to_train = {j.name for j in train_jobs}
+    saved: dict[int, dict] = {}  # cell index -> its evaluation, already current
+
+    def evaluation(i: int, failed: set[str]) -> Optional[Job]:
+        job = _evaluation_job(cells[i], seeds, eval_episodes, episodes, root, recipe, base, failed, log, where)
+        if isinstance(job, dict):
+            saved[i] = job
+            return None
+        return job
+
+    # each cell's evaluation waits for its runs still to train (none for a baseline; mappo_det's
+    # are mappo's)
+    evaluations = AfterJobs([(i, {n for n in (_run_name(cell, s, root) for s in seeds) if n in to_train}
+                              if cell.spec.trained else set()) for i, cell in enumerate(cells)], evaluation)
     with Cluster(address) as cluster:
         log(f"sweep: {len(cells)} cells, {len(train_jobs)} training run(s) to do, "
             f"{workers or cluster.cpus()} at a time")
-        trained = cluster.run(train_jobs, workers, progress, unit="run")
-        failures += [r for r in trained if not r.ok]
-        failed_dirs = {root / r.name for r in failures}
-        # 2. evaluation of each cell: per seed for trained strategies, K seed sets for baselines
-        eval_jobs = []
-        for cell in cells:
-            extra = {"training_episodes": episodes if cell.spec.trained else 0, "key": cell.key,
-                     "recipe": recipe}
-            target, policy = _evaluation_target(cell, seeds, root)
-            if cell.spec.trained:
-                runs = [run_dir(cell, s, root) for s in seeds]
-                if any(r in failed_dirs for r in runs) or not all((r / "policy.safetensors").exists() for r in runs):
-                    log(f"  skip eval {cell.key} {cell.strategy}: not every seed trained")
-                    continue
-            prev = current_evaluation(target, eval_episodes, seeds, extra["training_episodes"])
-            if prev is not None:
-                results.append(prev)
-                continue
-            name = str(target.relative_to(root))
-            eval_jobs.append(Job(name, evaluate_cell, dict(
-                scenario=cell.scenario, overrides={**base, **cell.overrides()}, recipe=recipe, strategy=cell.strategy,
-                eval_episodes=eval_episodes, seeds=list(seeds), policy=policy, target=str(target), extra=extra),
-                where(name)))
-        evaluated = cluster.run(eval_jobs, workers, progress, unit="cell")
-    failures += [r for r in evaluated if not r.ok]
-    results += [r.value for r in evaluated if r.ok]
+        done = cluster.run(evaluations() + train_jobs, workers, progress, unit="job", then=evaluations)
+    trained = [r for r in done if r.name not in evaluations.key_of]
+    failures = [r for r in done if not r.ok]
+    saved.update((evaluations.key_of[r.name], r.value) for r in done if r.ok and r.name in evaluations.key_of)
+    results = [saved[i] for i in sorted(saved)]  # in cell order
     for r in results:
         log(f"  evaluated {r['key']} {r['strategy']}: all jammed {r['all_jammed_pct']['mean']:.1f} %")
     runs = [{"job": r.name, "node_ip": r.value.get("node_ip"), "seconds": round(r.seconds, 1)}
             for r in trained if r.ok]
     return SweepResult(results, failures, sum(r.ok for r in trained), runs)
+
+
+def _run_name(cell: Cell, seed: int, root: Path) -> str:
+    """A training run's job name: its directory under the results root."""
+    return str(run_dir(cell, seed, root).relative_to(root))
+
+
+def _evaluation_job(cell: Cell, seeds: list[int], eval_episodes: int, episodes: int, root: Path, recipe: str,
+                    base: dict, failed_runs: set, log, where):
+    """A cell's evaluation job; its saved evaluation (a dict) if that is current; None if a seed of
+    it did not train."""
+    extra = {"training_episodes": episodes if cell.spec.trained else 0, "key": cell.key, "recipe": recipe}
+    target, policy = _evaluation_target(cell, seeds, root)
+    if cell.spec.trained:
+        runs = [run_dir(cell, s, root) for s in seeds]
+        if any(_run_name(cell, s, root) in failed_runs for s in seeds) or not all(
+                (r / "policy.safetensors").exists() for r in runs):
+            log(f"  skip eval {cell.key} {cell.strategy}: not every seed trained")
+            return None
+    prev = current_evaluation(target, eval_episodes, seeds, extra["training_episodes"])
+    if prev is not None:
+        return prev
+    name = str(target.relative_to(root))
+    return Job(name, evaluate_cell, dict(
+        scenario=cell.scenario, overrides={**base, **cell.overrides()}, recipe=recipe, strategy=cell.strategy,
+        eval_episodes=eval_episodes, seeds=list(seeds), policy=policy, target=str(target), extra=extra), where(name))
