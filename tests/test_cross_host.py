@@ -1,5 +1,5 @@
 """Across hosts: a lockstep run with the simulator (and recorder) and each agent on a host of its own,
-the hosts being network namespaces joined by a bridge (tests/netns.py). Discovery as on separate
+the hosts being network namespaces joined by a bridge (jam_training/live/hosts.py). Discovery as on separate
 machines: ROS_AUTOMATIC_DISCOVERY_RANGE=SUBNET, or LOCALHOST with ROS_STATIC_PEERS; UDP only, since
 processes on different machines share no memory. The jamming must equal the single-host run's."""
 from __future__ import annotations

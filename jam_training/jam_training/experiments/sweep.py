@@ -1,11 +1,13 @@
 """Sweeps: one command over a grid (strategies x seeds x scenarios x p_m) that trains, evaluates
-and saves each run under results/runs/<key>/<strategy>/seed<k>/, resuming where it stopped.
+and saves each run under results/runs/<key>/<run>/seed<k>/, resuming where it stopped.
 Every training run and every cell's evaluation is a Ray task (jam_training.experiments.cluster).
 
-<key> is the scenario name, plus _pm<p_m> when the bearing noise is not the scenario's own.
-A run directory keeps: curve.csv, policy.safetensors (small), done.json, eval.json; the resumable
-training checkpoint (checkpoint.safetensors, with the critic and optimizer) is not committed.
-Baselines are not trained: results/runs/<key>/<baseline>/eval.json.
+<key> is the scenario name, plus _pm<p_m> when the bearing noise is not the scenario's own. <run> is
+the strategy's training run (mappo_det acts with mappo's), plus _<recipe> for a recipe other than the
+paper's: mappo_best. A run directory keeps curve.csv, policy.safetensors (small) and done.json; the
+resumable training checkpoint (checkpoint.safetensors, with the critic and optimizer) is not
+committed. A trained cell's evaluation is <key>/<run>/eval_<strategy>.json. Baselines are not
+trained: <key>/<baseline>[_<recipe>]/eval.json.
 """
 from __future__ import annotations
 

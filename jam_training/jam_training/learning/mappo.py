@@ -1,5 +1,5 @@
 """MAPPO with a centralized critic (and IPPO), paper section IV / Table II, plus the options of the
-training recipes (jam_sim/presets/recipes/; ``paper`` is Table II as published).
+training recipes (jam_sim/jam_sim/presets/recipes/; ``paper`` is Table II as published).
 
 MAPPO: one shared actor for all jammers; one joint critic whose target is the mean of the jammers'
 returns (or the team reward); every jammer's policy gradient uses the joint advantage. IPPO: an
