@@ -124,14 +124,15 @@ def test_a_cell_is_evaluated_as_soon_as_its_seeds_are_trained(local_ray, tmp_pat
 def test_an_ablation_row_is_evaluated_as_soon_as_its_seeds_are_trained(local_ray, tmp_path):
     from jam_training.experiments.ablation import run_ablation
 
-    rows = run_ablation("paper_2v2", [0], 2, 2, workers=1, root=tmp_path, only=["paper_recipe", "best_recipe"],
-                        log=lambda s: None, progress=False)
+    rows, failures = run_ablation("paper_2v2", [0], 2, 2, workers=1, root=tmp_path,
+                                  only=["paper_recipe", "best_recipe"], log=lambda s: None, progress=False)
+    assert failures == []
     assert [r["row"] for r in rows] == ["paper recipe", "best recipe"]
     cell = tmp_path / "paper_2v2"
     assert (cell / "paper_recipe" / "eval.json").stat().st_mtime_ns < (
         cell / "best_recipe" / "seed0" / "done.json").stat().st_mtime_ns
-    again = run_ablation("paper_2v2", [0], 2, 2, workers=1, root=tmp_path, only=["paper_recipe", "best_recipe"],
-                         log=lambda s: None, progress=False)  # nothing to train or evaluate: the saved rows
+    again, _ = run_ablation("paper_2v2", [0], 2, 2, workers=1, root=tmp_path, only=["paper_recipe", "best_recipe"],
+                            log=lambda s: None, progress=False)  # nothing to train or evaluate: the saved rows
     assert [r["all_jammed_pct"]["mean"] for r in again] == [r["all_jammed_pct"]["mean"] for r in rows]
 
 

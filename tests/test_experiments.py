@@ -260,3 +260,31 @@ def test_ablation_dry_run_lists_the_rows_left_to_train_and_evaluate(tmp_path):
     done.mkdir(parents=True)
     (done / "done.json").write_text(json.dumps({"episodes": 10}))
     assert "paper_recipe/seed1" not in plan_ablation("paper_2v2", [0, 1], 10, 3, tmp_path, only=["paper_recipe"])["train"]
+
+
+def test_a_truncated_saved_evaluation_is_redone_not_fatal(tmp_path):
+    """A sweep killed while an older version wrote eval JSON left half a file: it counts as missing."""
+    from jam_training.experiments.sweep import current_evaluation, write_json_atomically
+
+    target = tmp_path / "eval_mappo.json"
+    target.write_text('{"episodes": 100, "seed_ids": [0, 1')
+    assert current_evaluation(target, 100, [0, 1], 5000) is None
+    write_json_atomically(target, {"episodes": 100, "seed_ids": [0, 1], "training_episodes": 5000})
+    assert current_evaluation(target, 100, [0, 1], 5000)["seed_ids"] == [0, 1]
+    assert [p.name for p in tmp_path.iterdir()] == ["eval_mappo.json"]  # no temporary file left
+
+
+def test_a_cell_named_twice_in_a_grid_is_one_cell(tmp_path):
+    plan = plan_sweep(["paper_2v2"], [0.2, 0.20], ["mappo", "mappo"], [0], 10, 3, tmp_path)
+    assert plan["train"] == ["paper_2v2_pm0.2/mappo/seed0"] and plan["evaluate"] == ["paper_2v2_pm0.2/mappo/eval_mappo.json"]
+
+
+def test_jam_ablate_exits_non_zero_when_a_job_failed(monkeypatch, capsys):
+    from jam_training import cli
+    from jam_training.experiments import ablation
+    from jam_training.experiments.cluster import JobResult
+
+    monkeypatch.setattr(ablation, "run_ablation", lambda *a, **k: ([], [JobResult("paper_recipe/eval.json", False,
+                                                                                  error="ValueError: bad policy")]))
+    assert cli.main(["ablate", "--seeds", "0", "--episodes", "2", "--eval-episodes", "2"]) == 1
+    assert "paper_recipe/eval.json: ValueError: bad policy" in capsys.readouterr().err

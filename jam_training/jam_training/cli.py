@@ -250,22 +250,28 @@ def cmd_sweep(args) -> int:
 
 def cmd_ablate(args) -> int:
     from .experiments.ablation import plan_ablation, result_line, run_ablation
+    from .experiments.cluster import SweepInterrupted
 
     seeds = _ints(args.seeds, "--seeds")
     only = args.rows.split(",") if args.rows else None
     if args.dry_run:
         plan = plan_ablation(args.scenario, seeds, args.episodes, args.eval_episodes, Path(args.results), only)
         return _print_plan(plan, args.json, "ablation")
-    with contextlib.redirect_stdout(sys.stderr):
-        results = run_ablation(args.scenario, seeds, args.episodes, args.eval_episodes, args.workers,
-                               Path(args.results), only, address=args.address,
-                               progress=not args.json)
+    try:
+        with contextlib.redirect_stdout(sys.stderr):
+            results, failures = run_ablation(args.scenario, seeds, args.episodes, args.eval_episodes, args.workers,
+                                             Path(args.results), only, address=args.address, progress=not args.json)
+    except SweepInterrupted as stop:
+        err(f"jam ablate: interrupted; {sum(r.ok for r in stop.results)} job(s) had finished and are kept")
+        return 130
     if args.json:
         print_json(results)
     else:
         for r in results:
             print(result_line(r))
-    return 0
+    if failures:
+        err(f"jam ablate: {len(failures)} job(s) failed: " + "; ".join(f"{r.name}: {r.error}" for r in failures))
+    return 1 if failures else 0
 
 
 def cmd_marl(args) -> int:

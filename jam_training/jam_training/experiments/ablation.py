@@ -17,8 +17,8 @@ from typing import Any, Optional
 from jam_sim.config import ScenarioConfig, load_scenario
 
 from ..evaluation.evaluate import evaluate, mean_ci
-from .cluster import AfterJobs, Cluster, Job
-from .sweep import current_evaluation, run_finished, train_cell
+from .cluster import AfterJobs, Cluster, Job, JobResult
+from .sweep import current_evaluation, run_finished, train_cell, write_json_atomically
 
 ABLATION_RESULTS = Path("results/ablation")
 
@@ -106,9 +106,10 @@ def plan_ablation(scenario: str, seeds: list[int], episodes: int, eval_episodes:
 def run_ablation(scenario: str, seeds: list[int], episodes: int, eval_episodes: int, workers: Optional[int] = None,
                  root: Path = ABLATION_RESULTS, only: Optional[list[str]] = None,
                  log=lambda s: print(s, file=sys.stderr, flush=True), address: Optional[str] = None,
-                 progress: bool = True) -> list[dict]:
+                 progress: bool = True) -> tuple[list[dict], list[JobResult]]:
     """Train every row x seed not finished yet (Ray tasks, as `jam sweep`) and evaluate each row as
-    soon as its last seed is trained."""
+    soon as its last seed is trained. Returns the rows' evaluations, in table order, and the jobs
+    that failed (each logged too)."""
     root = Path(root).resolve()
     rows = _selected_rows(scenario, only)
     todo = _ablation_jobs(rows, scenario, seeds, episodes, root)
@@ -133,13 +134,11 @@ def run_ablation(scenario: str, seeds: list[int], episodes: int, eval_episodes: 
                              for i, row in enumerate(rows)], evaluation)
     with Cluster(address) as cluster:
         log(f"ablation: {len(rows)} rows x {len(seeds)} seeds, {len(todo)} training run(s) to do")
-        for r in cluster.run(evaluations() + todo, workers, progress, unit="job", then=evaluations):
-            if not r.ok:
-                log(f"  FAILED {r.name}: {r.error}")
-            elif r.name in evaluations.key_of:
-                saved[evaluations.key_of[r.name]] = r.value
-                log(f"  evaluated {r.value['row']}: all jammed {r.value['all_jammed_pct']['mean']:.1f} %")
-    return [saved[i] for i in sorted(saved)]  # in table order
+        done = cluster.run(evaluations() + todo, workers, progress, unit="job", then=evaluations)
+    saved.update((evaluations.key_of[r.name], r.value) for r in done if r.ok and r.name in evaluations.key_of)
+    for i in sorted(saved):
+        log(f"  evaluated {saved[i]['row']}: all jammed {saved[i]['all_jammed_pct']['mean']:.1f} %")
+    return [saved[i] for i in sorted(saved)], [r for r in done if not r.ok]
 
 
 def evaluate_row(scenario: str, row: dict, seeds: list[int], eval_episodes: int, training_episodes: int,
@@ -149,7 +148,7 @@ def evaluate_row(scenario: str, row: dict, seeds: list[int], eval_episodes: int,
     r = evaluate(cfg, "mappo_det", eval_episodes, list(seeds), row_dir, progress=False)
     r.update(row=row["name"], base=row["base"], change=row["change"], overrides=row["overrides"],
              training_episodes=training_episodes, recipe=row["recipe"])
-    (Path(row_dir) / "eval.json").write_text(json.dumps(r, indent=1))
+    write_json_atomically(Path(row_dir) / "eval.json", r)
     return r
 
 

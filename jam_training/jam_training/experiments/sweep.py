@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import itertools
 import json
+import os
 import sys
 from dataclasses import dataclass
 from pathlib import Path
@@ -49,6 +50,12 @@ class Cell:
     def dir(self) -> str:
         """<key>/<run or baseline>[_<recipe>]: where the cell's runs or its baseline evaluation go."""
         return f"{self.key}/{self.spec.dir_name(self.recipe)}"
+
+
+def _cells(scenarios, noises, strategies, recipe: str) -> list[Cell]:
+    """The grid's cells, each once (``--noise 0.2,0.20`` names one cell twice)."""
+    return list(dict.fromkeys(Cell(sc, None if nz is None else float(nz), st, recipe)
+                              for sc, nz, st in itertools.product(scenarios, noises, strategies)))
 
 
 def run_dir(cell: Cell, seed: int, root: Path = RESULTS) -> Path:
@@ -93,8 +100,16 @@ def evaluate_cell(scenario: str, overrides: dict, recipe: str, strategy: str, ev
     r = evaluate(cfg, strategy, eval_episodes, seeds, policy, progress=False)
     r.update(extra)
     Path(target).parent.mkdir(parents=True, exist_ok=True)
-    Path(target).write_text(json.dumps(r, indent=1))
+    write_json_atomically(Path(target), r)
     return r
+
+
+def write_json_atomically(path: Path, value) -> None:
+    """Write JSON to a temporary file beside ``path`` and rename it: a job killed mid-write (Ctrl-C
+    cancels running jobs) leaves the old file or none, never half of one."""
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(json.dumps(value, indent=1))
+    os.replace(tmp, path)
 
 
 def _log(s: str) -> None:
@@ -158,9 +173,10 @@ def _evaluation_target(cell: Cell, seeds: list[int], root: Path) -> tuple[Path, 
 
 def current_evaluation(target: Path, eval_episodes: int, seeds: Sequence[int], training_episodes: int) -> Optional[dict]:
     """The saved evaluation if it is of these seeds and this budget (else it is redone)."""
-    if not target.exists():
+    try:
+        prev = json.loads(target.read_text())
+    except (OSError, ValueError):  # missing, or unreadable (written by an older version when killed): redo it
         return None
-    prev = json.loads(target.read_text())
     prev_seeds = prev.get("seed_ids", list(range(prev.get("seeds", 0))))  # older files: seeds 0..n-1
     same = (prev.get("episodes"), prev_seeds, prev.get("training_episodes")) == (
         eval_episodes, [int(k) for k in seeds], training_episodes)
@@ -173,7 +189,7 @@ def plan_sweep(scenarios: list[str], noises: list[Optional[float]], strategies: 
     """What run_sweep would do now, without doing it (`jam sweep --dry-run`): the training runs not
     finished yet and the cells whose evaluation is missing or of another budget."""
     root = Path(root).resolve()
-    cells = [Cell(sc, nz, st, recipe) for sc, nz, st in itertools.product(scenarios, noises, strategies)]
+    cells = _cells(scenarios, noises, strategies, recipe)
     train = _training_jobs(cells, seeds, episodes, root, recipe, dict(overrides or {}), placement(None))
     evaluate_ = [str(t.relative_to(root)) for cell in cells for t, _ in [_evaluation_target(cell, seeds, root)]
                  if current_evaluation(t, eval_episodes, seeds, episodes if cell.spec.trained else 0) is None]
@@ -202,7 +218,7 @@ def run_sweep(scenarios: list[str], noises: list[Optional[float]], strategies: l
     A baseline acts on the recipe's configuration too (its filter, if the recipe tunes it); under a
     recipe other than the paper's it is saved as <baseline>_<recipe>, beside the scenario's own."""
     root = Path(root).resolve()  # every worker writes there: on a cluster, a shared path
-    cells = [Cell(sc, nz, st, recipe) for sc, nz, st in itertools.product(scenarios, noises, strategies)]
+    cells = _cells(scenarios, noises, strategies, recipe)
     where = placement(place)
     base = dict(overrides or {})
     # training is resumable: train_run resumes from a checkpoint and skips finished runs
