@@ -154,7 +154,8 @@ class Cluster:
                         results[i] = JobResult(job.name, False, error=_reason(err), seconds=seconds)
                         bar.write(f"  FAILED {job.name}: {results[i].error}", file=sys.stderr)
                     bar.update(1)
-                    follow = then(results[i]) if then else []
+                    with tqdm.external_write_mode(file=sys.stderr):  # what then() logs does not garble the bar
+                        follow = then(results[i]) if then else []
                     if follow:
                         queue[:0] = [(len(results) + k, j) for k, j in enumerate(follow)]
                         results += [None] * len(follow)
