@@ -107,6 +107,11 @@ def test_after_jobs_makes_each_job_once_when_what_it_waits_for_has_ended():
     assert after(JobResult("eval/a", True)) == []  # nothing is made twice
     assert made == [("baseline", []), ("skip", []), ("b", ["b/0"]), ("a", ["b/0"])]
     assert after.key_of == {"eval/baseline": "baseline", "eval/b": "b", "eval/a": "a"}
+    # each key's value in the keys' order: its job's result if it succeeded ("b" failed, "skip" had none)
+    assert after.values([JobResult("eval/a", True, "A"), JobResult("eval/b", False), JobResult("eval/baseline", True, "B")]) \
+        == ["A", "B"]
+    saved = AfterJobs([("x", set())], lambda key, failed: {"saved": key})  # no job: make()'s own value
+    assert saved() == [] and saved.values([]) == [{"saved": "x"}]
 
 
 def test_a_cell_is_evaluated_as_soon_as_its_seeds_are_trained(local_ray, tmp_path):

@@ -69,6 +69,11 @@ def ablation_rows(scenario: str = "paper_2v2") -> list[dict]:
     return rows
 
 
+def _run_name(row: dict, seed: int) -> str:
+    """A row's training run as a job name: <row slug>/seed<k>."""
+    return f"{slug(row['name'])}/seed{seed}"
+
+
 def _ablation_jobs(rows: list[dict], scenario: str, seeds: list[int], episodes: int, root: Path) -> list[Job]:
     """The row x seed runs not finished yet (train_run resumes each from its checkpoint)."""
     jobs = []
@@ -77,7 +82,7 @@ def _ablation_jobs(rows: list[dict], scenario: str, seeds: list[int], episodes: 
             out = root / scenario / slug(row["name"]) / f"seed{seed}"
             if run_finished(out, episodes):
                 continue
-            jobs.append(Job(f"{slug(row['name'])}/seed{seed}", train_cell, dict(
+            jobs.append(Job(_run_name(row, seed), train_cell, dict(
                 scenario=scenario, overrides=row["overrides"], recipe=row["recipe"], strategy="mappo", seed=seed,
                 out_dir=str(out), episodes=episodes)))
     return jobs
@@ -113,15 +118,14 @@ def run_ablation(scenario: str, seeds: list[int], episodes: int, eval_episodes: 
     root = Path(root).resolve()
     rows = _selected_rows(scenario, only)
     todo = _ablation_jobs(rows, scenario, seeds, episodes, root)
-    saved: dict[int, dict] = {}  # row index -> its evaluation, already current
 
-    def evaluation(i: int, failed: set[str]) -> Optional[Job]:
+    def evaluation(i: int, failed: set[str]):
+        """Row i's evaluation job; its saved evaluation if still current; None if a seed did not train."""
         row, row_dir = rows[i], root / scenario / slug(rows[i]["name"])
         prev = _current_row(row_dir, eval_episodes, seeds, episodes)
         if prev is not None:
-            saved[i] = prev
-            return None
-        if any(f"{slug(row['name'])}/seed{s}" in failed for s in seeds) or not all(
+            return prev
+        if any(_run_name(row, s) in failed for s in seeds) or not all(
                 (row_dir / f"seed{s}" / "policy.safetensors").exists() for s in seeds):
             log(f"  skip eval {row['name']}: not every seed trained")
             return None
@@ -130,15 +134,14 @@ def run_ablation(scenario: str, seeds: list[int], episodes: int, eval_episodes: 
             row_dir=str(row_dir)))
 
     names = {j.name for j in todo}
-    evaluations = AfterJobs([(i, {f"{slug(row['name'])}/seed{s}" for s in seeds} & names)
-                             for i, row in enumerate(rows)], evaluation)
+    evaluations = AfterJobs([(i, {_run_name(row, s) for s in seeds} & names) for i, row in enumerate(rows)], evaluation)
     with Cluster(address) as cluster:
         log(f"ablation: {len(rows)} rows x {len(seeds)} seeds, {len(todo)} training run(s) to do")
         done = cluster.run(evaluations() + todo, workers, progress, unit="job", then=evaluations)
-    saved.update((evaluations.key_of[r.name], r.value) for r in done if r.ok and r.name in evaluations.key_of)
-    for i in sorted(saved):
-        log(f"  evaluated {saved[i]['row']}: all jammed {saved[i]['all_jammed_pct']['mean']:.1f} %")
-    return [saved[i] for i in sorted(saved)], [r for r in done if not r.ok]
+    results = evaluations.values(done)  # in table order
+    for r in results:
+        log(f"  evaluated {r['row']}: all jammed {r['all_jammed_pct']['mean']:.1f} %")
+    return results, [r for r in done if not r.ok]
 
 
 def evaluate_row(scenario: str, row: dict, seeds: list[int], eval_episodes: int, training_episodes: int,

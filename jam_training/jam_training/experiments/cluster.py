@@ -60,11 +60,14 @@ def placement(patterns: Optional[list[str]]) -> Callable[[str], dict]:
 class AfterJobs:
     """Jobs that wait for others, as Cluster.run's ``then``: ``make(key, failed)`` is called once for
     each key, as soon as every job it waits for has ended (at once for a key that waits for none),
-    with the names of the jobs that failed so far; it returns the key's job, or None."""
+    with the names of the jobs that failed so far. It returns the key's job; or, when there is
+    nothing to run, the key's value itself (a saved evaluation still current), or None."""
 
-    def __init__(self, waits: list[tuple[Any, set[str]]], make: Callable[[Any, set[str]], Optional[Job]]):
+    def __init__(self, waits: list[tuple[Any, set[str]]], make: Callable[[Any, set[str]], Any]):
         self._waiting = [(key, set(names)) for key, names in waits]
+        self._order = [key for key, _ in waits]
         self._make = make
+        self._values: dict[Any, Any] = {}  # key -> the value make() gave instead of a job
         self.failed: set[str] = set()
         self.key_of: dict[str, Any] = {}  # the name of each job made -> its key
 
@@ -76,9 +79,20 @@ class AfterJobs:
                 names.discard(finished.name)
         ready = [key for key, names in self._waiting if not names]
         self._waiting = [(key, names) for key, names in self._waiting if names]
-        made = [(key, self._make(key, self.failed)) for key in ready]
-        self.key_of.update((job.name, key) for key, job in made if job is not None)
-        return [job for _, job in made if job is not None]
+        jobs = []
+        for key in ready:
+            made = self._make(key, self.failed)
+            if isinstance(made, Job):
+                jobs.append(made)
+                self.key_of[made.name] = key
+            elif made is not None:
+                self._values[key] = made
+        return jobs
+
+    def values(self, results: list[JobResult]) -> list:
+        """Each key's value, in the order of the keys: make()'s own, or its job's result if it succeeded."""
+        values = {**self._values, **{self.key_of[r.name]: r.value for r in results if r.ok and r.name in self.key_of}}
+        return [values[key] for key in self._order if key in values]
 
 
 class Cluster:

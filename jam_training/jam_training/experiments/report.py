@@ -45,12 +45,17 @@ def load_curves(root: Path, key: str, trained: str) -> list[np.ndarray]:
     """Per seed: (updates, 3) of episodes, summed episode reward, all-jammed % of the training batches."""
     curves = []
     for f in sorted((root / key / trained).glob("seed*/curve.csv")):
-        with f.open() as fh:
-            rows = list(csv.DictReader(fh))
+        rows = _read_curve(f)
         if rows:
             curves.append(np.array([[float(r["episodes"]), float(r["mean_episode_reward"]),
                                      float(r["all_jammed_pct"])] for r in rows]))
     return curves
+
+
+def _read_curve(path: Path) -> list[dict]:
+    """A run's curve.csv: one dict a training update."""
+    with path.open() as fh:
+        return list(csv.DictReader(fh))
 
 
 def _errorbars_in_percent(means, halves) -> np.ndarray:
@@ -251,8 +256,7 @@ def _stability_table(long_root: Path, key: str = "paper_2v2") -> list[str]:
     rows = []
     for trained in ("mappo", "mappo_best"):
         for f in sorted((long_root / key / trained).glob("seed*/curve.csv")):
-            with f.open() as fh:
-                curve = list(csv.DictReader(fh))
+            curve = _read_curve(f)
             if curve and "approx_kl" in curve[0]:
                 recipe = "best" if trained.endswith("_best") else "paper"
                 rows.append(f"| {recipe} | {f.parent.name.removeprefix('seed')} | {int(float(curve[-1]['episodes'])):,} | "

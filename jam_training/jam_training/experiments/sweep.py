@@ -224,27 +224,19 @@ def run_sweep(scenarios: list[str], noises: list[Optional[float]], strategies: l
     # training is resumable: train_run resumes from a checkpoint and skips finished runs
     train_jobs = _training_jobs(cells, seeds, episodes, root, recipe, base, where)
     to_train = {j.name for j in train_jobs}
-    saved: dict[int, dict] = {}  # cell index -> its evaluation, already current
-
-    def evaluation(i: int, failed: set[str]) -> Optional[Job]:
-        job = _evaluation_job(cells[i], seeds, eval_episodes, episodes, root, recipe, base, failed, log, where)
-        if isinstance(job, dict):
-            saved[i] = job
-            return None
-        return job
-
     # each cell's evaluation waits for its runs still to train (none for a baseline; mappo_det's
     # are mappo's)
-    evaluations = AfterJobs([(i, {n for n in (_run_name(cell, s, root) for s in seeds) if n in to_train}
-                              if cell.spec.trained else set()) for i, cell in enumerate(cells)], evaluation)
+    evaluations = AfterJobs(
+        [(cell, {n for n in (_run_name(cell, s, root) for s in seeds) if n in to_train} if cell.spec.trained else set())
+         for cell in cells],
+        lambda cell, failed: _evaluation_job(cell, seeds, eval_episodes, episodes, root, recipe, base, failed, log, where))
     with Cluster(address) as cluster:
         log(f"sweep: {len(cells)} cells, {len(train_jobs)} training run(s) to do, "
             f"{workers or cluster.cpus()} at a time")
         done = cluster.run(evaluations() + train_jobs, workers, progress, unit="job", then=evaluations)
     trained = [r for r in done if r.name not in evaluations.key_of]
     failures = [r for r in done if not r.ok]
-    saved.update((evaluations.key_of[r.name], r.value) for r in done if r.ok and r.name in evaluations.key_of)
-    results = [saved[i] for i in sorted(saved)]  # in cell order
+    results = evaluations.values(done)  # in cell order
     for r in results:
         log(f"  evaluated {r['key']} {r['strategy']}: all jammed {r['all_jammed_pct']['mean']:.1f} %")
     runs = [{"job": r.name, "node_ip": r.value.get("node_ip"), "seconds": round(r.seconds, 1)}
