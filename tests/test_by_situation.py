@@ -1,0 +1,50 @@
+"""scripts/by_situation.py: a policy against a rule, split by situation, on the same episodes."""
+import importlib.util
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from jam_sim.config import load_scenario
+from jam_training.evaluation.evaluate import evaluate_seed
+
+ROOT = Path(__file__).resolve().parents[1]
+POLICY = ROOT / "results/runs/paper_2v3/mappo_best/seed0/policy.safetensors"
+
+
+@pytest.fixture(scope="module")
+def by_situation():
+    spec = importlib.util.spec_from_file_location("by_situation", ROOT / "scripts/by_situation.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_bins_split_the_steps_and_weigh_back_to_the_whole(by_situation):
+    values = np.array([0.5, 0.8, 1.0, 2.0, 3.0, 4.0])
+    rule = np.array([1, 1, 0, 0, 1, 0], bool)
+    policy = np.array([1, 0, 1, 0, 0, 0], bool)
+    rows = by_situation.by_bins(values, (0.9, 2.5), rule, policy)
+    assert [r["steps_pct"] for r in rows] == pytest.approx([100 * 2 / 6, 100 * 2 / 6, 100 * 2 / 6])
+    assert [(r["rule"], r["policy"]) for r in rows] == [(100, 50), (0, 50), (50, 0)]
+    assert rows[0]["low"] == -np.inf and rows[-1]["high"] == np.inf
+    for key, flags in (("rule", rule), ("policy", policy)):
+        assert sum(r[key] * r["steps_pct"] / 100 for r in rows) == pytest.approx(100 * flags.mean())
+
+
+def test_compare_is_paired_and_matches_the_evaluation(by_situation):
+    """Both strategies step the same worlds (compare raises otherwise), the overall numbers are those
+    `jam eval` reports on the same evaluation episodes (set 1 for training seed 1), and every step
+    falls in one bin."""
+    if not POLICY.exists():
+        pytest.skip("the committed best-recipe policy of paper_2v3 is missing")
+    result = by_situation.compare("paper_2v3", None, {1: POLICY}, "heuristic_unowned", episodes=3)
+    cfg = load_scenario("paper_2v3")
+    rule = evaluate_seed(cfg, "heuristic_unowned", 1, 3, None)["all_jammed_pct"]
+    policy = evaluate_seed(load_scenario("paper_2v3", recipe="best"), "mappo_det", 1, 3, [POLICY])["all_jammed_pct"]
+    assert result["all_jammed"] == pytest.approx({"rule": rule, "policy": policy})
+    for rows in (result["by_fit"], result["by_belief_std_deg"]):
+        assert sum(r["steps_pct"] for r in rows) == pytest.approx(100)
+        assert sum(r["policy"] * r["steps_pct"] / 100 for r in rows if r["steps_pct"]) == pytest.approx(policy)
+    stds = [r["low"] for r in result["by_belief_std_deg"][1:]]
+    assert 0 < stds[0] <= stds[1] <= stds[2] < 90  # quartiles of an angle in degrees
