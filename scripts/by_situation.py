@@ -49,7 +49,7 @@ def run(cfg, controller, seeds, record_beliefs: bool = False) -> dict:
     controller.reset(seeds)
     if record_beliefs:
         controller.filters = RecordingFilters(controller.filters)
-    all_jammed, span, true_bearings = [], [], []
+    all_jammed, jammed, span, true_bearings = [], [], [], []
     for _ in range(cfg.world.episode_steps):
         true = world.true_bearings()  # (E, W, M) where the adversaries are when the beams are set
         rel = wrap(true - true[..., :1])
@@ -58,11 +58,25 @@ def run(cfg, controller, seeds, record_beliefs: bool = False) -> dict:
         res = world.step(controller.decide(bearings, world.beams.copy(), world).actions)
         bearings = res.bearings
         all_jammed.append(res.jammed_any.all(-1))
-    out = {"all_jammed": np.array(all_jammed), "span": np.array(span), "true": np.array(true_bearings)}
+        jammed.append(res.jammed)
+    out = {"all_jammed": np.array(all_jammed), "jammed": np.array(jammed), "span": np.array(span),
+           "true": np.array(true_bearings)}
     if record_beliefs:
         stds = controller.filters.stds
         out["belief_std"] = np.array(stds).reshape(len(stds), len(seeds), -1).mean(-1)
     return out
+
+
+def assignment(jammed) -> dict:
+    """Who covers whom, from jammed (T, E, W, M): % of steps jammer w's beam covers adversary m; the
+    adversary each jammer holds (the one it covers most: w mod M for the rules, any convention for a
+    policy); and % of steps it covers two or more adversaries without the one it holds."""
+    jammed = np.asarray(jammed, bool)
+    covers = jammed.mean(axis=(0, 1))  # (W, M)
+    held = covers.argmax(-1)
+    holds = jammed[..., np.arange(jammed.shape[-2]), held]  # (T, E, W)
+    return {"covers_pct": (100 * covers).round(1).tolist(), "holds": held.tolist(),
+            "two_or_more_without_held_pct": (100 * ((jammed.sum(-1) >= 2) & ~holds).mean(axis=(0, 1))).round(1).tolist()}
 
 
 def by_bins(values, edges, rule, policy) -> list[dict]:
@@ -101,7 +115,9 @@ def compare(scenario: str, noise, policies: dict, rule: str, episodes: int) -> d
             "policies": {k: str(p) for k, p in policies.items()}, "episodes_per_seed": episodes,
             "all_jammed": {"rule": 100 * float(cat["all_jammed"].mean()), "policy": 100 * float(policy_jammed.mean())},
             "by_fit": by_bins(cat["span"], FIT_EDGES, cat["all_jammed"], policy_jammed),
-            "by_belief_std_deg": by_bins(std_deg, quartiles, cat["all_jammed"], policy_jammed)}
+            "by_belief_std_deg": by_bins(std_deg, quartiles, cat["all_jammed"], policy_jammed),
+            "assignment": {k: {"rule": assignment(r["jammed"]), "policy": assignment(p["jammed"])}
+                           for k, (r, p) in zip(policies, runs)}}
 
 
 def table(rows, unit: str) -> str:
@@ -130,6 +146,15 @@ def main() -> None:
           f"{result['all_jammed']['policy']:.1f}")
     print(table(result["by_fit"], "narrowest span (beam widths)"))
     print(table(result["by_belief_std_deg"], "mean belief std (deg)"))
+    print("who covers whom: % of steps jammer w covers adversary m (the one it holds in []), and two or more "
+          "without the one it holds")
+    for k, both in result["assignment"].items():
+        for name, cover in both.items():
+            print(f"  seed {k} {name:6s} " + "; ".join(
+                f"jammer {w}: " + " ".join(f"[{x:4.1f}]" if m == cover["holds"][w] else f" {x:4.1f} "
+                                           for m, x in enumerate(row))
+                + f" | 2+ without {cover['two_or_more_without_held_pct'][w]:4.1f}"
+                for w, row in enumerate(cover["covers_pct"])))
     if a.json:
         with open(a.json, "w", encoding="utf-8") as f:
             json.dump(result, f, indent=1)

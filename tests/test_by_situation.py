@@ -1,5 +1,6 @@
 """scripts/by_situation.py: a policy against a rule, split by situation, on the same episodes."""
 import importlib.util
+import json
 from pathlib import Path
 
 import numpy as np
@@ -32,6 +33,16 @@ def test_bins_split_the_steps_and_weigh_back_to_the_whole(by_situation):
         assert sum(r[key] * r["steps_pct"] / 100 for r in rows) == pytest.approx(100 * flags.mean())
 
 
+def test_assignment_counts_who_covers_whom(by_situation):
+    jammed = np.zeros((4, 1, 2, 3), bool)  # T=4 steps, 1 episode, 2 jammers, 3 adversaries
+    jammed[:, 0, 0] = [[1, 0, 1], [0, 1, 1], [0, 0, 1], [1, 1, 0]]  # jammer 0 holds 2, not its own 0
+    jammed[:, 0, 1] = [[0, 1, 0], [0, 1, 0], [0, 1, 0], [0, 0, 0]]  # jammer 1 holds its own, 1
+    a = by_situation.assignment(jammed)
+    assert a["covers_pct"] == [[50.0, 50.0, 75.0], [0.0, 75.0, 0.0]]
+    assert a["holds"] == [2, 1]  # the one each covers most, whatever the convention
+    assert a["two_or_more_without_held_pct"] == [25.0, 0.0]  # jammer 0's last step: 0 and 1 without 2
+
+
 def test_compare_is_paired_and_matches_the_evaluation(by_situation):
     """Both strategies step the same worlds (compare raises otherwise), the overall numbers are those
     `jam eval` reports on the same evaluation episodes (set 1 for training seed 1), and every step
@@ -46,5 +57,21 @@ def test_compare_is_paired_and_matches_the_evaluation(by_situation):
     for rows in (result["by_fit"], result["by_belief_std_deg"]):
         assert sum(r["steps_pct"] for r in rows) == pytest.approx(100)
         assert sum(r["policy"] * r["steps_pct"] / 100 for r in rows if r["steps_pct"]) == pytest.approx(policy)
+    assert set(result["assignment"]) == {1}
+    assert np.shape(result["assignment"][1]["policy"]["covers_pct"]) == (2, 3)
+    assert result["assignment"][1]["rule"]["holds"] == [0, 1]  # the rules' convention: w mod M
     stds = [r["low"] for r in result["by_belief_std_deg"][1:]]
     assert 0 < stds[0] <= stds[1] <= stds[2] < 90  # quartiles of an angle in degrees
+
+
+def test_the_command_prints_the_tables_and_writes_the_json(by_situation, tmp_path, monkeypatch, capsys):
+    if not POLICY.exists():
+        pytest.skip("the committed best-recipe policy of paper_2v3 is missing")
+    out = tmp_path / "result.json"
+    monkeypatch.setattr("sys.argv", ["by_situation.py", "paper_2v3", "--runs", str(POLICY.parents[1]),
+                                     "--seeds", "0", "--episodes", "2", "--json", str(out)])
+    by_situation.main()
+    printed = capsys.readouterr().out
+    assert "narrowest span (beam widths)" in printed and "seed 0 policy jammer 0:" in printed
+    saved = json.loads(out.read_text())
+    assert saved["episodes_per_seed"] == 2 and list(saved["assignment"]) == ["0"]
