@@ -107,15 +107,17 @@ def compare(scenario: str, noise, policies: dict, rule: str, episodes: int) -> d
         if not np.array_equal(r["true"], p["true"]):
             raise RuntimeError("the policy's and the rule's worlds differ: the comparison is not paired")
         runs.append((r, p))
-    cat = {key: np.concatenate([r[key] for r, _ in runs], axis=1) for key in ("span", "belief_std", "all_jammed")}
-    policy_jammed = np.concatenate([p["all_jammed"] for _, p in runs], axis=1)
-    std_deg = np.degrees(cat["belief_std"])
-    quartiles = tuple(float(q) for q in np.nanquantile(std_deg, (0.25, 0.5, 0.75)))
+    def joined(key: str, of: int) -> np.ndarray:  # of 0: the rule's runs, 1: the policy's; episodes side by side
+        return np.concatenate([pair[of][key] for pair in runs], axis=1)
+
+    span, rule_jammed, policy_jammed = joined("span", 0), joined("all_jammed", 0), joined("all_jammed", 1)
+    std_deg = np.degrees(joined("belief_std", 0))
+    quartiles = tuple(float(q) for q in np.quantile(std_deg, (0.25, 0.5, 0.75)))
     return {"scenario": scenario, "bearing_noise_std": cfg_rule.sensing.bearing_noise_std, "rule": rule,
             "policies": {k: str(p) for k, p in policies.items()}, "episodes_per_seed": episodes,
-            "all_jammed": {"rule": 100 * float(cat["all_jammed"].mean()), "policy": 100 * float(policy_jammed.mean())},
-            "by_fit": by_bins(cat["span"], FIT_EDGES, cat["all_jammed"], policy_jammed),
-            "by_belief_std_deg": by_bins(std_deg, quartiles, cat["all_jammed"], policy_jammed),
+            "all_jammed": {"rule": 100 * float(rule_jammed.mean()), "policy": 100 * float(policy_jammed.mean())},
+            "by_fit": by_bins(span, FIT_EDGES, rule_jammed, policy_jammed),
+            "by_belief_std_deg": by_bins(std_deg, quartiles, rule_jammed, policy_jammed),
             "assignment": {k: {"rule": assignment(r["jammed"]), "policy": assignment(p["jammed"])}
                            for k, (r, p) in zip(policies, runs)}}
 
