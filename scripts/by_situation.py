@@ -14,8 +14,9 @@ import json
 
 import numpy as np
 
+from jam_agent.checkpoint import CheckpointError
 from jam_sim.angles import wrap
-from jam_sim.config import load_scenario
+from jam_sim.config import ConfigError, load_scenario
 from jam_sim.world import BatchedWorld
 from jam_training.evaluation.evaluate import evaluation_seed
 from jam_training.evaluation.policies import make_controller
@@ -141,8 +142,11 @@ def main() -> None:
     p.add_argument("--episodes", type=int, default=100, help="evaluation episodes per seed")
     p.add_argument("--json", help="also write the result here")
     a = p.parse_args()
-    policies = {int(k): f"{a.runs}/seed{k}/policy.safetensors" for k in a.seeds.split(",")}
-    result = compare(a.scenario, a.noise, policies, a.rule, a.episodes)
+    try:
+        policies = {int(k): f"{a.runs}/seed{k}/policy.safetensors" for k in a.seeds.split(",")}
+        result = compare(a.scenario, a.noise, policies, a.rule, a.episodes)
+    except (CheckpointError, ConfigError, ValueError) as err:  # a missing policy, an unknown scenario, bad --seeds
+        raise SystemExit(f"by_situation: {err}") from None
     print(f"{a.scenario}, p_m {result['bearing_noise_std']}: {len(policies)} seeds x {a.episodes} episodes; "
           f"all jammed: {a.rule} {result['all_jammed']['rule']:.1f}, policy (deterministic) "
           f"{result['all_jammed']['policy']:.1f}")

@@ -75,3 +75,13 @@ def test_the_command_prints_the_tables_and_writes_the_json(by_situation, tmp_pat
     assert "narrowest span (beam widths)" in printed and "seed 0 policy jammer 0:" in printed
     saved = json.loads(out.read_text())
     assert saved["episodes_per_seed"] == 2 and list(saved["assignment"]) == ["0"]
+
+
+@pytest.mark.parametrize("args, says", [(["paper_2v3", "--runs", "/nonexistent"], "no such checkpoint file"),
+                                        (["paper_2v9", "--runs", "/nonexistent"], "unknown scenario preset"),
+                                        (["paper_2v3", "--runs", "/nonexistent", "--seeds", "a"], "invalid literal")])
+def test_bad_input_is_one_clear_line_not_a_traceback(by_situation, monkeypatch, args, says):
+    monkeypatch.setattr("sys.argv", ["by_situation.py", *args, "--episodes", "2"])
+    with pytest.raises(SystemExit) as exit_:
+        by_situation.main()
+    assert str(exit_.value).startswith("by_situation: ") and says in str(exit_.value)
