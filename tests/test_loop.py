@@ -57,6 +57,11 @@ def test_jam_up_sigint_stops_everything_and_finalizes_the_bag(tmp_path):
     # nothing left behind: every process of the run is gone
     for key, code in result["exit_codes"].items():
         assert code is not None, key
+    # and each stopped as from a signal, not with a traceback (a publish that met the shutdown once
+    # crashed the simulator, and the run lost its summary)
+    logs = tmp_path / "run" / "logs"
+    for key, code in result["exit_codes"].items():
+        assert code == 0, (key, code, (logs / f"{key}.log").read_text(errors="replace")[-3000:])
     pids = subprocess.run(["pgrep", "-f", str(tmp_path)], capture_output=True, text=True).stdout.split()
     assert pids == []
     info = bag_info(bag)

@@ -277,3 +277,63 @@ def test_a_second_simulator_on_the_domain_refuses_to_start_naming_the_first(tmp_
         assert rc == 2 and time.monotonic() - t0 < 15, text
         assert "another publisher of /world/episode" in text and "/simulator" in text, text
         assert first.poll() is None, _log(tmp_path / "first.log")  # the first one goes on
+
+
+def _node_with_timer(callback):
+    """A node of its own context, spun by the system's executor, whose one timer runs ``callback``."""
+    import rclpy
+    from rclpy.node import Node
+    from std_msgs.msg import String
+
+    from jam_contract.executors import make_executor
+
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    node = Node("spin_probe", context=context)
+    publisher = node.create_publisher(String, "spin_probe", 10)
+    node.create_timer(0.01, lambda: callback(context, publisher))
+    executor = make_executor(context=context)
+    executor.add_node(node)
+    return context, node, executor
+
+
+@pytest.mark.parametrize("kind", ["events", "single"])
+def test_a_callback_that_meets_the_shutdown_ends_the_spin_as_a_signal_does(kind, monkeypatch):
+    """rclpy shuts the context down from its signal thread, so a publish() under way fails with
+    RCLError; spin must report that as the shutdown (the nodes then write their summaries), not as
+    a crash - a SIGINT that landed mid-step once cost `jam up` the simulator's summary."""
+    from std_msgs.msg import String
+    from rclpy.executors import ExternalShutdownException
+
+    from jam_contract.executors import spin
+
+    monkeypatch.setenv("JAM_EXECUTOR", kind)
+
+    def shut_down_then_publish(context, publisher):
+        context.shutdown()  # what the signal thread does, at the worst moment
+        publisher.publish(String(data="late"))
+
+    context, node, executor = _node_with_timer(shut_down_then_publish)
+    try:
+        with pytest.raises(ExternalShutdownException) as caught:
+            spin(executor)
+        assert "context is invalid" in str(caught.value.__cause__)
+    finally:
+        executor.shutdown()
+        node.destroy_node()
+
+
+def test_a_callback_error_while_the_context_is_up_still_propagates():
+    from jam_contract.executors import spin
+
+    def fail(context, publisher):
+        raise RuntimeError("a real bug in a callback")
+
+    context, node, executor = _node_with_timer(fail)
+    try:
+        with pytest.raises(RuntimeError, match="a real bug"):
+            spin(executor)
+    finally:
+        executor.shutdown()
+        node.destroy_node()
+        context.try_shutdown()

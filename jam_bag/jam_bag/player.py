@@ -25,7 +25,7 @@ from rclpy.clock import Clock, ClockType
 from rclpy.duration import Duration
 from rclpy.event_handler import PublisherEventCallbacks
 from rclpy.exceptions import ParameterException
-from rclpy.executors import ExternalShutdownException
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -35,6 +35,7 @@ from std_srvs.srv import SetBool, Trigger
 
 from jam_bag import BagError, bag_info, iter_messages
 from jam_bag.recorder import message_class
+from jam_contract.executors import spin
 from jam_contract.params import declare
 
 CLOCK_TOPIC = "/clock"
@@ -240,7 +241,11 @@ def main(args=None) -> int:
         rclpy.try_shutdown()
         return 1
     try:
-        rclpy.spin_until_future_complete(player, player.finished)
+        executor = SingleThreadedExecutor()  # what rclpy.spin_until_future_complete uses
+        executor.add_node(player)
+        spin(executor, until=player.finished)  # a publish that meets a signal's shutdown is that shutdown
+        if not player.finished.done():
+            raise ExternalShutdownException()
         player.wait_for_acks()
         player.get_logger().info(f"done: {player.published} message(s) published")
     except (KeyboardInterrupt, ExternalShutdownException):

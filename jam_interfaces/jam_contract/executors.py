@@ -41,10 +41,23 @@ def spin(executor, until=None, wake_s: float = 0.1) -> None:
     ignores the shutdown (measured with rclpy 7.1.6), while its spin_once does both; ``wake_s`` only
     bounds how late a shutdown is noticed, callbacks run as soon as their events arrive."""
     import rclpy
+    from rclpy.executors import ExternalShutdownException
 
     context = getattr(executor, "context", None)
-    while (rclpy.ok(context=context) if context is not None else rclpy.ok()) and not (until is not None and until.done()):
-        executor.spin_once(timeout_sec=wake_s)
+
+    def context_ok() -> bool:
+        return rclpy.ok(context=context) if context is not None else rclpy.ok()
+
+    while context_ok() and not (until is not None and until.done()):
+        try:
+            executor.spin_once(timeout_sec=wake_s)
+        except RuntimeError as err:  # rclpy's RCLError is one
+            # rclpy shuts the context down from its signal thread, so a callback running at that
+            # moment fails in publish() ("publisher's context is invalid"): that is the shutdown,
+            # and its node must stop as from a signal (summary written), not die with a traceback
+            if context_ok():
+                raise
+            raise ExternalShutdownException() from err
 
 
 @contextlib.contextmanager
