@@ -1,7 +1,8 @@
 """Policy checkpoints: safetensors (tensors + string metadata), loaded without executing code.
 
-Layout: tensors "actor.<param>" (and optionally "critic.<param>", "optim.<...>" for resuming
-training); metadata: format, scenario, encoding, observation, dimensions, training episodes and a
+Layout: tensors "actor.<param>" (and, in a trainer's resume state only, "critic<i>.*", "actor<i>.*"
+for IPPO's other actors, "optim<j>.<idx>.<name>", "valuenorm.*", "actorstats.*", "criticstats.*");
+metadata: format, scenario, encoding, observation, dimensions, training episodes and a
 version hash of the actor weights. A file that does not fit the scenario is refused with a reason.
 """
 from __future__ import annotations

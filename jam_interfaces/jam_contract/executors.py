@@ -1,4 +1,5 @@
-"""The executor every node of the system spins with.
+"""The executor the simulator, agent and recorder spin with (the player keeps rclpy's
+SingleThreadedExecutor for its steady-clock timers), and the spin loop all four share.
 
 rclpy's EventsExecutor (C++ event queue, Jazzy: rclpy.experimental) costs far less per callback
 than the SingleThreadedExecutor, whose spin_once rebuilds a wait set each call; lockstep

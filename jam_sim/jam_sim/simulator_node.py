@@ -6,7 +6,8 @@ takes each jammer's beam command from there, and publishes ground truth under /w
 Lockstep (default): publish step t; the command callback that completes step t steps the world and
 publishes t + 1; a timer ends a step whose commands did not all come within ``command_timeout``
 (the missing beam holds and the miss is counted). Realtime: a timer at ``rate`` steps the world
-with each jammer's newest command; it never waits. Nothing polls.
+with each jammer's newest command; it never waits. Stepping never polls (only the start-up wait for
+the participants checks the graph, every 50 ms).
 Episode k of a run seeded S uses seed S + k for every random stream (world, sensing, and the
 agents' filters and sampling), which is what makes a live run reproducible in-process.
 The rules live in ``jam_sim.simulation.SimulatorCore`` (ROS-free, unit-tested); this node only

@@ -54,7 +54,8 @@ def all_swapped(results: dict[str, dict]) -> bool:
 
 def swap_policy(policy: str, agents: Optional[list[str]] = None, timeout: float = 10.0,
                 expected: int = 0) -> dict[str, dict]:
-    """Set policy_path on every agent, or on none: {agent: {"success": bool, "reason": str}}. Named
+    """Stage the policy on every agent, then commit it for one step on all, or cancel it on all
+    (no agent switches alone): {agent: {"success": bool, "reason": str}}. Named
     ``agents`` are all expected; otherwise ``expected`` agents are waited for (0: whatever is found)."""
     from jam_contract.executors import private_node
 
