@@ -55,9 +55,7 @@ def test_jam_up_sigint_stops_everything_and_finalizes_the_bag(tmp_path):
     result = json.loads(out)
     assert result["interrupted"] and result["bag"] == str(bag)
     # nothing left behind: every process of the run is gone
-    for key, code in result["exit_codes"].items():
-        assert code is not None, key
-    # and each stopped as from a signal, not with a traceback (a publish that met the shutdown once
+    # each stopped as from a signal, not with a traceback (a publish that met the shutdown once
     # crashed the simulator, and the run lost its summary)
     logs = tmp_path / "run" / "logs"
     for key, code in result["exit_codes"].items():

@@ -243,9 +243,7 @@ def main(args=None) -> int:
     try:
         executor = SingleThreadedExecutor()  # what rclpy.spin_until_future_complete uses
         executor.add_node(player)
-        spin(executor, until=player.finished)  # a publish that meets a signal's shutdown is that shutdown
-        if not player.finished.done():
-            raise ExternalShutdownException()
+        spin(executor, until=player.finished)
         player.wait_for_acks()
         player.get_logger().info(f"done: {player.published} message(s) published")
     except (KeyboardInterrupt, ExternalShutdownException):

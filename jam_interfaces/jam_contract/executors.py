@@ -37,10 +37,11 @@ def freeze_startup_heap(gen0_threshold: int = 50_000) -> None:
 
 
 def spin(executor, until=None, wake_s: float = 0.1) -> None:
-    """Spin until the context shuts down (rclpy's SIGINT / SIGTERM handlers) or ``until`` (a Future)
-    is done. Built on spin_once because the wheels' EventsExecutor.spin() delivers no callback and
-    ignores the shutdown (measured with rclpy 7.1.6), while its spin_once does both; ``wake_s`` only
-    bounds how late a shutdown is noticed, callbacks run as soon as their events arrive."""
+    """Spin until ``until`` (a Future) is done; ExternalShutdownException, as rclpy's own spin raises
+    it, when the context shuts down first (rclpy's SIGINT / SIGTERM handlers). Built on spin_once
+    because the wheels' EventsExecutor.spin() delivers no callback and ignores the shutdown
+    (measured with rclpy 7.1.6), while its spin_once does both; ``wake_s`` only bounds how late a
+    shutdown is noticed, callbacks run as soon as their events arrive."""
     import rclpy
     from rclpy.executors import ExternalShutdownException
 
@@ -49,7 +50,10 @@ def spin(executor, until=None, wake_s: float = 0.1) -> None:
     def context_ok() -> bool:
         return rclpy.ok(context=context) if context is not None else rclpy.ok()
 
-    while context_ok() and not (until is not None and until.done()):
+    def finished() -> bool:
+        return until is not None and until.done()
+
+    while context_ok() and not finished():
         try:
             executor.spin_once(timeout_sec=wake_s)
         except RuntimeError as err:  # rclpy's RCLError is one
@@ -59,6 +63,8 @@ def spin(executor, until=None, wake_s: float = 0.1) -> None:
             if context_ok():
                 raise
             raise ExternalShutdownException() from err
+    if not finished():  # a run that ended just before the signal still ended
+        raise ExternalShutdownException()
 
 
 @contextlib.contextmanager

@@ -315,8 +315,6 @@ def main(argv=None) -> int:
     executor.add_node(node)
     try:
         spin(executor, until=node.finished)
-        if not node.finished.done():  # the context shut down without a signal reaching us
-            raise ExternalShutdownException()
         rc = node.finished.result()
     except (KeyboardInterrupt, ExternalShutdownException):  # SIGINT / SIGTERM (rclpy's handlers)
         # the context is shut down already: the episode under way ends without an END event, which
