@@ -372,7 +372,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--tensorboard", action="store_true", help="also write TensorBoard logs")
     p.add_argument("--threads", type=int, default=1,
                    help="CPU threads for the collector's particle filters (the same results with any "
-                        "number); keep 1 when runs share the machine")
+                        "number); keep 1 when runs share the machine. Measure first: the paper recipe "
+                        "ran 9 %% slower on 2 threads than on 1 here")
     p.add_argument("--no-progress", action="store_true")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_train)
