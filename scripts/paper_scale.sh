@@ -18,6 +18,13 @@ SEEDS=0,1,2,3
 
 step() { echo "== $1" >&2; shift; jam "$@"; }
 
+# the baselines first: evaluation only, minutes
+step "Figs. 5, 6: the centralized oracle at every p_m (2v2), 100 evaluation episodes x 4 sets" \
+  sweep --scenarios paper_2v2 --noise 0.05,0.2,0.3 --strategies oracle --seeds $SEEDS --episodes 5000 \
+  --eval-episodes 100 "$@"
+step "Figs. 5-7: the heuristic with the best recipe's filter at every p_m, 100 evaluation episodes x 4 sets" \
+  sweep --recipe best --scenarios paper_2v2,paper_2v3,paper_2v4 --noise default,0.05,0.2,0.3 --strategies heuristic \
+  --seeds $SEEDS --episodes 5000 --eval-episodes 100 "$@"
 step "Fig. 4 at 15,000 episodes (30° beam), best recipe" \
   sweep --recipe best --scenarios paper_2v2 --strategies mappo_det,mappo --seeds $SEEDS --episodes 15000 \
   --eval-episodes 100 --results results/runs_15k "$@"
