@@ -373,7 +373,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--threads", type=int, default=1,
                    help="CPU threads for the collector's particle filters (the same results with any "
                         "number); keep 1 when runs share the machine. Measure first: the paper recipe "
-                        "ran 9 %% slower on 2 threads than on 1 here")
+                        "ran 9 %% slower on 2 threads than on 1 on a 2-core host")
     p.add_argument("--no-progress", action="store_true")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_train)
