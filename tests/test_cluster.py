@@ -143,16 +143,19 @@ def test_an_ablation_row_is_evaluated_as_soon_as_its_seeds_are_trained(local_ray
 
 @pytest.mark.slow
 def test_jam_sweep_on_local_ray_then_nothing_to_do(tmp_path):
-    """The issue's own command: two cells on a local Ray; the second run finds them finished."""
+    """The issue's own command: two cells on a local Ray; the second run finds them finished and,
+    with nothing to run, reaches no cluster (its address is a port nothing listens on)."""
     cmd = _jam("sweep", "--strategies", "mappo", "--seeds", "0,1", "--episodes", "20", "--workers", "2",
                "--results", str(tmp_path), "--eval-episodes", "2", "--json")
     first = subprocess.run(cmd, env=_env(), capture_output=True, text=True, timeout=600)
     assert first.returncode == 0, first.stderr[-2000:]
     assert json.loads(first.stdout)["trained"] == 2
     stamps = {p: p.stat().st_mtime_ns for p in tmp_path.rglob("*") if p.is_file()}
-    second = subprocess.run(cmd, env=_env(), capture_output=True, text=True, timeout=600)
+    second = subprocess.run(cmd + ["--address", "127.0.0.1:9"], env=_env(), capture_output=True, text=True,
+                            timeout=600)
     assert second.returncode == 0, second.stderr[-2000:]
-    assert "0 training run(s) to do" in second.stderr and json.loads(second.stdout)["trained"] == 0
+    assert "0 training run(s) to do, nothing to evaluate" in second.stderr
+    assert json.loads(second.stdout)["trained"] == 0
     assert {p: p.stat().st_mtime_ns for p in tmp_path.rglob("*") if p.is_file()} == stamps
 
 

@@ -17,7 +17,7 @@ from typing import Any, Optional
 from jam_sim.config import ScenarioConfig, load_scenario
 
 from ..evaluation.evaluate import evaluate, mean_ci
-from .cluster import AfterJobs, Cluster, Job, JobResult
+from .cluster import AfterJobs, Job, JobResult, run_jobs
 from .sweep import current_evaluation, run_finished, train_cell, write_json_atomically
 
 ABLATION_RESULTS = Path("results/ablation")
@@ -135,9 +135,9 @@ def run_ablation(scenario: str, seeds: list[int], episodes: int, eval_episodes: 
 
     names = {j.name for j in todo}
     evaluations = AfterJobs([(i, {_run_name(row, s) for s in seeds} & names) for i, row in enumerate(rows)], evaluation)
-    with Cluster(address) as cluster:
-        log(f"ablation: {len(rows)} rows x {len(seeds)} seeds, {len(todo)} training run(s) to do")
-        done = cluster.run(evaluations() + todo, workers, progress, unit="job", then=evaluations)
+    done = run_jobs(address, evaluations() + todo, workers, progress, evaluations, lambda at: log(
+        f"ablation: {len(rows)} rows x {len(seeds)} seeds, {len(todo)} training run(s) to do"
+        + ("" if at else ", nothing to evaluate")))
     results = evaluations.values(done)  # in table order
     for r in results:
         log(f"  evaluated {r['row']}: all jammed {r['all_jammed_pct']['mean']:.1f} %")

@@ -184,6 +184,19 @@ class Cluster:
         return [r for r in results if r is not None]
 
 
+def run_jobs(address: Optional[str], jobs: list[Job], workers: Optional[int], progress: bool,
+             then: Callable[[JobResult], list[Job]], announce: Callable[[Optional[int]], None]) -> list[JobResult]:
+    """Cluster(address).run(jobs, ...), reaching Ray only when there is a job to run: a sweep that finds
+    everything done ends at once, starts no local Ray and needs no cluster. ``announce(at_a_time)``
+    logs the plan first (at_a_time None: nothing to run)."""
+    if not jobs:
+        announce(None)
+        return []
+    with Cluster(address) as cluster:
+        announce(workers or cluster.cpus())
+        return cluster.run(jobs, workers, progress, unit="job", then=then)
+
+
 def _reason(err: Exception) -> str:
     """The job's own exception message, without Ray's wrapping traceback."""
     cause = getattr(err, "cause", None)

@@ -23,7 +23,7 @@ from jam_sim.config import ConfigError, load_scenario
 
 from ..evaluation.evaluate import evaluate
 from ..strategies import ALL_STRATEGIES, Strategy, get_strategy
-from .cluster import AfterJobs, Cluster, Job, JobResult, placement
+from .cluster import AfterJobs, Job, JobResult, placement, run_jobs
 
 RESULTS = Path("results/runs")
 
@@ -230,10 +230,9 @@ def run_sweep(scenarios: list[str], noises: list[Optional[float]], strategies: l
         [(cell, {n for n in (_run_name(cell, s, root) for s in seeds) if n in to_train} if cell.spec.trained else set())
          for cell in cells],
         lambda cell, failed: _evaluation_job(cell, seeds, eval_episodes, episodes, root, recipe, base, failed, log, where))
-    with Cluster(address) as cluster:
-        log(f"sweep: {len(cells)} cells, {len(train_jobs)} training run(s) to do, "
-            f"{workers or cluster.cpus()} at a time")
-        done = cluster.run(evaluations() + train_jobs, workers, progress, unit="job", then=evaluations)
+    done = run_jobs(address, evaluations() + train_jobs, workers, progress, evaluations, lambda at: log(
+        f"sweep: {len(cells)} cells, {len(train_jobs)} training run(s) to do, "
+        + (f"{at} at a time" if at else "nothing to evaluate")))
     trained = [r for r in done if r.name not in evaluations.key_of]
     failures = [r for r in done if not r.ok]
     results = evaluations.values(done)  # in cell order
