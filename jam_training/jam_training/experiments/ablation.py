@@ -135,9 +135,8 @@ def run_ablation(scenario: str, seeds: list[int], episodes: int, eval_episodes: 
 
     names = {j.name for j in todo}
     evaluations = AfterJobs([(i, {_run_name(row, s) for s in seeds} & names) for i, row in enumerate(rows)], evaluation)
-    done = run_jobs(address, evaluations() + todo, workers, progress, evaluations, lambda at: log(
-        f"ablation: {len(rows)} rows x {len(seeds)} seeds, {len(todo)} training run(s) to do"
-        + ("" if at else ", nothing to evaluate")))
+    done = run_jobs(address, evaluations() + todo, workers, progress, evaluations, log,
+                    f"ablation: {len(rows)} rows x {len(seeds)} seeds, {len(todo)} training run(s) to do")
     results = evaluations.values(done)  # in table order
     for r in results:
         log(f"  evaluated {r['row']}: all jammed {r['all_jammed_pct']['mean']:.1f} %")

@@ -185,15 +185,15 @@ class Cluster:
 
 
 def run_jobs(address: Optional[str], jobs: list[Job], workers: Optional[int], progress: bool,
-             then: Callable[[JobResult], list[Job]], announce: Callable[[Optional[int]], None]) -> list[JobResult]:
-    """Cluster(address).run(jobs, ...), reaching Ray only when there is a job to run: a sweep that finds
-    everything done ends at once, starts no local Ray and needs no cluster. ``announce(at_a_time)``
-    logs the plan first (at_a_time None: nothing to run)."""
+             then: Callable[[JobResult], list[Job]], log: Callable[[str], None], plan: str) -> list[JobResult]:
+    """Cluster(address).run(jobs, ...) after logging ``plan`` with how many run at a time, reaching Ray
+    only when there is a job to run: a sweep that finds everything done ends at once, starts no local
+    Ray and needs no cluster (so a wrong address goes unnoticed then: nothing is sent to it)."""
     if not jobs:
-        announce(None)
+        log(f"{plan}, nothing to evaluate")
         return []
     with Cluster(address) as cluster:
-        announce(workers or cluster.cpus())
+        log(f"{plan}, {workers or cluster.cpus()} at a time")
         return cluster.run(jobs, workers, progress, unit="job", then=then)
 
 

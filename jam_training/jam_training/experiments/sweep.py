@@ -230,9 +230,8 @@ def run_sweep(scenarios: list[str], noises: list[Optional[float]], strategies: l
         [(cell, {n for n in (_run_name(cell, s, root) for s in seeds) if n in to_train} if cell.spec.trained else set())
          for cell in cells],
         lambda cell, failed: _evaluation_job(cell, seeds, eval_episodes, episodes, root, recipe, base, failed, log, where))
-    done = run_jobs(address, evaluations() + train_jobs, workers, progress, evaluations, lambda at: log(
-        f"sweep: {len(cells)} cells, {len(train_jobs)} training run(s) to do, "
-        + (f"{at} at a time" if at else "nothing to evaluate")))
+    done = run_jobs(address, evaluations() + train_jobs, workers, progress, evaluations, log,
+                    f"sweep: {len(cells)} cells, {len(train_jobs)} training run(s) to do")
     trained = [r for r in done if r.name not in evaluations.key_of]
     failures = [r for r in done if not r.ok]
     results = evaluations.values(done)  # in cell order
