@@ -44,6 +44,41 @@ def test_config_prints_yaml_with_override(capsys):
     assert "num_adversaries: 3" in out and "beamwidth_deg: 45" in out
 
 
+class _Planned(Exception):
+    """Raised where a command would start its nodes: the plan, and no process."""
+
+
+@pytest.mark.parametrize("argv", [
+    ["eval", "--live", "--noise", "0.2", "--recipe", "best", "--episodes", "1"],
+    ["up", "--scenario", "paper_2v3", "--recipe", "best", "--set", "beam.beamwidth_deg=45", "--episodes", "1"],
+    ["loop", "--set", "sensing.bearing_noise_std=0.05", "--iterations", "1", "--episodes", "1"],
+])
+def test_every_node_is_configured_as_the_command_is(argv, monkeypatch, tmp_path):
+    """jam eval --live / up / loop: each node builds from its parameters the very configuration the
+    command uses (--noise and --recipe included), not the scenario's defaults."""
+    from jam_sim.config import load_scenario, parse_overrides
+    from jam_training.live import launcher, loop
+
+    planned, system_plan = [], launcher.system_plan
+
+    def plan_then_stop(cfg, scenario, overrides, *args, **kwargs):
+        planned.append((cfg, system_plan(cfg, scenario, overrides, *args, **kwargs)))
+        raise _Planned
+
+    monkeypatch.setattr(launcher, "system_plan", plan_then_stop)
+    monkeypatch.setattr(loop, "system_plan", plan_then_stop)
+    with pytest.raises(_Planned):
+        main(argv + (["--out", str(tmp_path)] if argv[0] == "loop" else []))
+    (cfg, plan), = planned
+    configured = [s for s in plan if "overrides" in s.parameters]
+    assert {s.executable for s in configured} == {"agent", "simulator"}
+    for spec in configured:
+        overrides = parse_overrides(spec.parameters["overrides"])
+        assert load_scenario(spec.parameters["scenario"], overrides) == cfg, spec.name
+    if "--noise" in argv:
+        assert cfg.sensing.bearing_noise_std == 0.2 and cfg.training.recipe == "best"
+
+
 def test_bench_core_quick_json(capsys):
     assert main(["bench", "core", "--quick", "--json", "--set", "filter.num_particles=50"]) == 0
     result = json.loads(capsys.readouterr().out)

@@ -21,7 +21,18 @@ from .strategies import ALL_STRATEGIES, TRAINING_STRATEGIES
 
 
 def _scenario(args) -> ScenarioConfig:
-    return load_scenario(args.scenario, parse_overrides(args.set), recipe=args.recipe)
+    return load_scenario(args.scenario, parse_overrides(node_overrides(args)), recipe=args.recipe)
+
+
+def node_overrides(args) -> list[str]:
+    """--set, then --recipe and --noise as the fields they stand for: the FIELD=VALUE list the ROS
+    nodes are given, so that they configure the same world and recipe as this command does."""
+    items = list(args.set)
+    if args.recipe:
+        items.append(f"training.recipe={args.recipe}")
+    if getattr(args, "noise", None) is not None:  # only `jam eval` has a single --noise
+        items.append(f"sensing.bearing_noise_std={args.noise}")
+    return items
 
 
 def _add_scenario_args(p: argparse.ArgumentParser) -> None:
@@ -32,12 +43,15 @@ def _add_scenario_args(p: argparse.ArgumentParser) -> None:
                    help="override one configuration field, e.g. --set sensing.bearing_noise_std=0.2")
 
 
-def _add_ray_args(p: argparse.ArgumentParser) -> None:
+def _add_ray_args(p: argparse.ArgumentParser, in_process_default: bool = False) -> None:
+    """in_process_default: without --workers and --address the command runs in this process, no Ray."""
     p.add_argument("--workers", type=int, default=None,
-                   help="jobs running at once (default: every CPU of the Ray cluster; 1 = one at a time)")
+                   help="jobs running at once on Ray (default: " + (
+                       "none: in this process, without Ray" if in_process_default else
+                       "every CPU of the Ray cluster") + "; 1 = one at a time)")
     p.add_argument("--address", default=None,
-                   help="join a Ray cluster: 'auto' (ray start on this host) or ray://HOST:PORT "
-                        "(default: a local Ray sized to this machine)")
+                   help="join a Ray cluster: 'auto' (ray start on this host) or ray://HOST:PORT (default: "
+                        + ("with --workers, " if in_process_default else "") + "a local Ray sized to this machine)")
 
 
 def _ints(text: str, flag: str) -> list[int]:
@@ -117,8 +131,8 @@ def cmd_up(args) -> int:
             f"{'until stopped (Ctrl-C)' if episodes == 0 else f'{episodes} episode(s)'}"
             f"{', recording to ' + args.record if args.record else ''}")
     try:
-        result = run_up(cfg, args.scenario, args.set, args.seed, episodes, args.policy or "", args.record or "",
-                        args.mode, args.rate, args.deterministic, args.log_dir,
+        result = run_up(cfg, args.scenario, node_overrides(args), args.seed, episodes, args.policy or "",
+                        args.record or "", args.mode, args.rate, args.deterministic, args.log_dir,
                         progress=None if args.json else note("jam up"), flush_interval=args.flush_interval,
                         restart_policy=RestartPolicy(max_restarts=args.max_restarts), warn=note("jam up"),
                         first_episode=args.first_episode)
@@ -161,15 +175,12 @@ def cmd_eval(args) -> int:
     from .evaluation.policies import default_strategy_and_policy
     from .experiments.evaluations import evaluate_live, run_evaluation
 
-    overrides = parse_overrides(args.set)
-    if args.noise is not None:
-        overrides["sensing.bearing_noise_std"] = args.noise
-    cfg = load_scenario(args.scenario, overrides, recipe=args.recipe)
+    cfg = _scenario(args)
     strategy, policy = (args.strategy, args.policy) if args.strategy else default_strategy_and_policy(args.policy)
     if args.live:
         if args.strategy:
             raise ConfigError("--live evaluates a policy as the agents run it: give --policy or nothing, no --strategy")
-        result = evaluate_live(cfg, args.scenario, args.set, policy, args.episodes,
+        result = evaluate_live(cfg, args.scenario, node_overrides(args), policy, args.episodes,
                                progress=None if args.json else note("jam eval --live"))
         emit(result, args.json, "live evaluation (ROS nodes, lockstep)")
         return 0
@@ -193,7 +204,7 @@ def cmd_loop(args) -> int:
     if not args.json:
         err(f"jam loop: {args.iterations} iteration(s) x {args.episodes} lockstep episode(s) of '{cfg.name}', "
             f"starting from {policy or 'an untrained actor'}; output in {out}")
-    rows = run_loop(cfg, args.scenario, args.set, args.seed, args.iterations, args.episodes, out, policy,
+    rows = run_loop(cfg, args.scenario, node_overrides(args), args.seed, args.iterations, args.episodes, out, policy,
                     (lambda row: None) if args.json else (lambda row: err(iteration_line(row))))
     emit({"iterations": rows, "out": out} if args.json else loop_table(rows), args.json,
          "jam loop: jamming per iteration")
@@ -387,7 +398,7 @@ def build_parser() -> argparse.ArgumentParser:
                                     "(default: results/runs/<scenario>/<strategy>[_<recipe>])")
     p.add_argument("--live", action="store_true",
                    help="run the episodes through the ROS nodes in lockstep (evaluation seed set 0)")
-    _add_ray_args(p)
+    _add_ray_args(p, in_process_default=True)
     p.add_argument("--noise", type=float, help="bearing noise p_m (rad); shorthand for --set sensing.bearing_noise_std")
     p.add_argument("--episodes", type=int, default=100, help="evaluation episodes per seed")
     p.add_argument("--seeds", type=int, default=4)
