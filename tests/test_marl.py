@@ -10,7 +10,7 @@ from pettingzoo.utils.conversions import parallel_to_aec
 
 from jam_agent.env import JammingParallelEnv
 from jam_agent.team import JammerTeam, make_actor
-from jam_sim.config import load_scenario
+from jam_sim.config import ConfigError, load_scenario
 from jam_sim.world import BatchedWorld, global_state
 
 
@@ -255,6 +255,31 @@ def test_jam_marl_runs_two_benchmarl_iterations_and_evaluates_on_the_projects_ep
     # a finished seed is not trained again
     out2 = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
     assert out2.returncode == 0 and json.loads(out2.stdout.strip().splitlines()[-1]) == summary
+    # ... nor taken for a run with other settings
+    out3 = subprocess.run(cmd + ["--set", "sensing.bearing_noise_std=0.2"], capture_output=True, text=True, timeout=120)
+    assert out3.returncode != 0 and "overrides" in out3.stderr and "--results" in out3.stderr, out3.stderr[-2000:]
+    assert "Traceback" not in out3.stderr
+
+
+def test_a_finished_marl_seed_is_reused_only_for_the_settings_it_was_trained_with(tmp_path):
+    import json
+
+    from jam_training.marl.run import train_one
+
+    run = tmp_path / "seed0"
+    run.mkdir()
+    meta = {"episodes": 4, "overrides": {"sensing.bearing_noise_std": 0.1}, "experiment_overrides": {}}
+    (run / "run.json").write_text(json.dumps(meta))
+    (run / "eval.json").write_text(json.dumps({"all_jammed_pct": 50.0}))
+    (run / "done.json").write_text("{}")
+    assert train_one("paper_2v2", "mappo", 0, 4, run, overrides={"sensing.bearing_noise_std": 0.1}) == {
+        "all_jammed_pct": 50.0}
+    for changed in ({"episodes": 8}, {"overrides": {"sensing.bearing_noise_std": 0.2}},
+                    {"experiment_overrides": {"lr": 0.01}}):
+        kwargs = {"episodes": 4, "overrides": {"sensing.bearing_noise_std": 0.1}, **changed}
+        episodes = kwargs.pop("episodes")
+        with pytest.raises(ConfigError, match=next(iter(changed))):
+            train_one("paper_2v2", "mappo", 0, episodes, run, **kwargs)
 
 
 def test_jam_marl_refuses_discrete_algorithms_and_unknown_fields_by_name(tmp_path):

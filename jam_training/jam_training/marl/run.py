@@ -140,8 +140,11 @@ def load_policy(run_dir: Path):
 def train_one(scenario: str, algorithm: str, seed: int, episodes: int, run_dir: Path, eval_episodes: int = 100,
               overrides: Optional[dict] = None, experiment_overrides: Optional[dict] = None,
               progress: bool = True) -> dict:
-    """Train, save the policy, evaluate on the project's episodes; skipped if done.json exists."""
+    """Train, save the policy, evaluate on the project's episodes; skipped if done.json exists, and
+    refused if that finished run was trained with other settings (its results would be mistaken for these)."""
     if (run_dir / "done.json").exists():
+        _check_same_run(run_dir, {"episodes": episodes, "overrides": overrides or {},
+                                  "experiment_overrides": experiment_overrides or {}})
         return json.loads((run_dir / "eval.json").read_text())
     versions = _library_versions()
     bench_dir = run_dir / "benchmarl"
@@ -159,6 +162,14 @@ def train_one(scenario: str, algorithm: str, seed: int, episodes: int, run_dir: 
     (run_dir / "eval.json").write_text(json.dumps(result, indent=1))
     (run_dir / "done.json").write_text(json.dumps({"strategy": strategy_name(algorithm), **meta}, indent=1))
     return result
+
+
+def _check_same_run(run_dir: Path, requested: dict) -> None:
+    saved = json.loads((run_dir / "run.json").read_text())
+    for key, value in json.loads(json.dumps(requested)).items():  # as run.json holds them
+        if saved.get(key) != value:
+            raise ConfigError(f"{run_dir} holds a finished run with {key} {saved.get(key)!r}, not {value!r}: "
+                              "give --results another directory for these settings")
 
 
 def aggregate(root: Path, scenario: str, algorithm: str) -> Optional[dict]:
