@@ -38,7 +38,10 @@ from jam_sim.world import BatchedWorld, global_state, global_state_dim
 
 from .observation import InputFormat, ObservationBuilder, observation_bounds
 
-SEED_BOUND = 2 ** 31  # episode seeds drawn by reset(): below the evaluation seeds (2e9 and up)
+# Episode seeds drawn by reset() lie in [0, 2**31).  That range holds the evaluation seeds too
+# (2e9 + 100,000 j + k, evaluation.evaluate): a drawn seed is one of the 400 used with 4 sets of 100
+# episodes with a chance of about 2e-7.  Kept as it is so that the committed BenchMARL runs replay.
+SEED_BOUND = 2 ** 31
 
 
 def action_bound(cfg: ScenarioConfig) -> float:

@@ -12,9 +12,10 @@ uint32 step           # step index
 
 string agent          # agent / jammer name, e.g. "jammer_0"
 
-# The actor's input vector: [phi_w, mean_1, var_1, ..., mean_M, var_M]
-# (angles in rad, body frame; variances are circular variances in [0, 1]).
-# Its layout depends on the configured belief encoding.
+# The actor's input vector, in the loaded policy's own input format (its checkpoint names it, not
+# the scenario): [phi_w, the features of each adversary in the policy's adversary order, then the
+# belief changes and the one-hot jammer index if the policy uses them]; jam_interfaces/README.md
+# lists the encodings.  Angles in rad, body frame; variances are circular variances in [0, 1].
 float32[] belief_input
 
 float64 action        # rad, the delta added to the beam angle (before clipping)
