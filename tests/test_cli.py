@@ -52,6 +52,7 @@ class _Planned(Exception):
     ["eval", "--live", "--noise", "0.2", "--recipe", "best", "--episodes", "1"],
     ["up", "--scenario", "paper_2v3", "--recipe", "best", "--set", "beam.beamwidth_deg=45", "--episodes", "1"],
     ["loop", "--set", "sensing.bearing_noise_std=0.05", "--iterations", "1", "--episodes", "1"],
+    ["bench", "ros", "--quick", "--recipe", "best", "--set", "sensing.bearing_noise_std=0.3"],
 ])
 def test_every_node_is_configured_as_the_command_is(argv, monkeypatch, tmp_path):
     """jam eval --live / up / loop: each node builds from its parameters the very configuration the
@@ -77,6 +78,11 @@ def test_every_node_is_configured_as_the_command_is(argv, monkeypatch, tmp_path)
         assert load_scenario(spec.parameters["scenario"], overrides) == cfg, spec.name
     if "--noise" in argv:
         assert cfg.sensing.bearing_noise_std == 0.2 and cfg.training.recipe == "best"
+
+
+def test_bench_sweep_refuses_settings_it_would_ignore(capsys):
+    assert main(["bench", "sweep", "--set", "sensing.bearing_noise_std=0.3"]) != 0
+    assert "--set and --recipe do not apply" in capsys.readouterr().err
 
 
 def test_bench_core_quick_json(capsys):

@@ -104,15 +104,19 @@ def cmd_bench(args) -> int:
     if args.target == "core":
         result = bench.bench_core(cfg, quick=args.quick)
     elif args.target == "sweep":
+        if args.set or args.recipe:
+            raise ConfigError("jam bench sweep times a fixed grid (best recipe, 4 seeds): --set and --recipe do not "
+                              "apply; --scenario does")
         with contextlib.redirect_stdout(sys.stderr):
             result = bench.bench_sweep(args.scenario, episodes=40 if args.quick else 200)
     elif args.target == "env":
         from .marl.bench import bench_env
         result = bench_env(cfg, num_envs=args.envs, quick=args.quick)
     elif args.target == "ros":
-        result = bench.bench_ros(cfg, args.scenario, episodes=1 if args.quick else 3, runs=1 if args.quick else 3)
+        result = bench.bench_ros(cfg, args.scenario, node_overrides(args), episodes=1 if args.quick else 3,
+                                 runs=1 if args.quick else 3)
     else:
-        result = bench.bench_train(cfg, args.scenario, loop_episodes=2 if args.quick else 10,
+        result = bench.bench_train(cfg, args.scenario, node_overrides(args), loop_episodes=2 if args.quick else 10,
                                    best_runs=1 if args.quick else 3)
     emit(result, args.json, f"jam bench {args.target}")
     return 0

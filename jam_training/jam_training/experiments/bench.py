@@ -10,6 +10,7 @@ import shutil
 import tempfile
 import time
 from pathlib import Path
+from typing import Sequence
 
 import numba
 import numpy as np
@@ -84,11 +85,14 @@ def own_ros_domain():
         yield dict(os.environ)
 
 
-def bench_ros(cfg: ScenarioConfig, scenario: str, episodes: int = 3, seed: int = 0, runs: int = 1) -> dict:
+def bench_ros(cfg: ScenarioConfig, scenario: str, overrides: Sequence[str] = (), episodes: int = 3, seed: int = 0,
+              runs: int = 1) -> dict:
     """The live system in lockstep with the recorder on, started ``runs`` times: the run of median
     throughput (one run on this 2-core machine varies by +-15 % from one minute to the next), every
-    run's throughput, the worst p99 of any run, and the messages lost in all of them."""
-    return summarize_ros_runs([_bench_ros_once(cfg, scenario, episodes, seed) for _ in range(max(1, int(runs)))])
+    run's throughput, the worst p99 of any run, and the messages lost in all of them.  ``overrides``:
+    the FIELD=VALUE items the nodes get, those ``cfg`` was built with."""
+    return summarize_ros_runs([_bench_ros_once(cfg, scenario, list(overrides), episodes, seed)
+                               for _ in range(max(1, int(runs)))])
 
 
 def summarize_ros_runs(results: list[dict]) -> dict:
@@ -103,7 +107,7 @@ def summarize_ros_runs(results: list[dict]) -> dict:
         "missed_commands": sum(r["missed_commands"] for r in results)}
 
 
-def _bench_ros_once(cfg: ScenarioConfig, scenario: str, episodes: int, seed: int) -> dict:
+def _bench_ros_once(cfg: ScenarioConfig, scenario: str, overrides: list[str], episodes: int, seed: int) -> dict:
     from jam_contract import topics
 
     from jam_bag import bag_info
@@ -113,7 +117,7 @@ def _bench_ros_once(cfg: ScenarioConfig, scenario: str, episodes: int, seed: int
     run_dir = Path(tempfile.mkdtemp(prefix="jam_bench_ros_"))
     bag = run_dir / "bag"
     with own_ros_domain():
-        r = run_up(cfg, scenario, [], seed, episodes, "", str(bag), "lockstep", 10.0, False, str(run_dir))
+        r = run_up(cfg, scenario, overrides, seed, episodes, "", str(bag), "lockstep", 10.0, False, str(run_dir))
     steps = episodes * cfg.world.episode_steps
     W = cfg.num_jammers
     expected = {topics.JAM_STATUS: steps, topics.GROUND_TRUTH: steps, topics.EPISODE: 2 * episodes}
@@ -160,9 +164,11 @@ def summarize_paired_runs(best_seconds: list[float], collect_seconds: list[float
             "best_over_collect": ratios[k], "best_over_collect_runs": ratios, "best_runs": len(ratios)}
 
 
-def bench_train(cfg: ScenarioConfig, scenario: str, loop_episodes: int = 10, best_runs: int = 3) -> dict:
-    """Paper-scale training speed (fast collector + updates) and one live-loop iteration. The best
-    recipe and collection alone are measured ``best_runs`` times, in pairs (see summarize_paired_runs)."""
+def bench_train(cfg: ScenarioConfig, scenario: str, overrides: Sequence[str] = (), loop_episodes: int = 10,
+                best_runs: int = 3) -> dict:
+    """Paper-scale training speed (fast collector + updates) and one live-loop iteration (its nodes
+    given ``overrides``, as for bench_ros). The best recipe and collection alone are measured
+    ``best_runs`` times, in pairs (see summarize_paired_runs)."""
     import csv
 
     from jam_sim.config import apply_recipe, from_dict
@@ -190,7 +196,7 @@ def bench_train(cfg: ScenarioConfig, scenario: str, loop_episodes: int = 10, bes
     best_summary = summarize_paired_runs([b for b, _ in pairs], [c for _, c in pairs])
     best_seconds = best_summary["best_seconds_per_100_episodes"]
     with own_ros_domain() as env:
-        rows = run_loop(cfg, scenario, [], 0, 2, loop_episodes, tmp / "loop", None, env=env)
+        rows = run_loop(cfg, scenario, list(overrides), 0, 2, loop_episodes, tmp / "loop", None, env=env)
     return {"scenario": cfg.name, "seconds_per_100_episodes": seconds,
             "paper_scale_minutes": seconds * cfg.training.episodes / 100 / 60,
             **best_summary, "best_paper_scale_minutes": best_seconds * best.training.episodes / 100 / 60,
