@@ -48,13 +48,17 @@ class _Planned(Exception):
     """Raised where a command would start its nodes: the plan, and no process."""
 
 
-@pytest.mark.parametrize("argv", [
-    ["eval", "--live", "--noise", "0.2", "--recipe", "best", "--episodes", "1"],
-    ["up", "--scenario", "paper_2v3", "--recipe", "best", "--set", "beam.beamwidth_deg=45", "--episodes", "1"],
-    ["loop", "--set", "sensing.bearing_noise_std=0.05", "--iterations", "1", "--episodes", "1"],
-    ["bench", "ros", "--quick", "--recipe", "best", "--set", "sensing.bearing_noise_std=0.3"],
+@pytest.mark.parametrize("argv, expected", [
+    (["eval", "--live", "--noise", "0.2", "--recipe", "best", "--episodes", "1"],
+     {"sensing.bearing_noise_std": 0.2, "training.recipe": "best"}),
+    (["up", "--scenario", "paper_2v3", "--recipe", "best", "--set", "beam.beamwidth_deg=45", "--episodes", "1"],
+     {"num_adversaries": 3, "beam.beamwidth_deg": 45, "training.recipe": "best"}),
+    (["loop", "--set", "sensing.bearing_noise_std=0.05", "--iterations", "1", "--episodes", "1"],
+     {"sensing.bearing_noise_std": 0.05}),
+    (["bench", "ros", "--quick", "--recipe", "best", "--set", "sensing.bearing_noise_std=0.3"],
+     {"sensing.bearing_noise_std": 0.3, "training.recipe": "best"}),
 ])
-def test_every_node_is_configured_as_the_command_is(argv, monkeypatch, tmp_path):
+def test_every_node_is_configured_as_the_command_is(argv, expected, monkeypatch, tmp_path):
     """jam eval --live / up / loop: each node builds from its parameters the very configuration the
     command uses (--noise and --recipe included), not the scenario's defaults."""
     from jam_sim.config import load_scenario, parse_overrides
@@ -76,8 +80,11 @@ def test_every_node_is_configured_as_the_command_is(argv, monkeypatch, tmp_path)
     for spec in configured:
         overrides = parse_overrides(spec.parameters["overrides"])
         assert load_scenario(spec.parameters["scenario"], overrides) == cfg, spec.name
-    if "--noise" in argv:
-        assert cfg.sensing.bearing_noise_std == 0.2 and cfg.training.recipe == "best"
+    for field, value in expected.items():  # and that configuration is the one asked for
+        obj = cfg
+        for part in field.split("."):
+            obj = getattr(obj, part)
+        assert obj == value, field
 
 
 def test_bench_sweep_refuses_settings_it_would_ignore(capsys):
@@ -119,6 +126,13 @@ def test_sweep_command_runs_a_tiny_grid(tmp_path, capsys):
     assert main(["sweep", "--seeds", "a,b", "--results", str(tmp_path)]) == 2
     assert main(["sweep", "--place", "nonsense", "--results", str(tmp_path)]) == 2
     assert main(["sweep", "--workers", "0", "--results", str(tmp_path)]) == 2
+    capsys.readouterr()
+    # the cells' directories do not name --set: the evaluations made without it are not taken for, or
+    # replaced by, ones with it
+    assert main(args + ["--set", "sensing.bearing_noise_std=0.2"]) == 2
+    assert "give --results another directory" in capsys.readouterr().err
+    assert main(args[:-2] + ["--set", "training.recipe=best"]) == 2
+    assert "--recipe, not --set training.recipe" in capsys.readouterr().err
 
 
 def test_sweep_and_ablate_dry_runs_list_what_is_left_and_start_nothing(capsys, tmp_path):

@@ -141,8 +141,34 @@ def test_resume_with_another_configuration_is_refused(tmp_path):
     cfg = load_scenario("paper_2v2", SMALL, recipe="best")
     train_run(cfg, "mappo", 0, tmp_path / "run", episodes=2, progress=False)
     other = cfg.with_overrides({"training.clip": 0.3})
+    with pytest.raises(ConfigError, match="another configuration .*training.clip"):  # finished
+        train_run(other, "mappo", 0, tmp_path / "run", episodes=2, progress=False)
+    (tmp_path / "run" / "done.json").unlink()  # as if interrupted: the checkpoint says the same
     with pytest.raises(CheckpointError, match="another configuration"):
-        train_run(other, "mappo", 0, tmp_path / "run", episodes=4, progress=False)
+        train_run(other, "mappo", 0, tmp_path / "run", episodes=2, progress=False)
+
+
+def test_a_finished_run_answers_only_for_the_run_it_is(tmp_path):
+    """Asked again with its own settings, a finished run is returned as it is; asked with another
+    configuration, seed or budget it is refused by name, since its results would pass for that run's.
+    A run whose schedules count to its total (the best recipe anneals the learning rate) is not
+    trained on past it, nor resumed towards another total; one without schedules is."""
+    best = load_scenario("paper_2v2", SMALL, recipe="best")
+    done = train_run(best, "mappo", 0, tmp_path / "best", episodes=2, progress=False)
+    assert train_run(best, "mappo", 0, tmp_path / "best", episodes=2, progress=False) == done
+    for cfg, seed, episodes, match in [
+            (best.with_overrides({"sensing.bearing_noise_std": 0.2}), 0, 2, "sensing.bearing_noise_std is 0.1"),
+            (best, 1, 2, "seed 0, not mappo seed 1"), (best, 0, 1, "2 episodes, more than the 1 asked"),
+            (best, 0, 4, "schedules ran to that total")]:
+        with pytest.raises(ConfigError, match=match):
+            train_run(cfg, "mappo", seed, tmp_path / "best", episodes=episodes, progress=False)
+    (tmp_path / "best" / "done.json").unlink()  # as if interrupted: its checkpoint says the same
+    for seed, episodes, match in [(1, 2, "seed 0, not 1"), (0, 4, "trains to 2 episodes")]:
+        with pytest.raises(ConfigError, match=match):
+            train_run(best, "mappo", seed, tmp_path / "best", episodes=episodes, progress=False)
+    paper = load_scenario("paper_2v2", SMALL, recipe="paper")  # constant learning rate and entropy
+    train_run(paper, "mappo", 0, tmp_path / "paper", episodes=2, progress=False)
+    assert train_run(paper, "mappo", 0, tmp_path / "paper", episodes=4, progress=False)["episodes"] == 4
 
 
 def test_own_then_unowned_puts_the_adversaries_nobody_owns_in_the_same_slots_for_every_jammer():

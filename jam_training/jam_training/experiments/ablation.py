@@ -78,9 +78,10 @@ def _ablation_jobs(rows: list[dict], scenario: str, seeds: list[int], episodes: 
     """The row x seed runs not finished yet (train_run resumes each from its checkpoint)."""
     jobs = []
     for row in rows:
+        cfg = load_scenario(scenario, row["overrides"], recipe=row["recipe"])
         for seed in seeds:
             out = root / scenario / slug(row["name"]) / f"seed{seed}"
-            if run_finished(out, episodes):
+            if run_finished(out, cfg, "mappo", seed, episodes):
                 continue
             jobs.append(Job(_run_name(row, seed), train_cell, dict(
                 scenario=scenario, overrides=row["overrides"], recipe=row["recipe"], strategy="mappo", seed=seed,

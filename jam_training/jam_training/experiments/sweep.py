@@ -19,7 +19,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Optional, Sequence
 
-from jam_sim.config import ConfigError, load_scenario
+from jam_sim.config import ConfigError, ScenarioConfig, load_scenario
 
 from ..evaluation.evaluate import evaluate
 from ..strategies import ALL_STRATEGIES, Strategy, get_strategy
@@ -71,6 +71,8 @@ def check_sweep(scenarios: list[str], strategies: list[str], overrides: dict, re
         raise ConfigError(f"unknown strategies {unknown}; choose from {', '.join(ALL_STRATEGIES)}")
     if workers is not None and workers < 1:
         raise ConfigError(f"--workers must be >= 1, got {workers}")
+    if "training.recipe" in overrides:
+        raise ConfigError("give the recipe with --recipe, not --set training.recipe (the cells' directories name it)")
     try:
         placement(place)
     except ValueError as err:
@@ -138,10 +140,12 @@ class SweepResult:
         return out
 
 
-def run_finished(out: Path, episodes: int) -> bool:
-    """A run directory trained to at least ``episodes`` (done.json says so)."""
-    done = out / "done.json"
-    return done.exists() and json.loads(done.read_text()).get("episodes", 0) >= episodes
+def run_finished(out: Path, cfg: ScenarioConfig, strategy: str, seed: int, episodes: int) -> bool:
+    """A run directory finished at ``episodes`` with this configuration, strategy and seed; ConfigError
+    when it holds another run (learning.train.finished_run)."""
+    from ..learning.train import finished_run
+
+    return finished_run(out, cfg, strategy, seed, episodes) is not None
 
 
 def _training_jobs(cells: list[Cell], seeds: list[int], episodes: int, root: Path, recipe: str,
@@ -151,9 +155,10 @@ def _training_jobs(cells: list[Cell], seeds: list[int], episodes: int, root: Pat
     for cell in cells:
         if not cell.spec.trained:
             continue
+        cfg = load_scenario(cell.scenario, {**overrides, **cell.overrides()}, recipe=recipe)
         for seed in seeds:
             out = run_dir(cell, seed, root)
-            if out in seen or run_finished(out, episodes):
+            if out in seen or run_finished(out, cfg, cell.spec.run_name, seed, episodes):
                 continue
             seen.add(out)
             name = _run_name(cell, seed, root)
@@ -171,12 +176,19 @@ def _evaluation_target(cell: Cell, seeds: list[int], root: Path) -> tuple[Path, 
     return root / cell.dir / "eval.json", None
 
 
-def current_evaluation(target: Path, eval_episodes: int, seeds: Sequence[int], training_episodes: int) -> Optional[dict]:
-    """The saved evaluation if it is of these seeds and this budget (else it is redone)."""
+def current_evaluation(target: Path, eval_episodes: int, seeds: Sequence[int], training_episodes: int,
+                       overrides: Optional[dict] = None) -> Optional[dict]:
+    """The saved evaluation if it is of these seeds and this budget (else it is redone).  With
+    ``overrides`` (a sweep's --set, which its cells' directories do not name): ConfigError if it was
+    made with others, rather than one evaluation passing for, or replacing, the other."""
     try:
         prev = json.loads(target.read_text())
     except (OSError, ValueError):  # missing, or unreadable (written by an older version when killed): redo it
         return None
+    saved = prev.get("overrides", {})  # evaluations saved before it was recorded had no --set
+    if overrides is not None and saved != json.loads(json.dumps(overrides)):
+        raise ConfigError(f"{target} was evaluated with --set {saved}, not {overrides}: give --results another "
+                          "directory for these settings")
     prev_seeds = prev.get("seed_ids", list(range(prev.get("seeds", 0))))  # older files: seeds 0..n-1
     same = (prev.get("episodes"), prev_seeds, prev.get("training_episodes")) == (
         eval_episodes, [int(k) for k in seeds], training_episodes)
@@ -192,7 +204,8 @@ def plan_sweep(scenarios: list[str], noises: list[Optional[float]], strategies: 
     cells = _cells(scenarios, noises, strategies, recipe)
     train = _training_jobs(cells, seeds, episodes, root, recipe, dict(overrides or {}), placement(None))
     evaluate_ = [str(t.relative_to(root)) for cell in cells for t, _ in [_evaluation_target(cell, seeds, root)]
-                 if current_evaluation(t, eval_episodes, seeds, episodes if cell.spec.trained else 0) is None]
+                 if current_evaluation(t, eval_episodes, seeds, episodes if cell.spec.trained else 0,
+                                       dict(overrides or {})) is None]
     return {"root": str(root), "train": [j.name for j in train], "training_episodes": episodes,
             "evaluate": evaluate_, "eval_episodes": eval_episodes}
 
@@ -251,7 +264,8 @@ def _evaluation_job(cell: Cell, seeds: list[int], eval_episodes: int, episodes: 
                     base: dict, failed_runs: set, log, where):
     """A cell's evaluation job; its saved evaluation (a dict) if that is current; None if a seed of
     it did not train."""
-    extra = {"training_episodes": episodes if cell.spec.trained else 0, "key": cell.key, "recipe": recipe}
+    extra = {"training_episodes": episodes if cell.spec.trained else 0, "key": cell.key, "recipe": recipe,
+             "overrides": base}
     target, policy = _evaluation_target(cell, seeds, root)
     if cell.spec.trained:
         runs = [run_dir(cell, s, root) for s in seeds]
@@ -259,7 +273,7 @@ def _evaluation_job(cell: Cell, seeds: list[int], eval_episodes: int, episodes: 
                 (r / "policy.safetensors").exists() for r in runs):
             log(f"  skip eval {cell.key} {cell.strategy}: not every seed trained")
             return None
-    prev = current_evaluation(target, eval_episodes, seeds, extra["training_episodes"])
+    prev = current_evaluation(target, eval_episodes, seeds, extra["training_episodes"], base)
     if prev is not None:
         return prev
     name = str(target.relative_to(root))

@@ -24,7 +24,7 @@ from typing import Optional
 import numpy as np
 import torch
 
-from jam_agent.checkpoint import CheckpointError, load_policy, save_policy
+from jam_agent.checkpoint import CheckpointError, load_policy, read_metadata, save_policy
 from jam_agent.team import JammerTeam, actor_input_dim
 from jam_sim.config import ConfigError, ScenarioConfig
 from jam_sim.world import global_state_dim
@@ -76,8 +76,11 @@ def new_learner(cfg: ScenarioConfig, strategy: str, seed: int) -> Learner:
 
 
 def save_learner(path: Path, learner: Learner, cfg: ScenarioConfig, strategy: str, observation: str,
-                 seed: int) -> str:
+                 seed: int, total: Optional[int] = None) -> str:
+    """Resume state; ``total``: the episodes the run trains to, which its schedules count towards."""
     tensors, state_meta = learner.state_tensors()
+    if total is not None:
+        state_meta = {**state_meta, "episodes_total": int(total)}
     return save_policy(path, learner.actors[0], cfg, training_episodes=learner.episodes, observation=observation,
                        extra=tensors,
                        extra_metadata={"strategy": strategy, "updates": learner.updates, "seed": seed,
@@ -114,6 +117,57 @@ def export_policies(paths: RunPaths, learner: Learner, cfg: ScenarioConfig, obse
         for w, a in enumerate(learner.actors):
             save_policy(paths.jammer_policy(w), a, cfg, learner.episodes, observation, extra_metadata=meta)
     return version
+
+
+def schedules_count_to_total(cfg: ScenarioConfig) -> bool:
+    """The learning rate or the entropy coefficient follow episodes done / total episodes."""
+    return bool(cfg.training.lr_annealing or cfg.training.entropy_coef_final is not None)
+
+
+def _check_same_run(checkpoint: Path, cfg: ScenarioConfig, seed: int, total: int) -> None:
+    """A run resumes with its own seed, and with its own total where the schedules count towards it."""
+    meta = read_metadata(checkpoint)
+    if int(meta.get("seed", seed)) != int(seed):
+        raise ConfigError(f"{checkpoint} is a run of seed {meta['seed']}, not {seed}: use a new --out")
+    saved_total = meta.get("episodes_total")  # not in checkpoints saved before it was recorded
+    if saved_total is not None and int(saved_total) != total and schedules_count_to_total(cfg):
+        raise ConfigError(f"{checkpoint} trains to {saved_total} episodes, and its learning-rate / entropy "
+                          f"schedules count towards that: resume it with {saved_total}, or use a new --out")
+
+
+def _first_difference(saved, asked, prefix: str = "") -> Optional[str]:
+    if isinstance(saved, dict) and isinstance(asked, dict):
+        for key in sorted(set(saved) | set(asked)):
+            diff = _first_difference(saved.get(key), asked.get(key), f"{prefix}{key}.")
+            if diff:
+                return diff
+        return None
+    return None if saved == asked else f"{prefix.rstrip('.')} is {saved!r} there, {asked!r} here"
+
+
+def finished_run(out_dir, cfg: ScenarioConfig, strategy: str, seed: int, episodes: int) -> Optional[dict]:
+    """The done.json of a run finished at ``episodes`` with this configuration, strategy and seed; None
+    while there is training to do (none yet, or a finished run to train on).  ConfigError when the
+    directory holds another run, whose results would otherwise pass for this one's."""
+    path = Path(out_dir) / "done.json"
+    if not path.exists():
+        return None
+    done = json.loads(path.read_text())
+    there = f"{out_dir} holds a finished run"
+    if (done.get("strategy", strategy), int(done.get("seed", seed))) != (strategy, int(seed)):
+        raise ConfigError(f"{there} of {done.get('strategy')} seed {done.get('seed')}, not {strategy} seed {seed}")
+    if done.get("config") is not None:  # runs finished before it was recorded: not checked
+        diff = _first_difference(done["config"], cfg.model_dump(mode="json"))
+        if diff:
+            raise ConfigError(f"{there} with another configuration ({diff}): give another --out / --results")
+    trained = int(done.get("episodes", 0))
+    if trained > episodes:
+        raise ConfigError(f"{there} of {trained} episodes, more than the {episodes} asked: its results would be "
+                          f"labelled {episodes}; ask for {trained}, or give another --out / --results")
+    if trained < episodes and schedules_count_to_total(cfg):
+        raise ConfigError(f"{there} of {trained} episodes whose learning-rate / entropy schedules ran to that "
+                          f"total: training on to {episodes} would start them again; train afresh elsewhere")
+    return done if trained == episodes else None
 
 
 def _truncate_curve(path: Path, updates: int) -> None:
@@ -187,11 +241,11 @@ def _train_run(cfg: ScenarioConfig, strategy: str, seed: int, out_dir, episodes:
     total = int(episodes if episodes is not None else tcfg.episodes)
     paths = RunPaths(Path(out_dir))
     paths.root.mkdir(parents=True, exist_ok=True)
-    if paths.done.exists():
-        done = json.loads(paths.done.read_text())
-        if done.get("episodes", 0) >= total:
-            return done
+    done = finished_run(paths.root, cfg, strategy, seed, total)
+    if done is not None:
+        return done
     if paths.checkpoint.exists():
+        _check_same_run(paths.checkpoint, cfg, seed, total)
         learner = load_learner(paths.checkpoint, cfg, strategy, seed)
         _truncate_curve(paths.curve, learner.updates)  # rows past the checkpoint are redone
     else:
@@ -228,17 +282,18 @@ def _train_run(cfg: ScenarioConfig, strategy: str, seed: int, out_dir, episodes:
                 if k not in ("update", "episodes"):
                     writer.add_scalar(k, v, learner.episodes)
         if learner.updates % tcfg.checkpoint_every == 0 or learner.episodes >= total:
-            save_learner(paths.checkpoint, learner, cfg, strategy, observation, seed)
+            save_learner(paths.checkpoint, learner, cfg, strategy, observation, seed, total)
         bar.update(n)
         bar.set_postfix(all=f"{metrics['all_jammed_pct']:.1f}%", reward=f"{metrics['mean_episode_reward']:.0f}")
     bar.close()
     if writer is not None:
         writer.close()
-    save_learner(paths.checkpoint, learner, cfg, strategy, observation, seed)
+    save_learner(paths.checkpoint, learner, cfg, strategy, observation, seed, total)
     version = export_policies(paths, learner, cfg, observation, strategy)
     summary = {"strategy": strategy, "seed": seed, "scenario": cfg.name, "episodes": learner.episodes,
                "updates": learner.updates, "policy_version": version, "policy": str(paths.policy),
-               "platform": training_platform()}  # of the process that finished it (a resume may move)
+               "platform": training_platform(),  # of the process that finished it (a resume may move)
+               "config": cfg.model_dump(mode="json")}  # what finished_run checks a request against
     if paths.imitation.exists():  # the warm start's teacher episodes come on top of the PPO episodes
         summary["imitation"] = json.loads(paths.imitation.read_text())
     paths.done.write_text(json.dumps(summary, indent=1))
