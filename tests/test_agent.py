@@ -90,7 +90,8 @@ def test_team_rejects_actor_of_wrong_size(cfg):
 
 
 def test_team_is_decentralized(cfg):
-    """Jammer 1's decisions do not change when jammer 0's inputs do."""
+    """Jammer 1's decisions do not change when jammer 0's inputs do (and jammer 0's do: the change
+    reached the team)."""
     actor = make_actor(cfg, 1)
     g = np.random.default_rng(0)
     bearings = g.uniform(-1, 1, (30, 1, 2, 2))
@@ -103,9 +104,10 @@ def test_team_is_decentralized(cfg):
             b = bearings[t].copy()
             if variant:
                 b[0, 0] = g.uniform(-1, 1, 2)  # perturb only jammer 0's view
-            acts.append(team.decide(b, np.zeros((1, 2))).actions[0, 1])
-        out.append(acts)
-    assert out[0] == out[1]
+            acts.append(team.decide(b, np.zeros((1, 2))).actions[0].copy())
+        out.append(np.array(acts))
+    assert np.array_equal(out[0][:, 1], out[1][:, 1])
+    assert not np.allclose(out[0][:, 0], out[1][:, 0])
 
 
 def test_one_jammer_team_equals_its_slot_in_the_full_team(cfg):

@@ -35,11 +35,23 @@ def _swap(capsys, *args) -> tuple[int, dict]:
 
 @pytest.fixture
 def policies(tmp_path):
+    """The shipped default (a), and a valid policy of another version (b): its weights nudged."""
+    from safetensors import safe_open
+    from safetensors.torch import save_file
+
+    from jam_agent.checkpoint import read_metadata, weights_version
     from jam_agent.policies import default_policy_path
 
     a, b = tmp_path / "a.safetensors", tmp_path / "b.safetensors"
     shutil.copy(default_policy_path(), a)
-    shutil.copy(default_policy_path(), b)
+    with safe_open(str(a), framework="pt") as f:
+        tensors = {k: f.get_tensor(k) for k in f.keys()}
+    first = sorted(k for k in tensors if k.startswith("actor."))[0]
+    tensors[first] = tensors[first] + 0.01
+    meta = read_metadata(a) | {"version": weights_version(
+        {k[len("actor."):]: v for k, v in tensors.items() if k.startswith("actor.")})}
+    save_file(tensors, str(b), metadata=meta)
+    assert read_metadata(b)["version"] != read_metadata(a)["version"]
     return a, b
 
 
@@ -106,6 +118,8 @@ def test_every_expected_agent_accepting_is_a_swap(tmp_path, policies, capsys):
                 probe.wait_for_node("agent", f"/jammer_{w}")
             code, results = _swap(capsys, "--policy", str(b))
             assert code == 0 and all(r["success"] for r in results.values()) and len(results) == 2, results
+            # no simulator steps them, so the new version (another one) is committed for the next run
+            assert all("takes over at the next run's first step" in r["reason"] for r in results.values()), results
             assert all(_policy_path(probe, f"/jammer_{w}/agent") == str(b.resolve()) for w in range(2))
         finally:
             probe.close()
