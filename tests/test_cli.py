@@ -146,3 +146,16 @@ def test_sweep_and_ablate_dry_runs_list_what_is_left_and_start_nothing(capsys, t
     out = capsys.readouterr().out
     assert "1 training run(s) of 5000 episodes to do" in out and "train    best_recipe/seed0" in out
     assert not (tmp_path / "runs").exists() and not (tmp_path / "abl").exists()
+    # a mistyped row is an error that names it, not an empty selection with nothing to do
+    assert main(["ablate", "--rows", "best_recipe,best_recipee", "--results", str(tmp_path / "abl"), "--dry-run"]) == 2
+    assert "unknown ablation rows ['best_recipee']" in capsys.readouterr().err
+    assert main(["ablate", "--workers", "0", "--results", str(tmp_path / "abl"), "--dry-run"]) == 2
+
+
+@pytest.mark.parametrize("flags", [["--seeds", "2"], ["--workers", "2"], ["--address", "auto"],
+                                   ["--strategy", "heuristic"]])
+def test_live_evaluation_refuses_what_it_would_ignore(flags, capsys):
+    """--live runs evaluation set 0 in this machine's ROS nodes, with a policy: it starts nothing when
+    asked for more seeds, Ray or a strategy."""
+    assert main(["eval", "--live", "--episodes", "1", *flags]) == 2
+    assert f"not {flags[0]}" in capsys.readouterr().err

@@ -182,15 +182,18 @@ def cmd_eval(args) -> int:
     cfg = _scenario(args)
     strategy, policy = (args.strategy, args.policy) if args.strategy else default_strategy_and_policy(args.policy)
     if args.live:
-        if args.strategy:
-            raise ConfigError("--live evaluates a policy as the agents run it: give --policy or nothing, no --strategy")
+        given = [flag for flag, v in (("--strategy", args.strategy), ("--seeds", args.seeds),
+                                      ("--workers", args.workers), ("--address", args.address)) if v is not None]
+        if given:
+            raise ConfigError(f"--live evaluates a policy as the agents run it, on evaluation set 0 in this "
+                              f"machine's ROS nodes: give --policy or nothing, not {', '.join(given)}")
         result = evaluate_live(cfg, args.scenario, node_overrides(args), policy, args.episodes,
                                progress=None if args.json else note("jam eval --live"))
         emit(result, args.json, "live evaluation (ROS nodes, lockstep)")
         return 0
     try:
         with contextlib.redirect_stdout(sys.stderr):
-            result = run_evaluation(cfg, strategy, args.episodes, args.seeds, policy, args.workers, args.address,
+            result = run_evaluation(cfg, strategy, args.episodes, args.seeds or 4, policy, args.workers, args.address,
                                     progress=not args.json)
     except FileNotFoundError as e:
         raise ConfigError(str(e)) from None
@@ -405,7 +408,8 @@ def build_parser() -> argparse.ArgumentParser:
     _add_ray_args(p, in_process_default=True)
     p.add_argument("--noise", type=float, help="bearing noise p_m (rad); shorthand for --set sensing.bearing_noise_std")
     p.add_argument("--episodes", type=int, default=100, help="evaluation episodes per seed")
-    p.add_argument("--seeds", type=int, default=4)
+    p.add_argument("--seeds", type=int, default=None, help="seeds (training runs and evaluation sets) to "
+                                                           "evaluate (default: 4; --live: evaluation set 0 only)")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_eval)
 
@@ -511,7 +515,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _positive(args) -> None:
-    for name in ("episodes", "envs", "seeds", "iterations"):
+    for name in ("episodes", "envs", "seeds", "iterations", "workers"):
         v = getattr(args, name, None)
         if isinstance(v, int) and v < (0 if args.command == "up" else 1):
             raise ConfigError(f"--{name} must be >= 1, got {v}")

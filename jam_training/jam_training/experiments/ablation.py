@@ -14,7 +14,7 @@ import sys
 from pathlib import Path
 from typing import Any, Optional
 
-from jam_sim.config import ScenarioConfig, load_scenario
+from jam_sim.config import ConfigError, ScenarioConfig, load_scenario
 
 from ..evaluation.evaluate import evaluate, mean_ci
 from .cluster import AfterJobs, Job, JobResult, run_jobs
@@ -95,7 +95,11 @@ def _current_row(row_dir: Path, eval_episodes: int, seeds: list[int], episodes: 
 
 
 def _selected_rows(scenario: str, only: Optional[list[str]]) -> list[dict]:
-    return [r for r in ablation_rows(scenario) if not only or slug(r["name"]) in only or r["name"] in only]
+    rows = ablation_rows(scenario)
+    unknown = sorted(set(only or []) - {slug(r["name"]) for r in rows} - {r["name"] for r in rows})
+    if unknown:
+        raise ConfigError(f"unknown ablation rows {unknown}; the rows: {', '.join(slug(r['name']) for r in rows)}")
+    return [r for r in rows if not only or slug(r["name"]) in only or r["name"] in only]
 
 
 def plan_ablation(scenario: str, seeds: list[int], episodes: int, eval_episodes: int, root: Path = ABLATION_RESULTS,
