@@ -159,3 +159,14 @@ def test_live_evaluation_refuses_what_it_would_ignore(flags, capsys):
     asked for more seeds, Ray or a strategy."""
     assert main(["eval", "--live", "--episodes", "1", *flags]) == 2
     assert f"not {flags[0]}" in capsys.readouterr().err
+
+
+def test_eval_at_another_noise_acts_with_the_policies_trained_at_it(capsys):
+    """--noise p: the default policies are the sweep's p_m-p cell's (committed runs), not those trained
+    at the scenario's own p_m; paths are absolute, as Ray workers elsewhere need them."""
+    assert main(["eval", "--strategy", "mappo_det", "--recipe", "best", "--noise", "0.2", "--seeds", "1",
+                 "--episodes", "1", "--json"]) == 0
+    result = json.loads(capsys.readouterr().out)
+    (policy,), = result["policies"]
+    assert result["bearing_noise_std"] == 0.2 and policy.startswith("/")
+    assert policy.endswith("results/runs/paper_2v2_pm0.2/mappo_best/seed0/policy.safetensors")

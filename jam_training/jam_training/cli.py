@@ -17,7 +17,7 @@ from typing import Optional, Sequence
 from jam_sim.config import ConfigError, ScenarioConfig, load_scenario, parse_overrides, preset_names, recipe_names
 
 from .console import emit, err, note, print_json
-from .strategies import ALL_STRATEGIES, TRAINING_STRATEGIES
+from .strategies import ALL_STRATEGIES, TRAINING_STRATEGIES, get_strategy
 
 
 def _scenario(args) -> ScenarioConfig:
@@ -176,11 +176,13 @@ def cmd_train(args) -> int:
 
 def cmd_eval(args) -> int:
     from .evaluation.evaluate import summary_table
-    from .evaluation.policies import default_strategy_and_policy
+    from .evaluation.policies import default_runs, default_strategy_and_policy
     from .experiments.evaluations import evaluate_live, run_evaluation
 
     cfg = _scenario(args)
     strategy, policy = (args.strategy, args.policy) if args.strategy else default_strategy_and_policy(args.policy)
+    if policy is None and args.noise is not None and get_strategy(strategy).trained:  # the sweep's cell at p_m
+        policy = str(default_runs(strategy, cfg.name, cfg.training.recipe, args.noise))
     if args.live:
         given = [flag for flag, v in (("--strategy", args.strategy), ("--seeds", args.seeds),
                                       ("--workers", args.workers), ("--address", args.address)) if v is not None]
@@ -401,8 +403,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--strategy", choices=ALL_STRATEGIES,
                    help="default: the policy (--policy, else the shipped default) in the mode its file records, "
                         "exactly as a live agent acts with it")
-    p.add_argument("--policy", help="checkpoint file, run dir or root of seed*/ runs "
-                                    "(default: results/runs/<scenario>/<strategy>[_<recipe>])")
+    p.add_argument("--policy", help="checkpoint file, run dir or root of seed*/ runs (default: the sweep's, "
+                                    "results/runs/<scenario>[_pm<noise>]/<strategy>[_<recipe>])")
     p.add_argument("--live", action="store_true",
                    help="run the episodes through the ROS nodes in lockstep (evaluation seed set 0)")
     _add_ray_args(p, in_process_default=True)

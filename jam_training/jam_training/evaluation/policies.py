@@ -19,16 +19,27 @@ from ..strategies import get_strategy
 RUNS = Path("results/runs")
 
 
+def cell_key(scenario: str, noise: Optional[float] = None) -> str:
+    """The directory of a sweep's cell of ``scenario`` at p_m ``noise`` (None: the scenario's own)."""
+    return scenario if noise is None else f"{scenario}_pm{float(noise):g}"
+
+
+def default_runs(strategy: str, scenario: str, recipe: str = "paper", noise: Optional[float] = None) -> Path:
+    """Where a sweep saves a trained strategy's runs: results/runs/<scenario>[_pm<noise>]/<strategy
+    run>[_<recipe>]/ (absolute, so that a Ray worker started elsewhere finds the same files)."""
+    return (RUNS / cell_key(scenario, noise) / get_strategy(strategy).dir_name(recipe)).resolve()
+
+
 def policy_files(policy: Optional[str], strategy: str, scenario: str, seeds: Union[int, Sequence[int]],
                  recipe: str = "paper") -> list[list[Path]]:
     """Per training seed, the checkpoint(s) to act with: one shared file, or one per jammer (IPPO).
 
     ``policy`` is a file (used for every seed), a run directory (policy.safetensors), or a root
-    holding seed*/ run directories; default: results/runs/<scenario>/<trained strategy>[_<recipe>]/.
+    holding seed*/ run directories; default: default_runs(strategy, scenario, recipe).
     ``seeds``: how many (the first runs found), or which training seeds (their seed<k>/ runs).
     """
     s = get_strategy(strategy)
-    root = Path(policy) if policy else RUNS / scenario / s.dir_name(recipe)
+    root = Path(policy).resolve() if policy else default_runs(strategy, scenario, recipe)
     count = seeds if isinstance(seeds, int) else len(seeds)
     if root.is_file():
         return [[root]] * count

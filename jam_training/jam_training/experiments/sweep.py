@@ -22,6 +22,7 @@ from typing import Optional, Sequence
 from jam_sim.config import ConfigError, ScenarioConfig, load_scenario
 
 from ..evaluation.evaluate import evaluate
+from ..evaluation.policies import cell_key
 from ..strategies import ALL_STRATEGIES, Strategy, get_strategy
 from .cluster import AfterJobs, Job, JobResult, placement, run_jobs
 
@@ -37,7 +38,7 @@ class Cell:
 
     @property
     def key(self) -> str:
-        return self.scenario if self.noise is None else f"{self.scenario}_pm{self.noise:g}"
+        return cell_key(self.scenario, self.noise)
 
     def overrides(self) -> dict:
         return {} if self.noise is None else {"sensing.bearing_noise_std": float(self.noise)}
