@@ -170,3 +170,8 @@ def test_eval_at_another_noise_acts_with_the_policies_trained_at_it(capsys):
     (policy,), = result["policies"]
     assert result["bearing_noise_std"] == 0.2 and policy.startswith("/")
     assert policy.endswith("results/runs/paper_2v2_pm0.2/mappo_best/seed0/policy.safetensors")
+
+
+def test_bench_train_refuses_a_recipe_as_it_times_both(capsys):
+    assert main(["bench", "train", "--quick", "--recipe", "best"]) == 2
+    assert "times both recipes" in capsys.readouterr().err

@@ -116,6 +116,8 @@ def cmd_bench(args) -> int:
         result = bench.bench_ros(cfg, args.scenario, node_overrides(args), episodes=1 if args.quick else 3,
                                  runs=1 if args.quick else 3)
     else:
+        if args.recipe:
+            raise ConfigError("jam bench train times both recipes, paper and best: --recipe does not apply")
         result = bench.bench_train(cfg, args.scenario, node_overrides(args), loop_episodes=2 if args.quick else 10,
                                    best_runs=1 if args.quick else 3)
     emit(result, args.json, f"jam bench {args.target}")

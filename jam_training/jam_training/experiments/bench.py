@@ -171,7 +171,7 @@ def bench_train(cfg: ScenarioConfig, scenario: str, overrides: Sequence[str] = (
     ``best_runs`` times, in pairs (see summarize_paired_runs)."""
     import csv
 
-    from jam_sim.config import apply_recipe, from_dict
+    from jam_sim.config import load_scenario, parse_overrides
 
     from ..learning.train import train_run
     from ..live.loop import run_loop
@@ -188,8 +188,9 @@ def bench_train(cfg: ScenarioConfig, scenario: str, overrides: Sequence[str] = (
         with (tmp / name / "curve.csv").open() as f:
             return float(list(csv.DictReader(f))[-1]["seconds"])
 
-    paper = from_dict(apply_recipe(cfg.model_dump(mode="python"), "paper"))
-    best = from_dict(apply_recipe(cfg.model_dump(mode="python"), "best"))
+    # each recipe under the scenario and --set (a recipe layered over a built configuration would
+    # leave the fields it does not name as the other recipe set them)
+    paper, best = (load_scenario(scenario, parse_overrides(overrides), recipe=r) for r in ("paper", "best"))
     seconds = seconds_per_100(paper, "paper")
     pairs = [(seconds_per_100(best, "best", threads), _collect_seconds(best, 100, parallel=threads > 1))
              for _ in range(max(1, int(best_runs)))]
