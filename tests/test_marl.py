@@ -270,16 +270,36 @@ def test_a_finished_marl_seed_is_reused_only_for_the_settings_it_was_trained_wit
     run.mkdir()
     meta = {"episodes": 4, "overrides": {"sensing.bearing_noise_std": 0.1}, "experiment_overrides": {}}
     (run / "run.json").write_text(json.dumps(meta))
-    (run / "eval.json").write_text(json.dumps({"all_jammed_pct": 50.0}))
+    (run / "eval.json").write_text(json.dumps({"all_jammed_pct": 50.0, "eval_episodes": 100}))
     (run / "done.json").write_text("{}")
     assert train_one("paper_2v2", "mappo", 0, 4, run, overrides={"sensing.bearing_noise_std": 0.1}) == {
-        "all_jammed_pct": 50.0}
+        "all_jammed_pct": 50.0, "eval_episodes": 100}
+    with pytest.raises(ConfigError, match="evaluated on 100 episodes, not 10"):
+        train_one("paper_2v2", "mappo", 0, 4, run, 10, overrides={"sensing.bearing_noise_std": 0.1})
     for changed in ({"episodes": 8}, {"overrides": {"sensing.bearing_noise_std": 0.2}},
                     {"experiment_overrides": {"lr": 0.01}}):
         kwargs = {"episodes": 4, "overrides": {"sensing.bearing_noise_std": 0.1}, **changed}
         episodes = kwargs.pop("episodes")
         with pytest.raises(ConfigError, match=next(iter(changed))):
             train_one("paper_2v2", "mappo", 0, episodes, run, **kwargs)
+
+
+def test_the_marl_table_row_holds_only_the_seeds_asked_for(tmp_path):
+    import json
+
+    from jam_training.marl.run import aggregate
+
+    from jam_training.evaluation.evaluate import METRICS
+
+    for seed in (0, 1):
+        run = tmp_path / f"seed{seed}"
+        run.mkdir()
+        (run / "eval.json").write_text(json.dumps({**{k: 10.0 * (seed + 1) for k in METRICS}, "eval_episodes": 3}))
+        (run / "run.json").write_text(json.dumps({"episodes": 4, "library_versions": {"benchmarl": "x"}}))
+        (run / "done.json").write_text("{}")
+    row = aggregate(tmp_path, "paper_2v2", "mappo", seeds=[1])
+    assert row["seeds"] == 1 and row["all_jammed_pct"]["mean"] == 20.0
+    assert aggregate(tmp_path, "paper_2v2", "mappo")["seeds"] == 2
 
 
 def test_jam_marl_refuses_discrete_algorithms_and_unknown_fields_by_name(tmp_path):

@@ -17,7 +17,7 @@ import shutil
 import sys
 import tempfile
 from pathlib import Path
-from typing import Callable, Optional
+from typing import Callable, Optional, Sequence
 
 import torch
 from safetensors.torch import load_file, save_file
@@ -145,7 +145,11 @@ def train_one(scenario: str, algorithm: str, seed: int, episodes: int, run_dir: 
     if (run_dir / "done.json").exists():
         _check_same_run(run_dir, {"episodes": episodes, "overrides": overrides or {},
                                   "experiment_overrides": experiment_overrides or {}})
-        return json.loads((run_dir / "eval.json").read_text())
+        saved = json.loads((run_dir / "eval.json").read_text())
+        if saved.get("eval_episodes", eval_episodes) != eval_episodes:
+            raise ConfigError(f"{run_dir} was evaluated on {saved['eval_episodes']} episodes, not {eval_episodes}: "
+                              "give --results another directory, or the same --eval-episodes")
+        return saved
     versions = _library_versions()
     bench_dir = run_dir / "benchmarl"
     shutil.rmtree(bench_dir, ignore_errors=True)  # an interrupted run starts over (BenchMARL resumes from pickles only)
@@ -172,9 +176,11 @@ def _check_same_run(run_dir: Path, requested: dict) -> None:
                               "give --results another directory for these settings")
 
 
-def aggregate(root: Path, scenario: str, algorithm: str) -> Optional[dict]:
-    """Finished seeds -> eval_<strategy>.json in `jam eval`'s format (one row of Table III)."""
-    runs = sorted((d for d in root.glob("seed*") if (d / "done.json").exists()), key=lambda d: int(d.name[4:]))
+def aggregate(root: Path, scenario: str, algorithm: str, seeds: Optional[Sequence[int]] = None) -> Optional[dict]:
+    """Finished seeds (of ``seeds``, default all) -> eval_<strategy>.json in `jam eval`'s format (one
+    row of Table III)."""
+    runs = sorted((d for d in root.glob("seed*") if (d / "done.json").exists()
+                   and (seeds is None or int(d.name[4:]) in {int(k) for k in seeds})), key=lambda d: int(d.name[4:]))
     if not runs:
         return None
     per_seed = [json.loads((d / "eval.json").read_text()) for d in runs]
@@ -203,7 +209,7 @@ def run_marl(scenario: str, algorithm: str, seeds, episodes: int, results: Path,
             print(f"jam marl: {algorithm} on {scenario}, seed {seed}, {episodes} episodes", file=sys.stderr)
         train_one(scenario, algorithm, int(seed), episodes, root / f"seed{seed}", eval_episodes, overrides,
                   experiment_overrides, progress)
-    return aggregate(root, scenario, algorithm)
+    return aggregate(root, scenario, algorithm, seeds)
 
 
 def summary_table(result: dict) -> dict:
