@@ -24,7 +24,8 @@ def test_baselines_order_as_expected():
            for s in ("random", "fixed", "heuristic", "oracle")}
     assert res["oracle"] >= res["heuristic"] > res["fixed"]
     assert res["heuristic"] > res["random"]
-    assert res["oracle"] > 90
+    # and at their levels (12 / 30 / 92.5 / 99.8 % on these 12 short episodes), not only in order
+    assert res["oracle"] > 95 and res["heuristic"] > 80 and res["fixed"] < 45 and res["random"] < 25
 
 
 def _decide_on_beliefs(controller, means):

@@ -68,6 +68,9 @@ def test_launch_file_and_jam_up_agree(args):
     assert _norm(xml) == _norm(plan_nodes(**args))
 
 
+@pytest.mark.ros
 def test_launch_file_is_installed_with_the_package():
-    setup_py = (LAUNCH.parents[1] / "setup.py").read_text()
-    assert "launch" in setup_py
+    from ament_index_python.packages import get_package_share_directory
+
+    installed = Path(get_package_share_directory("jam_training")) / "launch" / LAUNCH.name
+    assert installed.read_text() == LAUNCH.read_text()

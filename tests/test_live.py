@@ -143,5 +143,5 @@ def test_simulator_pause_holds_the_run_before_the_next_step_and_resume_goes_on(t
     stamps = [c.clock.sec * 10**9 + c.clock.nanosec for c in clocks]
     steps = sorted({s // 100_000_000 for s in stamps})  # dt = 0.1 s of sim time
     assert steps == list(range(steps[0], steps[-1] + 1))  # nothing skipped
-    summary = json.loads((tmp_path / "simulator.json").read_text()) if (tmp_path / "simulator.json").exists() else {}
-    assert summary.get("missed_commands", [0, 0]) == [0, 0], summary
+    summary = json.loads((tmp_path / "simulator.json").read_text())
+    assert summary["missed_commands"] == [0, 0], summary

@@ -115,9 +115,9 @@ def test_agent_drops_bad_input_and_stays_alive(tmp_path):
     assert stats_path.exists(), "the agent wrote no stats on SIGINT:\n" + _log(log)
     stats = json.loads(stats_path.read_text())
     rejected = stats["rejected"]
-    assert rejected.get("malformed bearings", 0) >= 2, stats
-    assert rejected.get("stale or out-of-order step", 0) >= 2, stats
-    assert stats["missing_bearings"] >= 1, stats
+    # each bad message counted once, under its reason (the sequence above, delivered reliably)
+    assert rejected == {"malformed bearings": 2, "stale or out-of-order step": 2}, stats
+    assert stats["missing_bearings"] == 1, stats
     assert stats["decisions"] == len(commands) == len(expected), stats
     assert stats["agent"] == "jammer_0"
     assert stats["foreign_publishers"] == 2, stats  # one more on bearings, one on beam_command

@@ -83,7 +83,11 @@ def test_running_mean_std_is_exact_over_batches():
         rms.update(chunk)
     np.testing.assert_allclose(rms.mean, data.mean(axis=0), rtol=1e-12)
     np.testing.assert_allclose(rms.var, data.var(axis=0), rtol=1e-10)
-    assert explained_variance(data[:, 0], data[:, 0]) == 1.0
+    y = data[:, 0]
+    assert explained_variance(y, y) == 1.0  # a perfect critic
+    assert explained_variance(np.full_like(y, y.mean()), y) == pytest.approx(0.0, abs=1e-12)  # a constant one
+    assert explained_variance(0.5 * y + 0.5 * y.mean(), y) == pytest.approx(0.75)  # half of each deviation
+    assert np.isnan(explained_variance(y, np.full_like(y, 2.0)))  # constant returns: undefined
 
 
 @pytest.mark.parametrize("overrides", [

@@ -45,7 +45,7 @@ def small():
 
 
 def _losses(learner, batch, cfg):
-    """The PPO objective (clip + value) on the whole batch, without updating."""
+    """The critic's value loss (MSE to the GAE returns) on the whole batch, without updating."""
     from jam_training.learning.mappo import gae as _gae
     values = learner.values(batch)
     adv, ret = _gae(batch.rewards.mean(-1), values, cfg.training.discount, cfg.training.gae_lambda)
