@@ -282,7 +282,8 @@ def test_unknown_episode_event_raises(event):
 
 
 # -- property test: Observation round trip over random arrays ------------------------------------
-# (numpy random cases: hypothesis is not part of the pinned environment)
+# (seeded numpy cases over any size M, jammer and frame, special values at a fixed rate; the
+# hypothesis round trip in test_properties.py searches values at a fixed M and shrinks a failure)
 _SPECIALS = np.array([math.nan, math.inf, -math.inf, -0.0, 0.0, math.pi, -math.pi, 5e-324, -1e300, 1e300])
 
 

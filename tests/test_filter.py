@@ -58,13 +58,15 @@ def test_missing_bearing_predicts_only():
     pf = BatchedParticleFilter(1, 2, FilterConfig(num_particles=1000), bearing_noise_std=0.1)
     pf.reset([3])
     for _ in range(30):
-        pf.step(np.array([[0.5, 1.0]]))
+        _, settled = pf.step(np.array([[0.5, 1.0]]))
     before = pf.particles.copy()
     mean, var = pf.step(np.array([[np.nan, 1.0]]))
     # the filter with no bearing keeps its belief (diffused by process noise), not a NaN
     assert np.isfinite(mean).all()
     assert abs(wrap(mean[0, 0] - 0.5)) < 0.1
     assert not np.array_equal(before[0, 0], pf.particles[0, 0])
+    # and it grows less sure of adversary 0 (no update narrowed it), not of adversary 1 (observed)
+    assert var[0, 0] > 1.2 * settled[0, 0] and var[0, 1] < 1.2 * settled[0, 1]
 
 
 def test_rejects_wrong_shape_and_inf():

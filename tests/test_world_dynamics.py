@@ -325,3 +325,4 @@ def test_jam_metrics_from_world_run():
     assert s["follower_jammed_pct"] == pytest.approx(100 * f[:, :, 1].mean())
     assert s["all_jammed_pct"] == pytest.approx(100 * f.all(axis=2).mean())
     assert s["mean_episode_reward"] == pytest.approx(ep.mean())
+    assert m.reward_total == pytest.approx(ep.sum())  # what add_step summed, step by step
