@@ -112,6 +112,8 @@ def test_one_run_across_two_bags_is_one_episode(tmp_path):
     batch, report = read_rollouts([tmp_path / "bag", tmp_path / "bag.1"], CFG, D)
     assert (report.episodes_seen, report.episodes_used, report.runs) == (1, 1, 1), report.line()
     assert batch.inputs.shape == (1, T, 2, D)
+    # every step once, in order, each from the bag that holds it (inputs = episode + step / 10 + run / 1000)
+    np.testing.assert_allclose(batch.inputs[0, :, 0, 0], [step / 10 + 0.005 for step in range(T)], rtol=1e-6)
 
 
 def test_an_incomplete_episode_under_a_recording_gap_is_counted_under_the_gap(tmp_path):

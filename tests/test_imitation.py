@@ -56,7 +56,8 @@ def test_the_warm_start_fits_the_teachers_actions_on_held_out_episodes_and_keeps
     assert after < 0.3 * before, (before, after)  # the untrained actor's zero step is 0.1 rad rms off
     assert after < 0.0045  # rms error under a quarter of the beam's half-width (0.26 rad)
     assert torch.equal(learner.actors[0].log_std, log_std)  # PPO starts from the recipe's exploration
-    assert info["teacher"] == "heuristic_unowned" and info["episodes"] == 16 and 0 <= info["teacher_all_jammed_pct"]
+    assert info["teacher"] == "heuristic_unowned" and info["episodes"] == 16
+    assert info["teacher_all_jammed_pct"] > 50  # the rule jamming as it does (73 % on these short episodes)
     assert TEACHER_EPISODE_OFFSET + 16 < training_seed(1, 0) - training_seed(0, 0)  # disjoint from other runs
 
 
