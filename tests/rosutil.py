@@ -72,3 +72,23 @@ def wait_for(predicate, timeout: float, interval: float = 0.05, what: str = "con
 
 
 PYTHON = sys.executable
+
+
+def policy_of_another_version(path: Path) -> Path:
+    """A valid copy of the shipped default policy with its weights nudged: another version, the same
+    input format (what a `jam swap` to a newly trained policy looks like)."""
+    from safetensors import safe_open
+    from safetensors.torch import save_file
+
+    from jam_agent.checkpoint import read_metadata, weights_version
+    from jam_agent.policies import default_policy_path
+
+    with safe_open(str(default_policy_path()), framework="pt") as f:
+        tensors = {k: f.get_tensor(k) for k in f.keys()}
+    first = sorted(k for k in tensors if k.startswith("actor."))[0]
+    tensors[first] = tensors[first] + 0.01
+    meta = read_metadata(default_policy_path()) | {"version": weights_version(
+        {k[len("actor."):]: v for k, v in tensors.items() if k.startswith("actor.")})}
+    save_file(tensors, str(path), metadata=meta)
+    assert read_metadata(path)["version"] != read_metadata(default_policy_path())["version"]
+    return Path(path)

@@ -304,3 +304,57 @@ def test_supervisor_restarts_with_back_off_then_gives_up_naming_the_error(tmp_pa
     finally:
         for key in list(system.procs):
             system.stop(key)
+
+
+def test_a_restarted_agent_takes_the_policy_its_team_acts_with(tmp_path):
+    """After a `jam swap`, the team acts with another policy than the run started with: a restarted
+    agent is given that one (asked of the agents still running), not the original."""
+    from jam_training.live.launcher import NodeSpec
+    from jam_training.live.supervisor import RestartPolicy, Supervisor
+
+    plan = [NodeSpec("jam_agent", "agent", "agent", f"/jammer_{w}", {"policy_path": "/a.safetensors"})
+            for w in range(2)] + [NodeSpec("jam_sim", "simulator", "simulator")]
+    system = _FakeSystem(tmp_path, plan, {"agent": "sleep 30", "simulator": "sleep 30"})
+    for spec in plan:
+        system.start(spec)
+    asked: list[list[str]] = []
+    sup = Supervisor(system, RestartPolicy(backoff_s=(0.1,)), lambda s: None,
+                     team_policy=lambda agents: asked.append(agents) or "/b.safetensors")
+    try:
+        os.kill(system.procs["jammer_0.agent"].pid, signal.SIGKILL)
+        wait_for(lambda: sup.check() is None and sup.restarts["jammer_0.agent"] == 1, 5, what="agent restart")
+        assert asked == [["/jammer_1/agent"]]
+        assert system.started[-1][0] == "jammer_0.agent"
+        assert system.started[-1][2] == {"autostart": True, "policy_path": "/b.safetensors"}
+    finally:
+        for key in list(system.procs):
+            system.stop(key)
+
+
+@pytest.mark.ros
+@pytest.mark.slow
+def test_an_agent_restarted_after_a_swap_acts_with_the_swapped_policy(tmp_path):
+    """jam up, jam swap to policy b, then kill -9 of jammer_0: the agent jam up restarts loads b, as
+    jammer_1 acts with it, not the policy the run started with."""
+    from jam_agent.checkpoint import read_metadata
+    from rosutil import policy_of_another_version
+
+    b = policy_of_another_version(tmp_path / "b.safetensors")
+    run, env = tmp_path / "run", ros_env()
+    params, sim_log = run / "logs" / "params.yaml", run / "logs" / "root.simulator.log"
+    p = _jam_up(["--episodes", "8", *SMALL, "--log-dir", str(run), "--json"], env)
+    try:
+        wait_for(lambda: _episodes_done(sim_log) >= 1, 90, interval=0.1, what="episode 0 done")
+        swap = subprocess.run([executable("jam_training", "jam"), "swap", "--policy", str(b), "--json"], env=env,
+                              capture_output=True, text=True, timeout=90)
+        assert swap.returncode == 0, swap.stdout + swap.stderr
+        os.kill(_pid(f"__ns:=/jammer_0 --params-file {params}$"), signal.SIGKILL)
+        out, err = _finish(p, 150)
+    finally:
+        if p.poll() is None:
+            os.killpg(p.pid, signal.SIGKILL)
+    assert p.returncode == 0, err
+    result = json.loads(out)
+    assert result["restarts"]["jammer_0.agent"] == 1 and result["episodes_completed"] == 8, result
+    version = read_metadata(b)["version"]
+    assert {a["agent"]: a["policy_version"] for a in result["agents"]} == {"jammer_0": version, "jammer_1": version}

@@ -10,7 +10,7 @@ import shutil
 import pytest
 
 from livesystem import Probe
-from rosutil import executable, processes, ros_env, start, wait_for
+from rosutil import executable, policy_of_another_version, processes, ros_env, start, wait_for
 
 pytestmark = pytest.mark.ros
 
@@ -35,24 +35,12 @@ def _swap(capsys, *args) -> tuple[int, dict]:
 
 @pytest.fixture
 def policies(tmp_path):
-    """The shipped default (a), and a valid policy of another version (b): its weights nudged."""
-    from safetensors import safe_open
-    from safetensors.torch import save_file
-
-    from jam_agent.checkpoint import read_metadata, weights_version
+    """The shipped default (a), and a valid policy of another version (b)."""
     from jam_agent.policies import default_policy_path
 
-    a, b = tmp_path / "a.safetensors", tmp_path / "b.safetensors"
+    a = tmp_path / "a.safetensors"
     shutil.copy(default_policy_path(), a)
-    with safe_open(str(a), framework="pt") as f:
-        tensors = {k: f.get_tensor(k) for k in f.keys()}
-    first = sorted(k for k in tensors if k.startswith("actor."))[0]
-    tensors[first] = tensors[first] + 0.01
-    meta = read_metadata(a) | {"version": weights_version(
-        {k[len("actor."):]: v for k, v in tensors.items() if k.startswith("actor.")})}
-    save_file(tensors, str(b), metadata=meta)
-    assert read_metadata(b)["version"] != read_metadata(a)["version"]
-    return a, b
+    return a, policy_of_another_version(tmp_path / "b.safetensors")
 
 
 def _agent(env, tmp_path, w: int, policy):

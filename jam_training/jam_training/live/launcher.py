@@ -368,36 +368,79 @@ def on_domain(domain_id: str):
             os.environ["ROS_DOMAIN_ID"] = saved
 
 
-class SimulatorHold:
-    """Pauses and resumes the simulator through its ~/pause service (jam up holds the run while it
-    restarts a dead recorder). Its node is made once (connect) and kept: the service is found once."""
+class _PrivateClient:
+    """A client node of jam up's own, made once (connect) and kept, so that discovery has found the
+    services it calls before they are needed."""
+    node_name = "jam_up"
 
     def __init__(self):
         self._node = None
 
     def connect(self) -> None:
-        """Make the client now, so that discovery has found the service before it is needed."""
-        from std_srvs.srv import SetBool
-
         from jam_contract.executors import private_node
 
         if self._node is None:
-            self._context = private_node("jam_up_hold")
-            node, self._executor = self._context.__enter__()
-            self._node, self._client = node, node.create_client(SetBool, "/simulator/pause")
+            self._context = private_node(self.node_name)
+            self._node, self._executor = self._context.__enter__()
+            self._made()
+
+    def _made(self) -> None:
+        """Create the clients on self._node."""
+
+    def _result(self, future, timeout: float = 2.0):
+        self._executor.spin_until_future_complete(future, timeout_sec=timeout)
+        return future.result() if future.done() else None
+
+    def close(self) -> None:
+        if self._node is not None:
+            self._context.__exit__(None, None, None)
+            self._node = None
+
+
+class SimulatorHold(_PrivateClient):
+    """Pauses and resumes the simulator through its ~/pause service (jam up holds the run while it
+    restarts a dead recorder)."""
+    node_name = "jam_up_hold"
+
+    def _made(self) -> None:
+        from std_srvs.srv import SetBool
+
+        self._client = self._node.create_client(SetBool, "/simulator/pause")
 
     def __call__(self, paused: bool) -> None:
         from std_srvs.srv import SetBool
 
         self.connect()
         if self._client.wait_for_service(timeout_sec=2.0):
-            future = self._client.call_async(SetBool.Request(data=paused))
-            self._executor.spin_until_future_complete(future, timeout_sec=2.0)
+            self._result(self._client.call_async(SetBool.Request(data=paused)))
 
-    def close(self) -> None:
-        if self._node is not None:
-            self._context.__exit__(None, None, None)
-            self._node = None
+
+class TeamPolicy(_PrivateClient):
+    """The policy file agents act with now, from their policy_path parameters (a committed `jam swap`
+    sets it): what a restarted agent must load to act as its team does.  None if they differ or do
+    not answer.  ``agents``: every agent's node name, whose parameter clients connect() makes."""
+    node_name = "jam_up_policy"
+
+    def __init__(self, agents: list[str]):
+        super().__init__()
+        self.agents = list(agents)
+
+    def _made(self) -> None:
+        from rclpy.parameter_client import AsyncParameterClient
+
+        self._clients = {name: AsyncParameterClient(self._node, name) for name in self.agents}
+
+    def __call__(self, agents: list[str]) -> Optional[str]:
+        self.connect()
+        paths = set()
+        for name in agents:
+            client = self._clients[name]
+            answer = self._result(client.get_parameters(["policy_path"]), 5.0) if client.wait_for_services(5.0) \
+                else None
+            if answer is None or not answer.values:
+                return None
+            paths.add(answer.values[0].string_value)
+        return paths.pop() if len(paths) == 1 else None
 
 
 def run_up(cfg: ScenarioConfig, scenario: str, overrides: list[str], seed: int, episodes: int, policy: str,
@@ -418,9 +461,11 @@ def run_up(cfg: ScenarioConfig, scenario: str, overrides: list[str], seed: int, 
                        run_dir=str(run_dir), flush_interval=flush_interval, first_episode=first_episode)
     system = System(plan, run_dir / "logs")
     hold = SimulatorHold()
+    team_policy = TeamPolicy([s.fully_qualified_name for s in plan if s.executable == "agent"])
     supervisor = Supervisor(system, restart_policy or RestartPolicy(), warn or progress, hold=hold,
                             recorder_ready=lambda: system.recorder_subscribed(30.0) and
-                            system.recorder_matched(cfg.num_jammers, 30.0, with_simulator=True))
+                            system.recorder_matched(cfg.num_jammers, 30.0, with_simulator=True),
+                            team_policy=team_policy)
     interrupted = {"sig": None}
 
     def on_signal(signum, frame):
@@ -435,6 +480,7 @@ def run_up(cfg: ScenarioConfig, scenario: str, overrides: list[str], seed: int, 
         sim = system.start(next(s for s in plan if s.executable == "simulator"))
         if record:
             hold.connect()
+        team_policy.connect()  # now: its clients have found the agents' services before a restart asks
         if progress:
             progress(f"started {len(system.procs)} processes; logs in {run_dir / 'logs'}")
         while (sim_code := sim.poll()) is None and interrupted["sig"] is None:
@@ -445,6 +491,7 @@ def run_up(cfg: ScenarioConfig, scenario: str, overrides: list[str], seed: int, 
         error = f"start-up failed: {err}"
     finally:
         hold.close()
+        team_policy.close()
         system.stop_all()
         for s, h in old.items():
             signal.signal(s, h)

@@ -94,10 +94,14 @@ class Supervisor:
     SUPERVISED = ("agent", "recorder")
 
     def __init__(self, system, policy: RestartPolicy = RestartPolicy(), progress: Optional[Callable] = None,
-                 hold: Optional[Callable[[bool], None]] = None, recorder_ready: Optional[Callable[[], bool]] = None):
+                 hold: Optional[Callable[[bool], None]] = None, recorder_ready: Optional[Callable[[], bool]] = None,
+                 team_policy: Optional[Callable[[list[str]], Optional[str]]] = None):
         """``hold(True/False)`` pauses and resumes the simulator while the recorder is away (so that
-        nothing runs unrecorded), ``recorder_ready()`` waits until a restarted recorder hears everyone."""
+        nothing runs unrecorded), ``recorder_ready()`` waits until a restarted recorder hears everyone,
+        ``team_policy(agent node names)`` is the policy file those agents act with now (None: unknown):
+        a restarted agent takes it, not the one the run started with (a `jam swap` may have replaced it)."""
         self.hold = hold or (lambda paused: None)
+        self.team_policy = team_policy or (lambda agents: None)
         self.recorder_ready = recorder_ready or (lambda: True)
         self.system = system
         self.policy = policy
@@ -143,6 +147,14 @@ class Supervisor:
         overrides: dict = {}
         if spec.executable == "agent":
             overrides["autostart"] = True
+            others = [s.fully_qualified_name for k, s in self.specs.items() if k != key
+                      and s.executable == "agent" and k not in self.due and self.system.procs[k].poll() is None]
+            policy = self.team_policy(others) if others else None
+            if policy is not None:
+                overrides["policy_path"] = policy
+            elif others:
+                self.progress(f"{key}: the policy the other agents act with is unknown (no answer, or they differ); "
+                              "it restarts with the run's own")
         else:
             bag = sibling_bag(self.record, n)
             overrides["output"] = str(bag)
