@@ -298,6 +298,22 @@ def test_cli_info_and_recover(tmp_path, capsys):
     assert "nope" in capsys.readouterr().err
 
 
+def test_cli_play_in_a_subprocess_without_the_installed_player_is_an_error(tmp_path, capsys, monkeypatch):
+    """--subprocess asks for the player process: without the installed executable that is an error
+    naming the fix, not a silent fall-back to playing in this process."""
+    import argparse
+
+    import jam_bag.cli as bag_cli
+    parser = argparse.ArgumentParser()
+    bag_cli.add_bag_commands(parser.add_subparsers(dest="command", required=True))
+    with BagWriter(tmp_path / "bag") as w:
+        w.write(BEARINGS_TOPIC, serialize_message(bearings(0)), T0, msg_type=BEARINGS)
+    monkeypatch.setattr(bag_cli, "_installed_player", lambda: None)  # as on a machine without the colcon install
+    ns = parser.parse_args(["bag", "play", str(tmp_path / "bag"), "--subprocess"])
+    assert ns.func(ns) == 1
+    assert "--subprocess needs the installed player" in capsys.readouterr().err
+
+
 # =================================================================================================
 # schemas and hashes from rosbags' type system; unfinished bags read in log-time order
 # =================================================================================================

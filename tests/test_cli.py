@@ -175,3 +175,9 @@ def test_eval_at_another_noise_acts_with_the_policies_trained_at_it(capsys):
 def test_bench_train_refuses_a_recipe_as_it_times_both(capsys):
     assert main(["bench", "train", "--quick", "--recipe", "best"]) == 2
     assert "times both recipes" in capsys.readouterr().err
+
+
+def test_report_json_is_one_object_naming_the_page(tmp_path, capsys):
+    assert main(["report", "--results", str(tmp_path / "runs"), "--docs", str(tmp_path / "docs"), "--long-runs",
+                 str(tmp_path / "long"), "--ablation", str(tmp_path / "abl"), "--json"]) == 0
+    assert json.loads(capsys.readouterr().out) == {"page": str(tmp_path / "docs" / "results.md")}

@@ -108,6 +108,9 @@ def cmd_bag_play(args) -> int:
     ros_args = player_arguments(args.bag, args.rate, args.topics, args.clock, args.loop, args.start_paused,
                                 args.delay, args.wait_for_subscribers)
     exe = _installed_player() if args.subprocess else None
+    if args.subprocess and not exe:
+        return _error("--subprocess needs the installed player executable (lib/jam_bag/player on the ament "
+                      "index; run scripts/setup.sh, or play in this process without --subprocess)")
     if exe:
         proc = subprocess.Popen([exe] + ros_args)
         try:

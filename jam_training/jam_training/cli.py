@@ -316,7 +316,11 @@ def cmd_report(args) -> int:
     from .experiments.report import ABLATION_TABLES, write_report
 
     tables = ABLATION_TABLES if args.ablation is None else [Path(a) for a in args.ablation]
-    print(write_report(Path(args.results), Path(args.docs), tables, Path(args.long_runs)))
+    page = write_report(Path(args.results), Path(args.docs), tables, Path(args.long_runs))
+    if args.json:
+        print_json({"page": str(page)})
+    else:
+        print(page)
     return 0
 
 
