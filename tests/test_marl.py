@@ -252,6 +252,7 @@ def test_jam_marl_runs_two_benchmarl_iterations_and_evaluates_on_the_projects_ep
     again = evaluate_policy(load_scenario("paper_2v2"), policy, 0, 3)
     saved = json.loads((run / "eval.json").read_text())
     assert again["all_jammed_pct"] == saved["all_jammed_pct"] and again["steps"] == 3 * 400
+    assert summary["all_jammed_pct"]["mean"] == pytest.approx(saved["all_jammed_pct"])  # the row is that seed's
     # a finished seed is not trained again
     out2 = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
     assert out2.returncode == 0 and json.loads(out2.stdout.strip().splitlines()[-1]) == summary
