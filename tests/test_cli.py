@@ -181,3 +181,13 @@ def test_report_json_is_one_object_naming_the_page(tmp_path, capsys):
     assert main(["report", "--results", str(tmp_path / "runs"), "--docs", str(tmp_path / "docs"), "--long-runs",
                  str(tmp_path / "long"), "--ablation", str(tmp_path / "abl"), "--json"]) == 0
     assert json.loads(capsys.readouterr().out) == {"page": str(tmp_path / "docs" / "results.md")}
+
+
+@pytest.mark.parametrize("command", [["eval", "--episodes", "1", "--policy"], ["ship", "--episodes", "1", "--policy"]])
+def test_a_policy_of_another_scenario_is_one_clear_error(command, capsys, tmp_path):
+    """A 2v3 policy given for the default 2v2 scenario: the reason on one line, not a traceback."""
+    from pathlib import Path
+
+    policy = Path(__file__).resolve().parents[1] / "results/runs/paper_2v3/mappo_best/seed0/policy.safetensors"
+    assert main([*command, str(policy), *(["--out", str(tmp_path / "x")] if command[0] == "ship" else [])]) == 2
+    assert "trained for 3 adversaries, scenario has 2" in capsys.readouterr().err

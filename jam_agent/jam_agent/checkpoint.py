@@ -17,7 +17,7 @@ import torch
 from safetensors import SafetensorError, safe_open
 from safetensors.torch import save_file
 
-from jam_sim.config import PolicyConfig, ScenarioConfig
+from jam_sim.config import ConfigError, PolicyConfig, ScenarioConfig
 
 from .actor import Actor
 
@@ -27,8 +27,9 @@ REQUIRED = ("format", "format_version", "scenario", "encoding", "observation", "
             "actor_hidden", "log_std_min", "log_std_max", "training_episodes", "version")
 
 
-class CheckpointError(ValueError):
-    """A checkpoint that cannot be used; the message says why."""
+class CheckpointError(ConfigError):
+    """A checkpoint that cannot be used; the message says why.  A ConfigError: what was asked for
+    (a policy file, with a scenario) does not fit, and the command line reports it as one."""
 
 
 @dataclass
