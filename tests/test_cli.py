@@ -51,6 +51,7 @@ class _Planned(Exception):
 @pytest.mark.parametrize("argv, expected", [
     (["eval", "--live", "--noise", "0.2", "--recipe", "best", "--episodes", "1"],
      {"sensing.bearing_noise_std": 0.2, "training.recipe": "best"}),
+    (["eval", "--live", "--noise", "1e-5", "--episodes", "1"], {"sensing.bearing_noise_std": 1e-5}),
     (["up", "--scenario", "paper_2v3", "--recipe", "best", "--set", "beam.beamwidth_deg=45", "--episodes", "1"],
      {"num_adversaries": 3, "beam.beamwidth_deg": 45, "training.recipe": "best"}),
     (["loop", "--set", "sensing.bearing_noise_std=0.05", "--iterations", "1", "--episodes", "1"],
@@ -170,6 +171,11 @@ def test_eval_at_another_noise_acts_with_the_policies_trained_at_it(capsys):
     (policy,), = result["policies"]
     assert result["bearing_noise_std"] == 0.2 and policy.startswith("/")
     assert policy.endswith("results/runs/paper_2v2_pm0.2/mappo_best/seed0/policy.safetensors")
+    # the scenario's own p_m, given as --noise: the runs trained at it (the sweep saves them without _pm)
+    assert main(["eval", "--strategy", "mappo_det", "--recipe", "best", "--noise", "0.1", "--seeds", "1",
+                 "--episodes", "1", "--json"]) == 0
+    (policy,), = json.loads(capsys.readouterr().out)["policies"]
+    assert policy.endswith("results/runs/paper_2v2/mappo_best/seed0/policy.safetensors")
 
 
 def test_bench_train_refuses_a_recipe_as_it_times_both(capsys):

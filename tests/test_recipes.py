@@ -157,9 +157,18 @@ def test_a_finished_run_answers_only_for_the_run_it_is(tmp_path):
     configuration, seed or budget it is refused by name, since its results would pass for that run's.
     A run whose schedules count to its total (the best recipe anneals the learning rate) is not
     trained on past it, nor resumed towards another total; one without schedules is."""
+    import json
+
     best = load_scenario("paper_2v2", SMALL, recipe="best")
     done = train_run(best, "mappo", 0, tmp_path / "best", episodes=2, progress=False)
     assert train_run(best, "mappo", 0, tmp_path / "best", episodes=2, progress=False) == done
+    # a run finished before a field joined the schema (recorded without it) is still this run, and
+    # how often it checkpointed does not make it another
+    older = json.loads((tmp_path / "best" / "done.json").read_text())
+    del older["config"]["training"]["entropy_coef_final"]
+    (tmp_path / "best" / "done.json").write_text(json.dumps(older))
+    assert train_run(best.with_overrides({"training.checkpoint_every": 7}), "mappo", 0, tmp_path / "best",
+                     episodes=2, progress=False)["policy_version"] == done["policy_version"]
     for cfg, seed, episodes, match in [
             (best.with_overrides({"sensing.bearing_noise_std": 0.2}), 0, 2, "sensing.bearing_noise_std is 0.1"),
             (best, 1, 2, "seed 0, not mappo seed 1"), (best, 0, 1, "2 episodes, more than the 1 asked"),

@@ -318,14 +318,20 @@ def test_a_restarted_agent_takes_the_policy_its_team_acts_with(tmp_path):
     for spec in plan:
         system.start(spec)
     asked: list[list[str]] = []
+    answers = iter(["/b.safetensors"])  # then no answer
     sup = Supervisor(system, RestartPolicy(backoff_s=(0.1,)), lambda s: None,
-                     team_policy=lambda agents: asked.append(agents) or "/b.safetensors")
+                     team_policy=lambda agents: asked.append(agents) or next(answers, None))
     try:
         os.kill(system.procs["jammer_0.agent"].pid, signal.SIGKILL)
         wait_for(lambda: sup.check() is None and sup.restarts["jammer_0.agent"] == 1, 5, what="agent restart")
         assert asked == [["/jammer_1/agent"]]
         assert system.started[-1][0] == "jammer_0.agent"
         assert system.started[-1][2] == {"autostart": True, "policy_path": "/b.safetensors"}
+        # both gone at once: nobody answers, so the last policy the team named
+        for w in range(2):
+            os.kill(system.procs[f"jammer_{w}.agent"].pid, signal.SIGKILL)
+        wait_for(lambda: sup.check() is None and sup.restarts["jammer_1.agent"] == 1, 5, what="both restarted")
+        assert all(o == {"autostart": True, "policy_path": "/b.safetensors"} for _, _, o in system.started[-2:])
     finally:
         for key in list(system.procs):
             system.stop(key)
@@ -341,20 +347,27 @@ def test_an_agent_restarted_after_a_swap_acts_with_the_swapped_policy(tmp_path):
 
     b = policy_of_another_version(tmp_path / "b.safetensors")
     run, env = tmp_path / "run", ros_env()
-    params, sim_log = run / "logs" / "params.yaml", run / "logs" / "root.simulator.log"
-    p = _jam_up(["--episodes", "8", *SMALL, "--log-dir", str(run), "--json"], env)
+    logs = run / "logs"
+    p = _jam_up([*SMALL, "--log-dir", str(run), "--json"], env)  # until stopped: however long the swap takes
     try:
-        wait_for(lambda: _episodes_done(sim_log) >= 1, 90, interval=0.1, what="episode 0 done")
+        wait_for(lambda: _episodes_done(logs / "root.simulator.log") >= 1, 90, interval=0.1, what="episode 0 done")
         swap = subprocess.run([executable("jam_training", "jam"), "swap", "--policy", str(b), "--json"], env=env,
                               capture_output=True, text=True, timeout=90)
         assert swap.returncode == 0, swap.stdout + swap.stderr
-        os.kill(_pid(f"__ns:=/jammer_0 --params-file {params}$"), signal.SIGKILL)
-        out, err = _finish(p, 150)
+        os.kill(_pid(f"__ns:=/jammer_0 --params-file {logs / 'params.yaml'}$"), signal.SIGKILL)
+        restarted = logs / "jammer_0.agent.1.log"
+        wait_for(lambda: restarted.exists() and " configured: " in restarted.read_text(errors="replace"), 90,
+                 interval=0.2, what="jammer_0 restarted and configured")
+        done = _episodes_done(logs / "root.simulator.log")
+        wait_for(lambda: _episodes_done(logs / "root.simulator.log") > done, 90, interval=0.1,
+                 what="an episode with the restarted agent")
+        os.kill(p.pid, signal.SIGINT)
+        out, err = _finish(p, 60)
     finally:
         if p.poll() is None:
             os.killpg(p.pid, signal.SIGKILL)
-    assert p.returncode == 0, err
+    assert p.returncode == 130, err  # interrupted, as asked
     result = json.loads(out)
-    assert result["restarts"]["jammer_0.agent"] == 1 and result["episodes_completed"] == 8, result
+    assert result["restarts"]["jammer_0.agent"] == 1, result
     version = read_metadata(b)["version"]
     assert {a["agent"]: a["policy_version"] for a in result["agents"]} == {"jammer_0": version, "jammer_1": version}

@@ -27,11 +27,16 @@ def _scenario(args) -> ScenarioConfig:
 def node_overrides(args) -> list[str]:
     """--set, then --recipe and --noise as the fields they stand for: the FIELD=VALUE list the ROS
     nodes are given, so that they configure the same world and recipe as this command does."""
+    import yaml
+
+    def item(field: str, value) -> str:  # as YAML reads it back (a plain 1e-05 would be a string)
+        return f"{field}={yaml.safe_dump(value).splitlines()[0]}"
+
     items = list(args.set)
     if args.recipe:
-        items.append(f"training.recipe={args.recipe}")
+        items.append(item("training.recipe", args.recipe))
     if getattr(args, "noise", None) is not None:  # only `jam eval` has a single --noise
-        items.append(f"sensing.bearing_noise_std={args.noise}")
+        items.append(item("sensing.bearing_noise_std", float(args.noise)))
     return items
 
 
@@ -116,7 +121,7 @@ def cmd_bench(args) -> int:
         result = bench.bench_ros(cfg, args.scenario, node_overrides(args), episodes=1 if args.quick else 3,
                                  runs=1 if args.quick else 3)
     else:
-        if args.recipe:
+        if args.recipe or "training.recipe" in parse_overrides(args.set):
             raise ConfigError("jam bench train times both recipes, paper and best: --recipe does not apply")
         result = bench.bench_train(cfg, args.scenario, node_overrides(args), loop_episodes=2 if args.quick else 10,
                                    best_runs=1 if args.quick else 3)
@@ -183,8 +188,10 @@ def cmd_eval(args) -> int:
 
     cfg = _scenario(args)
     strategy, policy = (args.strategy, args.policy) if args.strategy else default_strategy_and_policy(args.policy)
-    if policy is None and args.noise is not None and get_strategy(strategy).trained:  # the sweep's cell at p_m
-        policy = str(default_runs(strategy, cfg.name, cfg.training.recipe, args.noise))
+    if policy is None and args.noise is not None and get_strategy(strategy).trained:  # the sweep's cell at p_m,
+        at_noise = default_runs(strategy, cfg.name, cfg.training.recipe, args.noise)  # or the scenario's own
+        if at_noise.exists() or args.noise != load_scenario(args.scenario).sensing.bearing_noise_std:
+            policy = str(at_noise)
     if args.live:
         given = [flag for flag, v in (("--strategy", args.strategy), ("--seeds", args.seeds),
                                       ("--workers", args.workers), ("--address", args.address)) if v is not None]

@@ -156,10 +156,13 @@ def _training_jobs(cells: list[Cell], seeds: list[int], episodes: int, root: Pat
     for cell in cells:
         if not cell.spec.trained:
             continue
-        cfg = load_scenario(cell.scenario, {**overrides, **cell.overrides()}, recipe=recipe)
+        try:
+            cfg = load_scenario(cell.scenario, {**overrides, **cell.overrides()}, recipe=recipe)
+        except ConfigError:
+            cfg = None  # an invalid cell: its jobs fail alone, in train_cell, with this error
         for seed in seeds:
             out = run_dir(cell, seed, root)
-            if out in seen or run_finished(out, cfg, cell.spec.run_name, seed, episodes):
+            if out in seen or (cfg is not None and run_finished(out, cfg, cell.spec.run_name, seed, episodes)):
                 continue
             seen.add(out)
             name = _run_name(cell, seed, root)
@@ -235,6 +238,8 @@ def run_sweep(scenarios: list[str], noises: list[Optional[float]], strategies: l
     cells = _cells(scenarios, noises, strategies, recipe)
     where = placement(place)
     base = dict(overrides or {})
+    for cell in cells:  # an evaluation made with another --set stops the sweep now, not after hours of training
+        current_evaluation(_evaluation_target(cell, seeds, root)[0], eval_episodes, seeds, 0, base)
     # training is resumable: train_run resumes from a checkpoint and skips finished runs
     train_jobs = _training_jobs(cells, seeds, episodes, root, recipe, base, where)
     to_train = {j.name for j in train_jobs}

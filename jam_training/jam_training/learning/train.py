@@ -26,7 +26,7 @@ import torch
 
 from jam_agent.checkpoint import CheckpointError, load_policy, read_metadata, save_policy
 from jam_agent.team import JammerTeam, actor_input_dim
-from jam_sim.config import ConfigError, ScenarioConfig
+from jam_sim.config import ConfigError, ScenarioConfig, from_dict
 from jam_sim.world import global_state_dim
 
 from ..strategies import training_strategy
@@ -38,6 +38,14 @@ METRIC_FIELDS = ["leader_jammed_pct", "follower_jammed_pct", "all_jammed_pct", "
 STAT_FIELDS = ["actor_loss", "value_loss", "entropy", "approx_kl", "clip_frac", "explained_variance",
                "actor_grad_norm", "critic_grad_norm", "policy_std", "surrogate_gain"]
 CURVE_FIELDS = ["update", "episodes", *METRIC_FIELDS, *STAT_FIELDS, "seconds"]
+
+# Where a refused request can go instead (the run directory comes from jam train's --out, or from
+# the results root of jam sweep / jam ablate)
+_ELSEWHERE = "train it in another directory (jam train --out, jam sweep / jam ablate --results)"
+
+# Fields that do not change what a run learns: how often it checkpoints, and the default budget
+# (the total it trains to is checked on its own)
+_BOOKKEEPING = ("training.checkpoint_every", "training.episodes")
 
 
 @dataclass
@@ -97,7 +105,7 @@ def load_learner(path: Path, cfg: ScenarioConfig, strategy: str, seed: int) -> L
     saved = ckpt.metadata.get("config")
     if saved is not None and saved != cfg.model_dump_json():
         raise CheckpointError(f"{path} was trained with another configuration (recipe "
-                              f"'{ckpt.metadata.get('recipe', 'paper')}'); resume it with that one or use a new --out")
+                              f"'{ckpt.metadata.get('recipe', 'paper')}'); resume it with that one, or {_ELSEWHERE}")
     learner = new_learner(cfg, strategy, seed)
     learner.actors[0].load_state_dict(ckpt.actor.state_dict())
     if ckpt.extra:
@@ -128,11 +136,27 @@ def _check_same_run(checkpoint: Path, cfg: ScenarioConfig, seed: int, total: int
     """A run resumes with its own seed, and with its own total where the schedules count towards it."""
     meta = read_metadata(checkpoint)
     if int(meta.get("seed", seed)) != int(seed):
-        raise ConfigError(f"{checkpoint} is a run of seed {meta['seed']}, not {seed}: use a new --out")
+        raise ConfigError(f"{checkpoint} is a run of seed {meta['seed']}, not {seed}: {_ELSEWHERE}")
     saved_total = meta.get("episodes_total")  # not in checkpoints saved before it was recorded
     if saved_total is not None and int(saved_total) != total and schedules_count_to_total(cfg):
         raise ConfigError(f"{checkpoint} trains to {saved_total} episodes, and its learning-rate / entropy "
-                          f"schedules count towards that: resume it with {saved_total}, or use a new --out")
+                          f"schedules count towards that: resume it with --episodes {saved_total}, or {_ELSEWHERE}")
+
+
+def _config_difference(saved: dict, cfg: ScenarioConfig) -> Optional[str]:
+    """The first field in which a finished run's recorded configuration differs from ``cfg``, read
+    through today's schema: a field added since then counts at its default.  None if they agree,
+    or if the record no longer fits the schema (a field removed since): then it cannot be compared."""
+    try:
+        then = from_dict(saved).model_dump(mode="json")
+    except ConfigError:
+        return None
+    now = cfg.model_dump(mode="json")
+    for dotted in _BOOKKEEPING:
+        section, key = dotted.split(".")
+        then[section].pop(key, None)
+        now[section].pop(key, None)
+    return _first_difference(then, now)
 
 
 def _first_difference(saved, asked, prefix: str = "") -> Optional[str]:
@@ -157,16 +181,16 @@ def finished_run(out_dir, cfg: ScenarioConfig, strategy: str, seed: int, episode
     if (done.get("strategy", strategy), int(done.get("seed", seed))) != (strategy, int(seed)):
         raise ConfigError(f"{there} of {done.get('strategy')} seed {done.get('seed')}, not {strategy} seed {seed}")
     if done.get("config") is not None:  # runs finished before it was recorded: not checked
-        diff = _first_difference(done["config"], cfg.model_dump(mode="json"))
+        diff = _config_difference(done["config"], cfg)
         if diff:
-            raise ConfigError(f"{there} with another configuration ({diff}): give another --out / --results")
+            raise ConfigError(f"{there} with another configuration ({diff}): {_ELSEWHERE}")
     trained = int(done.get("episodes", 0))
     if trained > episodes:
         raise ConfigError(f"{there} of {trained} episodes, more than the {episodes} asked: its results would be "
-                          f"labelled {episodes}; ask for {trained}, or give another --out / --results")
+                          f"labelled {episodes}; ask for --episodes {trained}, or {_ELSEWHERE}")
     if trained < episodes and schedules_count_to_total(cfg):
         raise ConfigError(f"{there} of {trained} episodes whose learning-rate / entropy schedules ran to that "
-                          f"total: training on to {episodes} would start them again; train afresh elsewhere")
+                          f"total: training on to {episodes} would start them again; {_ELSEWHERE}")
     return done if trained == episodes else None
 
 

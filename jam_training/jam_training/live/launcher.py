@@ -382,9 +382,9 @@ class _PrivateClient:
         if self._node is None:
             self._context = private_node(self.node_name)
             self._node, self._executor = self._context.__enter__()
-            self._made()
+            self._create_clients()
 
-    def _made(self) -> None:
+    def _create_clients(self) -> None:
         """Create the clients on self._node."""
 
     def _result(self, future, timeout: float = 2.0):
@@ -402,7 +402,7 @@ class SimulatorHold(_PrivateClient):
     restarts a dead recorder)."""
     node_name = "jam_up_hold"
 
-    def _made(self) -> None:
+    def _create_clients(self) -> None:
         from std_srvs.srv import SetBool
 
         self._client = self._node.create_client(SetBool, "/simulator/pause")
@@ -425,7 +425,7 @@ class TeamPolicy(_PrivateClient):
         super().__init__()
         self.agents = list(agents)
 
-    def _made(self) -> None:
+    def _create_clients(self) -> None:
         from rclpy.parameter_client import AsyncParameterClient
 
         self._clients = {name: AsyncParameterClient(self._node, name) for name in self.agents}

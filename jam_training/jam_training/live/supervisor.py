@@ -102,6 +102,7 @@ class Supervisor:
         a restarted agent takes it, not the one the run started with (a `jam swap` may have replaced it)."""
         self.hold = hold or (lambda paused: None)
         self.team_policy = team_policy or (lambda agents: None)
+        self.known_team_policy: Optional[str] = None  # the last answer of team_policy
         self.recorder_ready = recorder_ready or (lambda: True)
         self.system = system
         self.policy = policy
@@ -147,14 +148,19 @@ class Supervisor:
         overrides: dict = {}
         if spec.executable == "agent":
             overrides["autostart"] = True
-            others = [s.fully_qualified_name for k, s in self.specs.items() if k != key
-                      and s.executable == "agent" and k not in self.due and self.system.procs[k].poll() is None]
-            policy = self.team_policy(others) if others else None
-            if policy is not None:
-                overrides["policy_path"] = policy
+            others = [s.fully_qualified_name for k, s in self.specs.items() if k != key and s.executable == "agent"
+                      and k not in self.due and (p := self.system.procs.get(k)) is not None and p.poll() is None]
+            answer = self.team_policy(others) if others else None
+            if answer is not None:
+                self.known_team_policy = answer
+            elif self.known_team_policy is not None:
+                self.progress(f"{key}: no running agent says which policy the team acts with; it restarts with "
+                              f"the last one they named, {self.known_team_policy}")
             elif others:
                 self.progress(f"{key}: the policy the other agents act with is unknown (no answer, or they differ); "
                               "it restarts with the run's own")
+            if self.known_team_policy is not None:
+                overrides["policy_path"] = self.known_team_policy
         else:
             bag = sibling_bag(self.record, n)
             overrides["output"] = str(bag)
