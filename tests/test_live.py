@@ -115,13 +115,18 @@ def test_hot_swap_mid_episode(tmp_path):
 def test_simulator_pause_holds_the_run_before_the_next_step_and_resume_goes_on(tmp_path):
     """~/pause true (what jam up does while it restarts a dead recorder): no step is published
     until ~/pause false; then the run goes on from the step it held, none skipped, no miss counted."""
+    from jam_interfaces.msg import GroundTruth
     from rosgraph_msgs.msg import Clock
     from std_srvs.srv import SetBool
+
+    from jam_contract import topics
+    from jam_sim.config import load_scenario
 
     with live_system(tmp_path, episodes=0) as (system, env, plan):
         probe = Probe(env)
         try:
             clocks = probe.collect(Clock, "/clock")
+            truths = probe.collect(GroundTruth, topics.GROUND_TRUTH)  # lockstep data: depth 1000, lossless
             client = probe.node.create_client(SetBool, "/simulator/pause")
             start_simulator(system, plan)
             wait_for(lambda: len(clocks) > 200, 60, what="the run under way")
@@ -140,8 +145,10 @@ def test_simulator_pause_holds_the_run_before_the_next_step_and_resume_goes_on(t
             wait_for(lambda: len(clocks) > held + 100, 30, what="the run going on")
         finally:
             probe.close()
-    stamps = [c.clock.sec * 10**9 + c.clock.nanosec for c in clocks]
-    steps = sorted({s // 100_000_000 for s in stamps})  # dt = 0.1 s of sim time
-    assert steps == list(range(steps[0], steps[-1] + 1))  # nothing skipped
+    # nothing skipped, across the pause: every step's ground truth, in one run of consecutive steps (the
+    # /clock topic, depth 100, can drop samples for a subscriber that falls behind: not the contract)
+    per_episode = load_scenario("paper_2v2").world.episode_steps
+    steps = sorted({m.episode * per_episode + m.step for m in truths})
+    assert steps == list(range(steps[0], steps[-1] + 1))
     summary = json.loads((tmp_path / "simulator.json").read_text())
     assert summary["missed_commands"] == [0, 0], summary
