@@ -21,7 +21,7 @@ from .strategies import ALL_STRATEGIES, TRAINING_STRATEGIES, get_strategy
 
 
 def _scenario(args) -> ScenarioConfig:
-    return load_scenario(args.scenario, parse_overrides(node_overrides(args)), recipe=args.recipe)
+    return load_scenario(args.scenario, parse_overrides(node_overrides(args)))  # --recipe is among them
 
 
 def node_overrides(args) -> list[str]:

@@ -180,19 +180,30 @@ def _evaluation_target(cell: Cell, seeds: list[int], root: Path) -> tuple[Path, 
     return root / cell.dir / "eval.json", None
 
 
+def _saved_evaluation(target: Path) -> Optional[dict]:
+    try:
+        return json.loads(target.read_text())
+    except (OSError, ValueError):
+        return None
+
+
+def _refuse_another_set(target: Path, saved_evaluation: dict, overrides: dict) -> None:
+    saved = saved_evaluation.get("overrides", {})  # evaluations saved before it was recorded had no --set
+    if saved != json.loads(json.dumps(overrides)):
+        raise ConfigError(f"{target} was evaluated with --set {saved}, not {overrides}: give --results another "
+                          "directory for these settings")
+
+
 def current_evaluation(target: Path, eval_episodes: int, seeds: Sequence[int], training_episodes: int,
                        overrides: Optional[dict] = None) -> Optional[dict]:
     """The saved evaluation if it is of these seeds and this budget (else it is redone).  With
     ``overrides`` (a sweep's --set, which its cells' directories do not name): ConfigError if it was
     made with others, rather than one evaluation passing for, or replacing, the other."""
-    try:
-        prev = json.loads(target.read_text())
-    except (OSError, ValueError):  # missing, or unreadable (written by an older version when killed): redo it
+    prev = _saved_evaluation(target)
+    if prev is None:  # missing, or unreadable (written by an older version when killed): redo it
         return None
-    saved = prev.get("overrides", {})  # evaluations saved before it was recorded had no --set
-    if overrides is not None and saved != json.loads(json.dumps(overrides)):
-        raise ConfigError(f"{target} was evaluated with --set {saved}, not {overrides}: give --results another "
-                          "directory for these settings")
+    if overrides is not None:
+        _refuse_another_set(target, prev, overrides)
     prev_seeds = prev.get("seed_ids", list(range(prev.get("seeds", 0))))  # older files: seeds 0..n-1
     same = (prev.get("episodes"), prev_seeds, prev.get("training_episodes")) == (
         eval_episodes, [int(k) for k in seeds], training_episodes)
@@ -239,7 +250,9 @@ def run_sweep(scenarios: list[str], noises: list[Optional[float]], strategies: l
     where = placement(place)
     base = dict(overrides or {})
     for cell in cells:  # an evaluation made with another --set stops the sweep now, not after hours of training
-        current_evaluation(_evaluation_target(cell, seeds, root)[0], eval_episodes, seeds, 0, base)
+        target = _evaluation_target(cell, seeds, root)[0]
+        if (saved := _saved_evaluation(target)) is not None:
+            _refuse_another_set(target, saved, base)
     # training is resumable: train_run resumes from a checkpoint and skips finished runs
     train_jobs = _training_jobs(cells, seeds, episodes, root, recipe, base, where)
     to_train = {j.name for j in train_jobs}
