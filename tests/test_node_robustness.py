@@ -337,3 +337,30 @@ def test_a_callback_error_while_the_context_is_up_still_propagates():
         executor.shutdown()
         node.destroy_node()
         context.try_shutdown()
+
+
+@pytest.mark.parametrize("node", ["simulator", "agent"])
+def test_a_node_whose_spin_fails_still_writes_what_it_did(node, tmp_path, monkeypatch):
+    """Whatever ends the spin (here an error no handler expects), the simulator's summary and the
+    agent's counters are written before the error propagates: jam up's summary is built from them."""
+    import rclpy
+
+    from jam_agent import agent_node
+    from jam_sim import simulator_node
+
+    module, param = (simulator_node, "summary_path") if node == "simulator" else (agent_node, "stats_path")
+    out = tmp_path / f"{node}.json"
+
+    def failing_spin(executor, until=None):
+        raise RuntimeError("an error no handler expects")
+
+    monkeypatch.setattr(module, "spin", failing_spin)
+    monkeypatch.setenv("ROS_DOMAIN_ID", ros_env()["ROS_DOMAIN_ID"])
+    try:
+        with pytest.raises(RuntimeError, match="no handler expects"):
+            module.main(["prog", "--ros-args", "-p", f"{param}:={out}", "-r", "__ns:=/jammer_0"])
+    finally:
+        rclpy.try_shutdown()
+    written = json.loads(out.read_text())
+    assert written["aborted"] is True if node == "simulator" else written["decisions"] == 0
+

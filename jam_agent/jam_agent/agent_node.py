@@ -288,7 +288,8 @@ def main(argv=None) -> int:
         spin(executor)
     except (KeyboardInterrupt, ExternalShutdownException):  # SIGINT / SIGTERM (rclpy's handlers)
         pass
-    node.write_stats()
+    finally:  # also when spinning fails: the counters are what the run's summary reports
+        node.write_stats()
     node.destroy_node()
     rclpy.try_shutdown()
     return 0

@@ -50,6 +50,7 @@ class SimulatorNode(Node):
         super().__init__("simulator", **kwargs)
         self.finished = Future()  # done when the run ends; main spins until then
         self.error = None
+        self.summary_written = False
         try:
             self._declare_parameters()
             self.cfg = load_scenario(self.scenario, parse_overrides(self.overrides))
@@ -295,6 +296,7 @@ class SimulatorNode(Node):
             "first_episode": self.first_episode}
 
     def write_summary(self) -> dict:
+        self.summary_written = True
         summary = self.summary()
         if self.summary_path:
             Path(self.summary_path).parent.mkdir(parents=True, exist_ok=True)
@@ -313,14 +315,16 @@ def main(argv=None) -> int:
     freeze_startup_heap()
     executor = make_executor()
     executor.add_node(node)
+    rc = 0
     try:
         spin(executor, until=node.finished)
         rc = node.finished.result()
     except (KeyboardInterrupt, ExternalShutdownException):  # SIGINT / SIGTERM (rclpy's handlers)
         # the context is shut down already: the episode under way ends without an END event, which
         # is what marks it incomplete for the dataset
-        rc = 0
-        if node.error is None:
+        pass
+    finally:  # also when spinning fails: what was done is reported whatever ends the run
+        if node.error is None and not node.summary_written:
             node.aborted = True
             node.write_summary()
     node.destroy_node()

@@ -9,6 +9,7 @@ import contextlib
 import ctypes
 import json
 import os
+import re
 import signal
 import subprocess
 import tempfile
@@ -505,14 +506,24 @@ def run_up(cfg: ScenarioConfig, scenario: str, overrides: list[str], seed: int, 
     return result
 
 
+def episodes_from_log(log: str) -> dict:
+    """A simulator's record in its log, for a run whose summary it did not write: the episodes done
+    (one "episode N done: ..." line each) and the missed commands of the last (they are cumulative)."""
+    done = [line for line in log.splitlines() if " done: leader " in line]
+    result: dict = {"episodes_completed": len(done)}
+    missed = re.search(r"missed commands \[([\d, ]*)\]", done[-1]) if done else None
+    if missed:
+        result["missed_commands"] = [int(n) for n in missed.group(1).split(",") if n.strip()]
+    return result
+
+
 def _collect(run_dir: Path, system: System, supervisor: Supervisor, interrupted: bool) -> dict:
     """The run's summary: the simulator's (if it wrote one), the agents' stats, restarts and bags."""
     summary_file = run_dir / "simulator.json"
     result: dict = json.loads(summary_file.read_text()) if summary_file.exists() else {}
-    if "episodes_completed" not in result:  # no summary (a killed simulator): count its "episode N done: ..." lines
-        log = system.logs.get("root.simulator")
+    if "episodes_completed" not in result:  # no summary (a killed simulator): what its log says
         with contextlib.suppress(OSError, TypeError):
-            result["episodes_completed"] = Path(log).read_text(errors="replace").count(" done: leader ")
+            result |= episodes_from_log(Path(system.logs.get("root.simulator")).read_text(errors="replace"))
     result.setdefault("episodes_completed", 0)
     result["agents"] = [json.loads(f.read_text()) for f in sorted(run_dir.glob("agent_*.json"))]
     result["interrupted"] = interrupted
