@@ -88,6 +88,20 @@ def test_every_node_is_configured_as_the_command_is(argv, expected, monkeypatch,
         assert obj == value, field
 
 
+def test_the_table_keeps_each_name_on_one_line_when_a_long_value_folds(monkeypatch, capsys):
+    """jam up's summary with a long bag path in a narrow terminal: the names were cut to
+    'restarts.root.re…' while the value column took the width."""
+    from jam_training.console import emit
+    monkeypatch.setenv("COLUMNS", "40")
+    result = {"episodes": 2, "missed_commands": [0, 3], "bags": ["/tmp/" + "x" * 90 + "/bag"],
+              "restarts": {"root.recorder": 0, "jammer_1.agent": 1}}
+    emit(result, as_json=False, title="jam up")
+    rows = [line.split("│") for line in capsys.readouterr().out.splitlines() if line.count("│") == 3]
+    names = [cells[1].strip() for cells in rows if cells[1].strip()]
+    assert names == ["episodes", "missed_commands", "bags", "restarts.root.recorder", "restarts.jammer_1.agent"]
+    assert "".join(cells[2].strip() for cells in rows if cells[1].strip() in ("bags", "")) == str(result["bags"])
+
+
 def test_bench_sweep_refuses_settings_it_would_ignore(capsys):
     assert main(["bench", "sweep", "--set", "sensing.bearing_noise_std=0.3"]) != 0
     assert "--set and --recipe do not apply" in capsys.readouterr().err

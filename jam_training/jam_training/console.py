@@ -30,7 +30,7 @@ def emit(result: dict, as_json: bool, title: str) -> None:
     from rich.table import Table
 
     table = Table(title=title)
-    table.add_column("metric")
+    table.add_column("metric", no_wrap=True)  # a name is read whole: only the value may fold
     table.add_column("value", justify="right", overflow="fold")  # long paths wrap, never cut
 
     def rows(prefix, d):
