@@ -196,6 +196,8 @@ def test_train_run_resumes_where_it_stopped(tmp_path):
     assert resumed["policy_version"] == full["policy_version"]  # bit-identical to an uninterrupted run
     rows = (tmp_path / "part" / "curve.csv").read_text().strip().splitlines()
     assert [r.split(",")[0] for r in rows[1:]] == ["1", "2", "3"]  # the redone update replaced it
+    seconds = [float(r.split(",")[-1]) for r in rows[1:]]
+    assert seconds[0] < seconds[1] < seconds[2] < 99  # the run's training time, counted on across the resume
     done = json.loads((tmp_path / "part" / "done.json").read_text())
     assert done["episodes"] == 6
     # what the last digits depend on is on record (the committed runs once failed bit for bit on AVX2)

@@ -194,15 +194,17 @@ def finished_run(out_dir, cfg: ScenarioConfig, strategy: str, seed: int, episode
     return done if trained == episodes else None
 
 
-def _truncate_curve(path: Path, updates: int) -> None:
-    """Keep the curve rows of the first ``updates`` updates (a resumed run repeats the rest)."""
+def _truncate_curve(path: Path, updates: int) -> float:
+    """Keep the curve rows of the first ``updates`` updates (a resumed run repeats the rest); the
+    training seconds they took, which the resumed rows count on from."""
     if not path.exists():
-        return
+        return 0.0
     with path.open(newline="") as f:
         rows = list(csv.reader(f))
     kept = [rows[0]] + [r for r in rows[1:] if r and int(r[0]) <= updates]
     with path.open("w", newline="") as f:
         csv.writer(f).writerows(kept)
+    return float(kept[-1][rows[0].index("seconds")]) if len(kept) > 1 else 0.0
 
 
 class RunBusy(ConfigError):
@@ -271,8 +273,9 @@ def _train_run(cfg: ScenarioConfig, strategy: str, seed: int, out_dir, episodes:
     if paths.checkpoint.exists():
         _check_same_run(paths.checkpoint, cfg, seed, total)
         learner = load_learner(paths.checkpoint, cfg, strategy, seed)
-        _truncate_curve(paths.curve, learner.updates)  # rows past the checkpoint are redone
+        seconds_before = _truncate_curve(paths.curve, learner.updates)  # rows past the checkpoint are redone
     else:
+        seconds_before = 0.0
         learner = new_learner(cfg, strategy, seed)
         if tcfg.imitation_teacher is not None:  # redone identically if the run stops before its first checkpoint
             paths.imitation.write_text(json.dumps(
@@ -288,7 +291,7 @@ def _train_run(cfg: ScenarioConfig, strategy: str, seed: int, out_dir, episodes:
 
     bar = tqdm(total=total, initial=learner.episodes, desc=f"{strategy} seed {seed}", unit="ep",
                disable=not progress, file=sys.stderr, dynamic_ncols=True)
-    t_start = time.perf_counter()
+    t_start = time.perf_counter() - seconds_before  # `seconds` counts the run's training time across resumes
     while learner.episodes < total:
         n = min(tcfg.episodes_per_update, total - learner.episodes)
         ids = learner.episodes + np.arange(n)
