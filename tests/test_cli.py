@@ -102,9 +102,11 @@ def test_the_table_keeps_each_name_on_one_line_when_a_long_value_folds(monkeypat
     assert "".join(cells[2].strip() for cells in rows if cells[1].strip() in ("bags", "")) == str(result["bags"])
 
 
-def test_bench_sweep_refuses_settings_it_would_ignore(capsys):
+def test_bench_refuses_settings_it_would_ignore(capsys):
     assert main(["bench", "sweep", "--set", "sensing.bearing_noise_std=0.3"]) != 0
     assert "--set and --recipe do not apply" in capsys.readouterr().err
+    assert main(["bench", "core", "--quick", "--envs", "8"]) == 2  # --envs sizes bench env only
+    assert "--envs is for jam bench env" in capsys.readouterr().err
 
 
 def test_bench_core_quick_json(capsys):

@@ -106,6 +106,8 @@ def cmd_bench(args) -> int:
     from .experiments import bench
 
     cfg = _scenario(args)
+    if args.envs is not None and args.target != "env":
+        raise ConfigError(f"--envs is for jam bench env: jam bench {args.target} steps its own fixed set")
     if args.target == "core":
         result = bench.bench_core(cfg, quick=args.quick)
     elif args.target == "sweep":
@@ -116,7 +118,7 @@ def cmd_bench(args) -> int:
             result = bench.bench_sweep(args.scenario, episodes=40 if args.quick else 200)
     elif args.target == "env":
         from .marl.bench import bench_env
-        result = bench_env(cfg, num_envs=args.envs, quick=args.quick)
+        result = bench_env(cfg, num_envs=args.envs or 64, quick=args.quick)
     elif args.target == "ros":
         result = bench.bench_ros(cfg, args.scenario, node_overrides(args), episodes=1 if args.quick else 3,
                                  runs=1 if args.quick else 3)
@@ -521,7 +523,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("bench", help="measure speed and memory: core | env | ros | train | sweep")
     p.add_argument("target", choices=["core", "env", "ros", "train", "sweep"],
                    help="env: the TorchRL env against the core (needs requirements-marl.txt)")
-    p.add_argument("--envs", type=int, default=64, help="bench env: environments stepped together")
+    p.add_argument("--envs", type=int, default=None, help="bench env only: environments stepped together (default 64)")
     _add_scenario_args(p)
     p.add_argument("--quick", action="store_true", help="fewer repetitions (smoke test)")
     p.add_argument("--json", action="store_true")
