@@ -88,18 +88,25 @@ def test_every_node_is_configured_as_the_command_is(argv, expected, monkeypatch,
         assert obj == value, field
 
 
-def test_the_table_keeps_each_name_on_one_line_when_a_long_value_folds(monkeypatch, capsys):
-    """jam up's summary with a long bag path in a narrow terminal: the names were cut to
-    'restarts.root.re…' while the value column took the width."""
+@pytest.mark.parametrize("columns", [44, 30, 24])
+def test_the_table_never_cuts_or_blanks_a_name_or_a_value(columns, monkeypatch, capsys):
+    """jam up's summary with a long bag path in a narrow terminal: rich's own layout cut names to
+    'restarts.root.re…', or left the values blank. Names stay whole while the values keep 12 columns
+    (44 here); narrower, both fold, and every character of both is still there."""
     from jam_training.console import emit
-    monkeypatch.setenv("COLUMNS", "40")
+    monkeypatch.setenv("COLUMNS", str(columns))
     result = {"episodes": 2, "missed_commands": [0, 3], "bags": ["/tmp/" + "x" * 90 + "/bag"],
               "restarts": {"root.recorder": 0, "jammer_1.agent": 1}}
     emit(result, as_json=False, title="jam up")
-    rows = [line.split("│") for line in capsys.readouterr().out.splitlines() if line.count("│") == 3]
-    names = [cells[1].strip() for cells in rows if cells[1].strip()]
-    assert names == ["episodes", "missed_commands", "bags", "restarts.root.recorder", "restarts.jammer_1.agent"]
-    assert "".join(cells[2].strip() for cells in rows if cells[1].strip() in ("bags", "")) == str(result["bags"])
+    lines = capsys.readouterr().out.splitlines()
+    assert max(len(line) for line in lines) <= columns
+    cells = [line.split("│")[1:3] for line in lines if line.count("│") == 3]
+    names = ["episodes", "missed_commands", "bags", "restarts.root.recorder", "restarts.jammer_1.agent"]
+    values = ["2", "[0, 3]", str(result["bags"]), "0", "1"]
+    assert "".join(name.strip() for name, _ in cells) == "".join(names)
+    assert "".join(value.strip() for _, value in cells) == "".join(values)
+    if columns >= 44:
+        assert [name.strip() for name, _ in cells if name.strip()] == names
 
 
 def test_bench_refuses_settings_it_would_ignore(capsys):

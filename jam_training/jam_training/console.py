@@ -29,18 +29,28 @@ def emit(result: dict, as_json: bool, title: str) -> None:
     from rich.console import Console
     from rich.table import Table
 
-    table = Table(title=title)
-    table.add_column("metric", no_wrap=True)  # a name is read whole: only the value may fold
-    table.add_column("value", justify="right", overflow="fold")  # long paths wrap, never cut
-
     def rows(prefix, d):
         for k, v in d.items():
             if isinstance(v, dict):
-                rows(f"{prefix}{k}.", v)
+                yield from rows(f"{prefix}{k}.", v)
             else:
-                table.add_row(f"{prefix}{k}", f"{v:,.3f}" if isinstance(v, float) else str(v))
-    rows("", result)
-    Console().print(table)
+                yield f"{prefix}{k}", f"{v:,.3f}" if isinstance(v, float) else str(v)
+
+    table_rows = list(rows("", result))
+    console = Console()
+    # widths chosen here, not by rich: it cuts names, or blanks values, in a narrow terminal. A name is
+    # read whole while that leaves its value 12 columns (borders and padding take 7); past that both
+    # fold. Long values (paths) fold, never cut.
+    name_width = max([6] + [len(name) for name, _ in table_rows])
+    value_width = max([5] + [len(value) for _, value in table_rows])
+    name_width = max(6, min(name_width, console.width - 7 - min(12, value_width)))
+    table = Table(title=title)
+    table.add_column("metric", overflow="fold", width=name_width)
+    table.add_column("value", justify="right", overflow="fold",
+                     width=max(5, min(value_width, console.width - 7 - name_width)))
+    for name, value in table_rows:
+        table.add_row(name, value)
+    console.print(table)
 
 
 def note(prefix: str):
