@@ -152,7 +152,8 @@ def test_simulator_killed_mid_run_fails_the_run_with_what_was_done(tmp_path):
     assert "Traceback" not in err and "jam up: error: simulator was killed by SIGKILL" in err
     result = json.loads(out)
     assert 1 <= result["episodes_completed"] < 6 and result["restarts"] == {"jammer_0.agent": 0, "jammer_1.agent": 0}
-    assert len(result["missed_commands"]) == 2  # from its log, as the simulator had no time for a summary
+    assert len(result["missed_commands"]) == 2 and result["summary_from_log"]  # no time for a summary: its log
+    assert "the simulator wrote no summary (exit code -9)" in err
     assert all(code is not None for code in result["exit_codes"].values())  # nothing left running
 
 
@@ -174,9 +175,7 @@ def test_sigterm_prints_the_summary_with_restarts_and_bags(tmp_path):
     assert "Traceback" not in err
     rows = {line.split("│")[1].strip(): line.split("│")[2].strip() for line in out.splitlines() if line.count("│") == 3}
     assert int(rows["episodes"]) >= 1 and rows["restarts.jammer_1.agent"] == "1"  # the table
-    sim_said = "\n".join(sim_log.read_text(errors="replace").splitlines()[-30:])  # why, if it has no summary
-    assert "missed_commands" in rows, sim_said
-    assert rows["restarts.jammer_0.agent"] == "0" and rows["restarts.root.recorder"] == "0"
+    assert rows["restarts.jammer_0.agent"] == "0" and rows["restarts.root.recorder"] == "0" and "missed_commands" in rows
     line = err.strip().splitlines()[-1]  # and the summary line, last
     assert re.fullmatch(rf"jam up: [2-9]\d* episode\(s\) done \(interrupted\); missed commands \[\d+, [1-9]\d*\]; "
                         rf"restarts: root.recorder 0, jammer_0.agent 0, jammer_1.agent 1; bags: {re.escape(str(bag))}",
@@ -213,8 +212,11 @@ def test_a_run_without_the_simulators_summary_is_read_from_its_log():
         "[INFO] [2.0] [simulator]: episode 0 done: leader 98.1 % follower 95.9 % all 94.0 % (cumulative), missed commands [0, 0]",
         "[INFO] [3.0] [simulator]: episode 1 done: leader 99.0 % follower 97.5 % all 96.6 % (cumulative), missed commands [0, 7]",
         "[FATAL] [3.1] [simulator]: Exception in 'subscriptions' callback:"])
-    assert episodes_from_log(log) == {"episodes_completed": 2, "missed_commands": [0, 7]}
-    assert episodes_from_log("[INFO] [1.0] [simulator]: scenario 'paper_2v2'") == {"episodes_completed": 0}
+    assert episodes_from_log(log) == {"episodes_completed": 2, "missed_commands": [0, 7], "summary_from_log": True}
+    cut = log.rsplit("\n", 1)[0][:-4]  # a kill cut the last line short: the line before has them
+    assert episodes_from_log(cut) == {"episodes_completed": 2, "missed_commands": [0, 0], "summary_from_log": True}
+    assert episodes_from_log("[INFO] [1.0] [simulator]: scenario 'paper_2v2'") == {"episodes_completed": 0,
+                                                                                   "summary_from_log": True}
 
 
 def test_plan_sets_the_recorders_flush_interval_and_the_cli_passes_it(tmp_path):

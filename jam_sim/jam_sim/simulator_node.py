@@ -296,11 +296,11 @@ class SimulatorNode(Node):
             "first_episode": self.first_episode}
 
     def write_summary(self) -> dict:
-        self.summary_written = True
         summary = self.summary()
         if self.summary_path:
             Path(self.summary_path).parent.mkdir(parents=True, exist_ok=True)
             Path(self.summary_path).write_text(json.dumps(summary, default=float))
+        self.summary_written = True  # only once written: a write cut short is done again on the way out
         line = "summary: " + json.dumps(summary, default=float)
         if rclpy.ok():
             self.get_logger().info(line)

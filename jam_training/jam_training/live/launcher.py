@@ -497,6 +497,9 @@ def run_up(cfg: ScenarioConfig, scenario: str, overrides: list[str], seed: int, 
         for s, h in old.items():
             signal.signal(s, h)
     result = _collect(run_dir, system, supervisor, interrupted["sig"] is not None)
+    if result.get("summary_from_log") and (warn or progress):
+        (warn or progress)(f"the simulator wrote no summary (exit code {result['exit_codes'].get('root.simulator')}): "
+                           f"episodes and missed commands are from its log, {system.logs.get('root.simulator')}")
     if error is None and sim_code is not None and (sim_code != 0 or result.get("aborted", True)):
         error = (describe_exit("simulator", sim_code, system.logs.get("root.simulator")) if sim_code != 0 else
                  f"the simulator stopped before its episodes were done; see {system.logs.get('root.simulator')}")
@@ -510,10 +513,11 @@ def episodes_from_log(log: str) -> dict:
     """A simulator's record in its log, for a run whose summary it did not write: the episodes done
     (one "episode N done: ..." line each) and the missed commands of the last (they are cumulative)."""
     done = [line for line in log.splitlines() if " done: leader " in line]
-    result: dict = {"episodes_completed": len(done)}
-    missed = re.search(r"missed commands \[([\d, ]*)\]", done[-1]) if done else None
-    if missed:
-        result["missed_commands"] = [int(n) for n in missed.group(1).split(",") if n.strip()]
+    result: dict = {"episodes_completed": len(done), "summary_from_log": True}
+    for line in reversed(done):  # the last whole line (a kill can cut the last one short)
+        if missed := re.search(r"missed commands \[([\d, ]*)\]$", line):
+            result["missed_commands"] = [int(n) for n in missed.group(1).split(",") if n.strip()]
+            break
     return result
 
 
