@@ -453,6 +453,7 @@ def run_up(cfg: ScenarioConfig, scenario: str, overrides: list[str], seed: int, 
     (``node_failures``) and ``bags``; ``warn`` (default ``progress``) is told of every death and restart.
     UpError (its ``result`` the same summary, with ``error``) when the system does not come up, the
     simulator fails or stops early, or a node is out of restarts."""
+    warn = warn or progress
     run_dir = Path(log_dir) if log_dir else Path(tempfile.mkdtemp(prefix="jam_up_"))
     run_dir.mkdir(parents=True, exist_ok=True)
     for stale in ["simulator.json"] + [f"agent_{w}.json" for w in range(cfg.num_jammers)]:
@@ -463,7 +464,7 @@ def run_up(cfg: ScenarioConfig, scenario: str, overrides: list[str], seed: int, 
     system = System(plan, run_dir / "logs")
     hold = SimulatorHold()
     team_policy = TeamPolicy([s.fully_qualified_name for s in plan if s.executable == "agent"])
-    supervisor = Supervisor(system, restart_policy or RestartPolicy(), warn or progress, hold=hold,
+    supervisor = Supervisor(system, restart_policy or RestartPolicy(), warn, hold=hold,
                             recorder_ready=lambda: system.recorder_subscribed(30.0) and
                             system.recorder_matched(cfg.num_jammers, 30.0, with_simulator=True),
                             team_policy=team_policy)
@@ -497,9 +498,9 @@ def run_up(cfg: ScenarioConfig, scenario: str, overrides: list[str], seed: int, 
         for s, h in old.items():
             signal.signal(s, h)
     result = _collect(run_dir, system, supervisor, interrupted["sig"] is not None)
-    if result.get("summary_from_log") and (warn or progress):
-        (warn or progress)(f"the simulator wrote no summary (exit code {result['exit_codes'].get('root.simulator')}): "
-                           f"episodes and missed commands are from its log, {system.logs.get('root.simulator')}")
+    if result.get("summary_from_log") and warn:
+        warn(f"the simulator wrote no summary (exit code {result['exit_codes'].get('root.simulator')}): "
+              f"episodes and missed commands are from its log, {system.logs.get('root.simulator')}")
     if error is None and sim_code is not None and (sim_code != 0 or result.get("aborted", True)):
         error = (describe_exit("simulator", sim_code, system.logs.get("root.simulator")) if sim_code != 0 else
                  f"the simulator stopped before its episodes were done; see {system.logs.get('root.simulator')}")
