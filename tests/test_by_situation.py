@@ -1,5 +1,4 @@
 """scripts/by_situation.py: a policy against a rule, split by situation, on the same episodes."""
-import importlib.util
 import json
 from pathlib import Path
 
@@ -9,16 +8,15 @@ import pytest
 from jam_sim.config import load_scenario
 from jam_training.evaluation.evaluate import evaluate_seed
 
+from scriptutil import load_script
+
 ROOT = Path(__file__).resolve().parents[1]
 POLICY = ROOT / "results/runs/paper_2v3/mappo_best/seed0/policy.safetensors"
 
 
 @pytest.fixture(scope="module")
 def by_situation():
-    spec = importlib.util.spec_from_file_location("by_situation", ROOT / "scripts/by_situation.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return load_script("by_situation")
 
 
 def test_bins_split_the_steps_and_weigh_back_to_the_whole(by_situation):
