@@ -5,7 +5,7 @@ An actor that aims at its beliefs moves its beam about 1 rad per rad of the beli
 adversary it holds: the action that centres adversary i is wrap(mean_i - phi), the i-th feature itself
 in the relative encoding. A value near 0 for every belief mean is an actor that ignores its filters.
 Each feature's std over the inputs met is listed too: a derivative times it is the beam's move per
-std of that input (a circular variance varies by about 1e-3, a belief mean by radians).
+std of that input (a circular variance varies by about 3e-4, a belief mean by radians).
 
     python scripts/actor_sensitivity.py paper_2v2 --runs results/ablation_5000/paper_2v2/paper_input_normalization
 """
