@@ -9,17 +9,15 @@ std of that input (a circular variance varies by about 3e-4, a belief mean by ra
 
     python scripts/actor_sensitivity.py paper_2v2 --runs results/ablation_5000/paper_2v2/paper_input_normalization
 """
-import argparse
-import json
-
 import numpy as np
 import torch
 
-from jam_agent.checkpoint import CheckpointError, load_policy, read_metadata
+from jam_agent.checkpoint import load_policy, read_metadata
 from jam_agent.team import JammerTeam
-from jam_sim.config import ConfigError, load_scenario
+from jam_sim.config import load_scenario
 from jam_sim.world import BatchedWorld
 from jam_training.evaluation.evaluate import evaluation_seed
+from run_measures import measure_or_exit, parser, save_json
 
 _SLOT_FEATURES = {"paper": ("mean", "var"), "wrapped": ("mean", "var"), "relative": ("mean - phi", "var"),
                   "cossin": ("cos mean", "sin mean", "var")}
@@ -98,25 +96,12 @@ def table(result: dict) -> str:
 
 
 def main() -> None:
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("scenario")
-    p.add_argument("--noise", type=float, default=None, help="p_m (default: the scenario's)")
-    p.add_argument("--runs", required=True, help="a run directory with seed<k>/policy.safetensors")
-    p.add_argument("--seeds", default="0,1,2,3")
-    p.add_argument("--episodes", type=int, default=10, help="evaluation episodes per seed")
-    p.add_argument("--json", help="also write the result here")
-    a = p.parse_args()
-    try:
-        policies = {int(k): f"{a.runs}/seed{k}/policy.safetensors" for k in a.seeds.split(",")}
-        result = measure(a.scenario, a.noise, policies, a.episodes)
-    except (CheckpointError, ConfigError, ValueError) as err:  # a missing policy, an unknown scenario, bad --seeds
-        raise SystemExit(f"actor_sensitivity: {err}") from None
+    a = parser(__doc__.splitlines()[0], episodes=10).parse_args()
+    policies, result = measure_or_exit("actor_sensitivity", measure, a, a.episodes)
     print(f"{a.runs}: {a.scenario}, p_m {result['bearing_noise_std']}, {len(policies)} seeds x {a.episodes} "
           "evaluation episodes; mean |d beam action mean / d input| (rad per unit of the input)")
     print(table(result))
-    if a.json:
-        with open(a.json, "w", encoding="utf-8") as f:
-            json.dump(result, f, indent=1)
+    save_json(a.json, result)
 
 
 if __name__ == "__main__":

@@ -9,17 +9,14 @@ evaluation seed set; the difference in all-jammed can then be split by what the 
 
     python scripts/by_situation.py paper_2v4 --noise 0.05 --runs results/runs/paper_2v4_pm0.05/mappo_best
 """
-import argparse
-import json
-
 import numpy as np
 
-from jam_agent.checkpoint import CheckpointError
 from jam_sim.angles import wrap
-from jam_sim.config import ConfigError, load_scenario
+from jam_sim.config import load_scenario
 from jam_sim.world import BatchedWorld
 from jam_training.evaluation.evaluate import evaluation_seed
 from jam_training.evaluation.policies import make_controller
+from run_measures import measure_or_exit, parser, save_json
 
 FIT_EDGES = (0.9, 1.5, 2.5)  # beam widths: all fit in one beam (with the rule's 10 % margin), nearly, far apart
 
@@ -133,20 +130,10 @@ def table(rows, unit: str) -> str:
 
 
 def main() -> None:
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("scenario")
-    p.add_argument("--noise", type=float, default=None, help="p_m (default: the scenario's)")
-    p.add_argument("--runs", required=True, help="a best-recipe run directory with seed<k>/policy.safetensors")
-    p.add_argument("--seeds", default="0,1,2,3")
+    p = parser(__doc__.splitlines()[0], episodes=100)
     p.add_argument("--rule", default="heuristic_unowned")
-    p.add_argument("--episodes", type=int, default=100, help="evaluation episodes per seed")
-    p.add_argument("--json", help="also write the result here")
     a = p.parse_args()
-    try:
-        policies = {int(k): f"{a.runs}/seed{k}/policy.safetensors" for k in a.seeds.split(",")}
-        result = compare(a.scenario, a.noise, policies, a.rule, a.episodes)
-    except (CheckpointError, ConfigError, ValueError) as err:  # a missing policy, an unknown scenario, bad --seeds
-        raise SystemExit(f"by_situation: {err}") from None
+    policies, result = measure_or_exit("by_situation", compare, a, a.rule, a.episodes)
     print(f"{a.scenario}, p_m {result['bearing_noise_std']}: {len(policies)} seeds x {a.episodes} episodes; "
           f"all jammed: {a.rule} {result['all_jammed']['rule']:.1f}, policy (deterministic) "
           f"{result['all_jammed']['policy']:.1f}")
@@ -161,9 +148,7 @@ def main() -> None:
                                            for m, x in enumerate(row))
                 + f" | 2+ without {cover['two_or_more_without_held_pct'][w]:4.1f}"
                 for w, row in enumerate(cover["covers_pct"])))
-    if a.json:
-        with open(a.json, "w", encoding="utf-8") as f:
-            json.dump(result, f, indent=1)
+    save_json(a.json, result)
 
 
 if __name__ == "__main__":
