@@ -203,6 +203,8 @@ def test_train_run_resumes_where_it_stopped(tmp_path):
     # what the last digits depend on is on record (the committed runs once failed bit for bit on AVX2)
     assert done["platform"]["torch_cpu_capability"] == torch.backends.cpu.get_cpu_capability()
     assert done["platform"]["torch"] == torch.__version__ and done["platform"]["machine"]
+    import llvmlite.binding  # what numba compiled the filters for: a VM's model name does not say
+    assert done["platform"]["numba_target_cpu"] == llvmlite.binding.get_host_cpu_name()
 
 
 def test_a_run_directory_is_trained_by_one_process_at_a_time(tmp_path):

@@ -229,16 +229,24 @@ def _exclusive(root: Path):
 
 
 def training_platform() -> dict:
-    """What a run's last digits depend on: library versions and the CPU kernels torch dispatches to
-    (AVX2 and AVX-512 sum in other orders, so float32 losses differ in the last bits between them)."""
+    """What a run's last digits depend on: library versions, the CPU kernels torch dispatches to (AVX2
+    and AVX-512 sum in other orders, so float32 losses differ in the last bits between them) and the
+    CPU numba compiles the filters for.  A virtual machine's model name ("AMD EPYC") hides which CPU
+    it is: the committed p_m 0.05 IPPO runs, retrained on a host of the same name, left their curves
+    after 20-25 updates."""
+    import llvmlite.binding
     import numba
 
-    cpu = ""
+    info: dict[str, str] = {}
     with contextlib.suppress(OSError):
-        cpu = next((line.split(":", 1)[1].strip() for line in Path("/proc/cpuinfo").read_text().splitlines()
-                    if line.startswith("model name")), "")
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            key, _, value = line.partition(":")
+            if key.strip() in ("model name", "cpu family", "model", "stepping"):
+                info.setdefault(key.strip(), value.strip())
     return {"torch": torch.__version__, "numpy": np.__version__, "numba": numba.__version__,
-            "python": platform.python_version(), "machine": platform.machine(), "cpu": cpu,
+            "python": platform.python_version(), "machine": platform.machine(), "cpu": info.get("model name", ""),
+            "cpu_id": " ".join(f"{k} {info[k]}" for k in ("cpu family", "model", "stepping") if k in info),
+            "numba_target_cpu": llvmlite.binding.get_host_cpu_name(),
             "torch_cpu_capability": torch.backends.cpu.get_cpu_capability()}
 
 
