@@ -9,7 +9,7 @@ from pathlib import Path
 from typing import Optional, Sequence, Union
 
 from jam_agent.baselines import make_baseline
-from jam_agent.checkpoint import CheckpointError, load_policy
+from jam_agent.checkpoint import CheckpointError, load_policy, read_metadata
 from jam_agent.policies import default_policy_path
 from jam_agent.team import JammerTeam
 from jam_sim.config import ConfigError, ScenarioConfig
@@ -55,11 +55,23 @@ def policy_files(policy: Optional[str], strategy: str, scenario: str, seeds: Uni
         runs = [found[f"seed{k}"] for k in seeds]
     if len(runs) < count:
         raise FileNotFoundError(f"{count} seeds asked, {len(runs)} trained '{s.run_name}' runs under {root}")
-    out = []
-    for d in runs[:count]:
-        per_jammer = sorted(d.glob("policy_jammer_*.safetensors"))
-        out.append(per_jammer if s.trainer == "ippo" and per_jammer else [d / "policy.safetensors"])
-    return out
+    return [jammer_policy_files(d) if s.trainer == "ippo" else [d / "policy.safetensors"] for d in runs[:count]]
+
+
+def jammer_policy_files(run: Path) -> list[Path]:
+    """An IPPO run's actors, policy_jammer_<w>.safetensors in jammer order.  Missing ones, or ones saved
+    at another point of training than the run's policy.safetensors (a stale copy), are refused: either
+    would otherwise evaluate as that run with other actors."""
+    files = sorted(run.glob("policy_jammer_*.safetensors"), key=lambda f: int(f.stem.rsplit("_", 1)[1]))
+    if not files:
+        raise FileNotFoundError(f"{run}: no policy_jammer_<w>.safetensors (an IPPO run has an actor per jammer)")
+    trained = read_metadata(run / "policy.safetensors").get("training_episodes")
+    stale = [f"{f.name} ({read_metadata(f).get('training_episodes')})" for f in files
+             if read_metadata(f).get("training_episodes") != trained]
+    if stale:
+        raise CheckpointError(f"{run}: {', '.join(stale)} saved at other training episodes than "
+                              f"policy.safetensors ({trained}): stale per-jammer policies")
+    return files
 
 
 def make_controller(strategy: str, cfg: ScenarioConfig, num_envs: int, files: Optional[list[Path]] = None):
