@@ -233,7 +233,7 @@ def training_platform() -> dict:
     and AVX-512 sum in other orders, so float32 losses differ in the last bits between them) and the
     CPU numba compiles the filters for.  A virtual machine's model name ("AMD EPYC") hides which CPU
     it is: the committed p_m 0.05 IPPO runs, retrained on a host of the same name, left their curves
-    after 20-25 updates."""
+    after 21 to 357 of 500 updates."""
     import llvmlite.binding
     import numba
 
