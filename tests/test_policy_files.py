@@ -63,7 +63,7 @@ def test_committed_evaluations_name_their_own_current_policies():
         saved = json.loads(e.read_text())
         for seed_files in saved.get("policies") or []:
             for f in map(_in_tree, seed_files):
-                where = f"{e.relative_to(ROOT)}: {f.relative_to(ROOT) if f.is_relative_to(ROOT) else f}"
+                where = f"{e.relative_to(ROOT)}: {f.relative_to(ROOT)}"
                 if f.parent.parent != e.parent or not f.is_file():
                     problems.append(f"{where} is not a policy file of this cell in the tree")
                     continue

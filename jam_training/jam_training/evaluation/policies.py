@@ -66,8 +66,8 @@ def jammer_policy_files(run: Path) -> list[Path]:
     if not files:
         raise FileNotFoundError(f"{run}: no policy_jammer_<w>.safetensors (an IPPO run has an actor per jammer)")
     trained = read_metadata(run / "policy.safetensors").get("training_episodes")
-    stale = [f"{f.name} ({read_metadata(f).get('training_episodes')})" for f in files
-             if read_metadata(f).get("training_episodes") != trained]
+    saved_at = {f.name: read_metadata(f).get("training_episodes") for f in files}
+    stale = [f"{name} ({n})" for name, n in saved_at.items() if n != trained]
     if stale:
         raise CheckpointError(f"{run}: {', '.join(stale)} saved at other training episodes than "
                               f"policy.safetensors ({trained}): stale per-jammer policies")
