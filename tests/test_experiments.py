@@ -92,7 +92,8 @@ def test_sweep_resumes_and_report_is_generated(tmp_path):
     for strategy in ("mappo", "mappo_det", "fixed"):
         assert only1[strategy]["seed_ids"] == [1] and both[strategy]["seed_ids"] == [0, 1]
         assert only1[strategy]["per_seed"] == both[strategy]["per_seed"][1:]
-    assert only1["mappo"]["policies"] == [[str(root / "paper_2v2" / "mappo" / "seed1" / "policy.safetensors")]]
+    # named from the evaluation's directory (results/runs/paper_2v2/mappo/eval_mappo.json)
+    assert only1["mappo"]["policies"] == [["seed1/policy.safetensors"]]
     run_sweep(**kw)  # seeds 0 and 1 again: evaluated again, as they were
     page = write_report(root, docs, [], root / "no_long_runs").read_text()  # nothing from the repository
     assert "Table III" in page and "MAPPO (stochastic)" in page and "70 / 38 / 25" in page

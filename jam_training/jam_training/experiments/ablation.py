@@ -18,7 +18,7 @@ from jam_sim.config import ConfigError, ScenarioConfig, load_scenario
 
 from ..evaluation.evaluate import evaluate, mean_ci
 from .cluster import AfterJobs, Job, JobResult, run_jobs
-from .sweep import current_evaluation, run_finished, train_cell, write_json_atomically
+from .sweep import current_evaluation, run_finished, train_cell, write_evaluation
 
 ABLATION_RESULTS = Path("results/ablation")
 
@@ -155,8 +155,7 @@ def evaluate_row(scenario: str, row: dict, seeds: list[int], eval_episodes: int,
     r = evaluate(cfg, "mappo_det", eval_episodes, list(seeds), row_dir, progress=False)
     r.update(row=row["name"], base=row["base"], change=row["change"], overrides=row["overrides"],
              training_episodes=training_episodes, recipe=row["recipe"])
-    write_json_atomically(Path(row_dir) / "eval.json", r)
-    return r
+    return write_evaluation(Path(row_dir) / "eval.json", r)
 
 
 def result_line(r: dict) -> str:

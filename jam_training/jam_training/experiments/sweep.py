@@ -6,8 +6,8 @@ Every training run and every cell's evaluation is a Ray task (jam_training.exper
 the strategy's training run (mappo_det acts with mappo's), plus _<recipe> for a recipe other than the
 paper's: mappo_best. A run directory keeps curve.csv, policy.safetensors (small) and done.json; the
 resumable training checkpoint (checkpoint.safetensors, with the critic and optimizer) is not
-committed. A trained cell's evaluation is <key>/<run>/eval_<strategy>.json. Baselines are not
-trained: <key>/<baseline>[_<recipe>]/eval.json.
+committed. A trained cell's evaluation is <key>/<run>/eval_<strategy>.json, naming its policy files
+from there (seed0/policy.safetensors). Baselines are not trained: <key>/<baseline>[_<recipe>]/eval.json.
 """
 from __future__ import annotations
 
@@ -103,8 +103,23 @@ def evaluate_cell(scenario: str, overrides: dict, recipe: str, strategy: str, ev
     r = evaluate(cfg, strategy, eval_episodes, seeds, policy, progress=False)
     r.update(extra)
     Path(target).parent.mkdir(parents=True, exist_ok=True)
-    write_json_atomically(Path(target), r)
-    return r
+    return write_evaluation(Path(target), r)
+
+
+def write_evaluation(path: Path, record: dict) -> dict:
+    """Save an evaluation record with its policy files named relative to the record's directory
+    (``seed0/policy.safetensors``): the cell reads the same on any clone, and a record made in a
+    worktree names no path that outlives it.  Returns what was saved."""
+    base = path.parent.resolve()
+
+    def relative(f: str) -> str:
+        p = Path(f).resolve()
+        return p.relative_to(base).as_posix() if p.is_relative_to(base) else str(f)
+
+    if record.get("policies"):
+        record = {**record, "policies": [[relative(f) for f in seed_files] for seed_files in record["policies"]]}
+    write_json_atomically(path, record)
+    return record
 
 
 def write_json_atomically(path: Path, value) -> None:

@@ -26,6 +26,7 @@ from jam_sim.config import ConfigError, ScenarioConfig, load_scenario
 from jam_sim.metrics import JamMetrics
 
 from ..evaluation.evaluate import METRICS, evaluation_seed, mean_ci
+from ..experiments.sweep import write_evaluation
 
 CONTINUOUS_ALGORITHMS = ("mappo", "ippo", "masac", "isac", "maddpg", "iddpg")
 
@@ -196,8 +197,7 @@ def aggregate(root: Path, scenario: str, algorithm: str, seeds: Optional[Sequenc
         out[k] = mean_ci([s[k] for s in per_seed])
     out["per_seed"] = [{k: s[k] for k in METRICS} for s in per_seed]
     out["policies"] = [[str(d / "policy.safetensors")] for d in runs]
-    (root / f"eval_{strategy_name(algorithm)}.json").write_text(json.dumps(out, indent=1))
-    return out
+    return write_evaluation(root / f"eval_{strategy_name(algorithm)}.json", out)
 
 
 def run_marl(scenario: str, algorithm: str, seeds, episodes: int, results: Path, eval_episodes: int = 100,
