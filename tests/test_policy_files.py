@@ -14,7 +14,7 @@ from jam_training.evaluation.policies import policy_files
 
 ROOT = Path(__file__).resolve().parents[1]
 # the directories `jam report` reads trained cells from (results/experiments keeps no policies)
-COMMITTED_EVALUATIONS = sorted(p for pattern in ("results/runs*/**/eval_*.json", "results/ablation*/**/eval_*.json")
+COMMITTED_EVALUATIONS = sorted(p for pattern in ("results/runs*/**/eval*.json", "results/ablation*/**/eval*.json")
                                for p in ROOT.glob(pattern))
 
 
@@ -51,21 +51,17 @@ def test_a_stale_per_jammer_actor_is_refused(tmp_path):
         policy_files(str(run), "ippo", "paper_2v2", 1)
 
 
-def _in_tree(path: str) -> Path:
-    """A policy path an evaluation saved (absolute, on the machine that ran it) as a path in this tree."""
-    return ROOT / path[path.index("results/"):]
-
-
 def test_committed_evaluations_name_their_own_current_policies():
     assert COMMITTED_EVALUATIONS, "no committed evaluations found"
     problems = []
     for e in COMMITTED_EVALUATIONS:
         saved = json.loads(e.read_text())
         for seed_files in saved.get("policies") or []:
-            for f in map(_in_tree, seed_files):
-                where = f"{e.relative_to(ROOT)}: {f.relative_to(ROOT)}"
-                if f.parent.parent != e.parent or not f.is_file():
-                    problems.append(f"{where} is not a policy file of this cell in the tree")
+            for name in seed_files:
+                # named from the evaluation's own directory: the same on every clone and machine
+                f, where = e.parent / name, f"{e.relative_to(ROOT)}: {name}"
+                if Path(name).is_absolute() or len(Path(name).parts) != 2 or not f.is_file():
+                    problems.append(f"{where} is not seed<k>/<file> of a policy file beside it")
                     continue
                 with safe_open(str(f), framework="np") as policy:  # BenchMARL's files are not jam policies
                     trained = (policy.metadata() or {}).get("training_episodes")
