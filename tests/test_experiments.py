@@ -92,7 +92,7 @@ def test_sweep_resumes_and_report_is_generated(tmp_path):
     for strategy in ("mappo", "mappo_det", "fixed"):
         assert only1[strategy]["seed_ids"] == [1] and both[strategy]["seed_ids"] == [0, 1]
         assert only1[strategy]["per_seed"] == both[strategy]["per_seed"][1:]
-    # named from the evaluation's directory (results/runs/paper_2v2/mappo/eval_mappo.json)
+    # named from the evaluation's directory (<root>/paper_2v2/mappo/eval_mappo.json)
     assert only1["mappo"]["policies"] == [["seed1/policy.safetensors"]]
     run_sweep(**kw)  # seeds 0 and 1 again: evaluated again, as they were
     page = write_report(root, docs, [], root / "no_long_runs").read_text()  # nothing from the repository
@@ -266,7 +266,8 @@ def test_ablation_dry_run_lists_the_rows_left_to_train_and_evaluate(tmp_path):
 
 def test_a_truncated_saved_evaluation_is_redone_not_fatal(tmp_path):
     """A sweep killed while an older version wrote eval JSON left half a file: it counts as missing."""
-    from jam_training.experiments.sweep import current_evaluation, write_json_atomically
+    from jam_training.evaluation.evaluate import write_json_atomically
+    from jam_training.experiments.sweep import current_evaluation
 
     target = tmp_path / "eval_mappo.json"
     target.write_text('{"episodes": 100, "seed_ids": [0, 1')

@@ -6,8 +6,11 @@ jam_training.experiments.evaluations.
 """
 from __future__ import annotations
 
+import json
 import math
+import os
 import sys
+from pathlib import Path
 from typing import Optional, Sequence, Union
 
 import numpy as np
@@ -98,6 +101,30 @@ def summarize(cfg: ScenarioConfig, strategy: str, episodes: int, per_seed: list[
         out["policies"] = [[str(f) for f in fs] for fs in files]
         out["recipe"] = cfg.training.recipe
     return out
+
+
+def write_evaluation(path: Path, record: dict) -> dict:
+    """Save an evaluation record with its policy files named relative to the record's directory
+    (``seed0/policy.safetensors``): the cell reads the same on any clone, and a record made in a
+    worktree names no path that outlives it.  Returns what was saved."""
+    base = path.parent.resolve()
+
+    def relative(f: str) -> str:
+        p = Path(f).resolve()
+        return p.relative_to(base).as_posix() if p.is_relative_to(base) else str(f)
+
+    if record.get("policies"):
+        record = {**record, "policies": [[relative(f) for f in seed_files] for seed_files in record["policies"]]}
+    write_json_atomically(path, record)
+    return record
+
+
+def write_json_atomically(path: Path, value) -> None:
+    """Write JSON to a temporary file beside ``path`` and rename it: a job killed mid-write (Ctrl-C
+    cancels running jobs) leaves the old file or none, never half of one."""
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(json.dumps(value, indent=1))
+    os.replace(tmp, path)
 
 
 def evaluate(cfg: ScenarioConfig, strategy: str, episodes: int, seeds: Union[int, Sequence[int]],

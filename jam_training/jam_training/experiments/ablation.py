@@ -16,9 +16,9 @@ from typing import Any, Optional
 
 from jam_sim.config import ConfigError, ScenarioConfig, load_scenario
 
-from ..evaluation.evaluate import evaluate, mean_ci
+from ..evaluation.evaluate import evaluate, mean_ci, write_evaluation
 from .cluster import AfterJobs, Job, JobResult, run_jobs
-from .sweep import current_evaluation, run_finished, train_cell, write_evaluation
+from .sweep import current_evaluation, run_finished, train_cell
 
 ABLATION_RESULTS = Path("results/ablation")
 

@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import itertools
 import json
-import os
 import sys
 from dataclasses import dataclass
 from pathlib import Path
@@ -21,7 +20,7 @@ from typing import Optional, Sequence
 
 from jam_sim.config import ConfigError, ScenarioConfig, load_scenario
 
-from ..evaluation.evaluate import evaluate
+from ..evaluation.evaluate import evaluate, write_evaluation
 from ..evaluation.policies import cell_key
 from ..strategies import ALL_STRATEGIES, Strategy, get_strategy
 from .cluster import AfterJobs, Job, JobResult, placement, run_jobs
@@ -104,30 +103,6 @@ def evaluate_cell(scenario: str, overrides: dict, recipe: str, strategy: str, ev
     r.update(extra)
     Path(target).parent.mkdir(parents=True, exist_ok=True)
     return write_evaluation(Path(target), r)
-
-
-def write_evaluation(path: Path, record: dict) -> dict:
-    """Save an evaluation record with its policy files named relative to the record's directory
-    (``seed0/policy.safetensors``): the cell reads the same on any clone, and a record made in a
-    worktree names no path that outlives it.  Returns what was saved."""
-    base = path.parent.resolve()
-
-    def relative(f: str) -> str:
-        p = Path(f).resolve()
-        return p.relative_to(base).as_posix() if p.is_relative_to(base) else str(f)
-
-    if record.get("policies"):
-        record = {**record, "policies": [[relative(f) for f in seed_files] for seed_files in record["policies"]]}
-    write_json_atomically(path, record)
-    return record
-
-
-def write_json_atomically(path: Path, value) -> None:
-    """Write JSON to a temporary file beside ``path`` and rename it: a job killed mid-write (Ctrl-C
-    cancels running jobs) leaves the old file or none, never half of one."""
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(json.dumps(value, indent=1))
-    os.replace(tmp, path)
 
 
 def _log(s: str) -> None:

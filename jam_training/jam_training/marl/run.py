@@ -25,8 +25,7 @@ from safetensors.torch import load_file, save_file
 from jam_sim.config import ConfigError, ScenarioConfig, load_scenario
 from jam_sim.metrics import JamMetrics
 
-from ..evaluation.evaluate import METRICS, evaluation_seed, mean_ci
-from ..experiments.sweep import write_evaluation
+from ..evaluation.evaluate import METRICS, evaluation_seed, mean_ci, write_evaluation
 
 CONTINUOUS_ALGORITHMS = ("mappo", "ippo", "masac", "isac", "maddpg", "iddpg")
 
