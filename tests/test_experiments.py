@@ -81,6 +81,7 @@ def test_sweep_resumes_and_report_is_generated(tmp_path):
     assert {r["strategy"] for r in first} == {"mappo", "mappo_det", "fixed"}
     done = json.loads((root / "paper_2v2" / "mappo" / "seed1" / "done.json").read_text())
     assert done["episodes"] == 10
+    assert done["policy"] == "policy.safetensors"  # from its own directory: the run can be copied elsewhere
     stamp = (root / "paper_2v2" / "mappo" / "seed0" / "policy.safetensors").stat().st_mtime_ns
     again = run_sweep(**kw).evaluations  # nothing to train or evaluate again
     assert (root / "paper_2v2" / "mappo" / "seed0" / "policy.safetensors").stat().st_mtime_ns == stamp

@@ -1,6 +1,7 @@
 """Which policy files an evaluation acts with: IPPO's per-jammer actors are found, and missing or stale
 ones refused; every committed evaluation names policy files that are in the tree, beside it, and
-saved at the training budget it states (so that `jam eval` on them gives its numbers)."""
+saved at the training budget it states (so that `jam eval` on them gives its numbers); every finished
+run's done.json names the policy file beside it."""
 import json
 from pathlib import Path
 
@@ -70,3 +71,13 @@ def test_committed_evaluations_name_their_own_current_policies():
             if saved["strategy"] == "ippo" and not all(Path(f).name.startswith("policy_jammer_") for f in seed_files):
                 problems.append(f"{e.relative_to(ROOT)}: an IPPO seed evaluated without per-jammer actors")
     assert not problems, "\n".join(problems)
+
+
+def test_committed_finished_runs_name_the_policy_beside_them():
+    """done.json names its policy from its own directory (runs were trained in other worktrees)."""
+    records = sorted(ROOT.glob("results/**/done.json"))
+    assert records, "no committed finished runs found"
+    problems = [f"{d.relative_to(ROOT)}: {policy!r}" for d in records
+                for policy in [json.loads(d.read_text()).get("policy")]
+                if isinstance(policy, str) and (Path(policy).name != policy or not (d.parent / policy).is_file())]
+    assert not problems, "policy files not named as beside their done.json:\n" + "\n".join(problems)

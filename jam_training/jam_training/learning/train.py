@@ -6,7 +6,8 @@ A run directory holds:
   curve.csv               one row per update: episodes, jamming metrics of the collected batch, losses
   imitation.json          the warm start's teacher, episodes and fit (training.imitation_teacher only)
   done.json               written when the run has finished all its episodes, with the platform
-                          that finished it (torch's CPU kernels round differently per instruction set)
+                          that finished it (torch's CPU kernels round differently per instruction set);
+                          it names the policy file relative to its own directory
 """
 from __future__ import annotations
 
@@ -326,13 +327,14 @@ def _train_run(cfg: ScenarioConfig, strategy: str, seed: int, out_dir, episodes:
     save_learner(paths.checkpoint, learner, cfg, strategy, observation, seed, total)
     version = export_policies(paths, learner, cfg, observation, strategy)
     summary = {"strategy": strategy, "seed": seed, "scenario": cfg.name, "episodes": learner.episodes,
-               "updates": learner.updates, "policy_version": version, "policy": str(paths.policy),
+               "updates": learner.updates, "policy_version": version,
+               "policy": paths.policy.name,  # beside done.json: the record holds wherever the run is copied
                "platform": training_platform(),  # of the process that finished it (a resume may move)
                "config": cfg.model_dump(mode="json")}  # what finished_run checks a request against
     if paths.imitation.exists():  # the warm start's teacher episodes come on top of the PPO episodes
         summary["imitation"] = json.loads(paths.imitation.read_text())
     paths.done.write_text(json.dumps(summary, indent=1))
-    return summary
+    return summary | {"policy": str(paths.policy)}  # the caller is told where the file is now
 
 
 def train_on_batch(learner: Learner, batch: RolloutBatch, cfg: ScenarioConfig, seed: int = 0) -> dict:
