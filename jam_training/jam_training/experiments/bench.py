@@ -128,14 +128,17 @@ def _bench_ros_once(cfg: ScenarioConfig, scenario: str, overrides: list[str], ep
     recorded = {t: v["count"] for t, v in info["topics"].items()}
     lost = {t: n - recorded.get(t, 0) for t, n in expected.items() if recorded.get(t, 0) != n}
     missed = int(sum(r.get("missed_commands", [])))
+    messages_lost = int(sum(max(v, 0) for v in lost.values())) + missed
+    if not messages_lost:  # a clean run's bag and logs are not what the benchmark is for
+        shutil.rmtree(run_dir, ignore_errors=True)
     return {
         "scenario": cfg.name, "episodes": episodes, "steps": steps, "particles": cfg.filter.num_particles,
         "lockstep_steps_per_s": r.get("steps_per_s"),
         "decision_latency_ms": {a["agent"]: {"p50": a["latency_ms"]["p50"], "p99": a["latency_ms"]["p99"]}
                                 for a in r.get("agents", [])},
-        "messages_lost": int(sum(max(v, 0) for v in lost.values())) + missed,
+        "messages_lost": messages_lost,
         "lost_by_topic": lost, "missed_commands": missed, "bag_messages": sum(recorded.values()),
-        "bag": str(bag),
+        "kept_run_dir": str(run_dir) if messages_lost else None,  # bag and node logs, to see what was lost
     }
 
 
@@ -169,14 +172,18 @@ def bench_train(cfg: ScenarioConfig, scenario: str, overrides: Sequence[str] = (
     """Paper-scale training speed (fast collector + updates) and one live-loop iteration (its nodes
     given ``overrides``, as for bench_ros). The best recipe and collection alone are measured
     ``best_runs`` times, in pairs (see summarize_paired_runs)."""
+    with tempfile.TemporaryDirectory(prefix="jam_bench_train_") as tmp:  # its runs are removed after
+        return _bench_train_in(cfg, scenario, overrides, loop_episodes, best_runs, Path(tmp))
+
+
+def _bench_train_in(cfg: ScenarioConfig, scenario: str, overrides: Sequence[str], loop_episodes: int,
+                    best_runs: int, tmp: Path) -> dict:
     import csv
 
     from jam_sim.config import load_scenario, parse_overrides
 
     from ..learning.train import train_run
     from ..live.loop import run_loop
-
-    tmp = Path(tempfile.mkdtemp(prefix="jam_bench_train_"))
 
     threads = min(2, os.cpu_count() or 1)  # the best recipe alone on the machine (jam train --threads)
 
