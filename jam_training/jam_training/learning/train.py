@@ -278,7 +278,7 @@ def _train_run(cfg: ScenarioConfig, strategy: str, seed: int, out_dir, episodes:
     paths.root.mkdir(parents=True, exist_ok=True)
     done = finished_run(paths.root, cfg, strategy, seed, total)
     if done is not None:
-        return done
+        return _answer(done, paths)
     if paths.checkpoint.exists():
         _check_same_run(paths.checkpoint, cfg, seed, total)
         learner = load_learner(paths.checkpoint, cfg, strategy, seed)
@@ -334,7 +334,13 @@ def _train_run(cfg: ScenarioConfig, strategy: str, seed: int, out_dir, episodes:
     if paths.imitation.exists():  # the warm start's teacher episodes come on top of the PPO episodes
         summary["imitation"] = json.loads(paths.imitation.read_text())
     paths.done.write_text(json.dumps(summary, indent=1))
-    return summary | {"policy": str(paths.policy)}  # the caller is told where the file is now
+    return _answer(summary, paths)
+
+
+def _answer(done: dict, paths: RunPaths) -> dict:
+    """What train_run returns for a finished run, the first time or again: its done.json, with the
+    policy file where it is now (done.json names it from its own directory)."""
+    return done | {"policy": str(paths.root / done.get("policy", paths.policy.name))}
 
 
 def train_on_batch(learner: Learner, batch: RolloutBatch, cfg: ScenarioConfig, seed: int = 0) -> dict:
