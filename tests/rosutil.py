@@ -13,10 +13,18 @@ from pathlib import Path
 import pytest
 
 
+# Domains are handed out without replacement within a test session: a participant an earlier test
+# left in the pytest process (an in-process node) cannot then share a later test's domain, which made
+# a simulator refuse to start on seeing "another publisher of /world/episode".
+_UNUSED_DOMAINS: list[int] = []
+
+
 def ros_env(**extra) -> dict:
     """The current environment with a fresh ROS_DOMAIN_ID and localhost-only discovery."""
+    if not _UNUSED_DOMAINS:
+        _UNUSED_DOMAINS.extend(random.SystemRandom().sample(range(1, 101), 100))
     env = dict(os.environ)
-    env["ROS_DOMAIN_ID"] = str(random.SystemRandom().randint(1, 100))
+    env["ROS_DOMAIN_ID"] = str(_UNUSED_DOMAINS.pop())
     env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
     env["PYTHONUNBUFFERED"] = "1"
     env.update({k: str(v) for k, v in extra.items()})
