@@ -116,8 +116,12 @@ def _bench_ros_once(cfg: ScenarioConfig, scenario: str, overrides: list[str], ep
 
     run_dir = Path(tempfile.mkdtemp(prefix="jam_bench_ros_"))
     bag = run_dir / "bag"
-    with own_ros_domain():
-        r = run_up(cfg, scenario, overrides, seed, episodes, "", str(bag), "lockstep", 10.0, False, str(run_dir))
+    try:
+        with own_ros_domain():
+            r = run_up(cfg, scenario, overrides, seed, episodes, "", str(bag), "lockstep", 10.0, False, str(run_dir))
+    except BaseException:  # the failure is reported; an empty or partial run directory is not kept
+        shutil.rmtree(run_dir, ignore_errors=True)
+        raise
     steps = episodes * cfg.world.episode_steps
     W = cfg.num_jammers
     expected = {topics.JAM_STATUS: steps, topics.GROUND_TRUTH: steps, topics.EPISODE: 2 * episodes}
