@@ -288,10 +288,10 @@ def main(argv=None) -> int:
         spin(executor)
     except (KeyboardInterrupt, ExternalShutdownException):  # SIGINT / SIGTERM (rclpy's handlers)
         pass
-    finally:  # also when spinning fails: the counters are what the run's summary reports
-        node.write_stats()
-    node.destroy_node()
-    rclpy.try_shutdown()
+    finally:  # also when spinning fails: the counters are what the run's summary reports, and the
+        node.write_stats()  # node's endpoints leave the graph
+        node.destroy_node()
+        rclpy.try_shutdown()
     return 0
 
 

@@ -323,12 +323,12 @@ def main(argv=None) -> int:
         # the context is shut down already: the episode under way ends without an END event, which
         # is what marks it incomplete for the dataset
         pass
-    finally:  # also when spinning fails: what was done is reported whatever ends the run
+    finally:  # also when spinning fails: what was done is reported, and the node's endpoints leave
         if node.error is None and not node.summary_written:
             node.aborted = True
             node.write_summary()
-    node.destroy_node()
-    rclpy.try_shutdown()
+        node.destroy_node()
+        rclpy.try_shutdown()
     return rc
 
 
