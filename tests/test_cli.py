@@ -61,7 +61,10 @@ class _Planned(Exception):
 ])
 def test_every_node_is_configured_as_the_command_is(argv, expected, monkeypatch, tmp_path):
     """jam eval --live / up / loop: each node builds from its parameters the very configuration the
-    command uses (--noise and --recipe included), not the scenario's defaults."""
+    command uses (--noise and --recipe included), not the scenario's defaults. A command stopped
+    there leaves no empty run directory in the temporary directory."""
+    import tempfile
+
     from jam_sim.config import load_scenario, parse_overrides
     from jam_training.live import launcher, loop
 
@@ -73,8 +76,12 @@ def test_every_node_is_configured_as_the_command_is(argv, expected, monkeypatch,
 
     monkeypatch.setattr(launcher, "system_plan", plan_then_stop)
     monkeypatch.setattr(loop, "system_plan", plan_then_stop)
+    scratch = tmp_path / "tmp"
+    scratch.mkdir()
+    monkeypatch.setattr(tempfile, "tempdir", str(scratch))
     with pytest.raises(_Planned):
-        main(argv + (["--out", str(tmp_path)] if argv[0] == "loop" else []))
+        main(argv + (["--out", str(tmp_path / "out")] if argv[0] == "loop" else []))
+    assert [p.name for p in scratch.iterdir() if p.name.startswith("jam_")] == []  # torch may leave its caches
     (cfg, plan), = planned
     configured = [s for s in plan if "overrides" in s.parameters]
     assert {s.executable for s in configured} == {"agent", "simulator"}

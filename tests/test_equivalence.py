@@ -127,10 +127,12 @@ def test_bag_reads_back_with_rosbags_and_counts_match(recorded):
     assert counts["/world/episode"] == 2 * EPISODES
 
 
-def test_live_evaluation_of_the_default_policy_equals_the_in_process_one(tmp_path):
+def test_live_evaluation_of_the_default_policy_equals_the_in_process_one(tmp_path, monkeypatch):
     """`jam eval --live` runs the shipped default through the ROS nodes (agents in action_mode auto,
-    evaluation seed set 0): the same episodes, the same jamming, to the step, as `jam eval`."""
+    evaluation seed set 0): the same episodes, the same jamming, to the step, as `jam eval`; and it
+    leaves no run directory behind once it has succeeded."""
     import os
+    import tempfile
 
     from rosutil import ros_env
 
@@ -143,6 +145,7 @@ def test_live_evaluation_of_the_default_policy_equals_the_in_process_one(tmp_pat
     env = ros_env()
     saved = {k: os.environ.get(k) for k in env if k.startswith("ROS_")}
     os.environ.update({k: v for k, v in env.items() if k.startswith("ROS_")})
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))
     try:
         live = evaluate_live(cfg, "paper_2v2", [f"world.episode_steps={STEPS}"], str(default_policy_path()), 2)
     finally:
@@ -153,5 +156,6 @@ def test_live_evaluation_of_the_default_policy_equals_the_in_process_one(tmp_pat
                 os.environ[k] = v
     here = evaluate(cfg, "mappo_det", 2, 1, str(default_policy_path()), progress=False)["per_seed"][0]
     assert live["missed_commands"] == [0, 0]
+    assert [p.name for p in tmp_path.iterdir() if p.name.startswith("jam_")] == []  # a good run's logs go
     for k in ("leader_jammed_pct", "follower_jammed_pct", "all_jammed_pct", "mean_episode_reward"):
         assert live[k] == pytest.approx(here[k], abs=1e-9), k

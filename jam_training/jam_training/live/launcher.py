@@ -459,8 +459,13 @@ def run_up(cfg: ScenarioConfig, scenario: str, overrides: list[str], seed: int, 
     for stale in ["simulator.json"] + [f"agent_{w}.json" for w in range(cfg.num_jammers)]:
         (run_dir / stale).unlink(missing_ok=True)  # a reused --log-dir: only this run's summaries count
     record = record and str(Path(record).resolve())
-    plan = system_plan(cfg, scenario, overrides, seed, episodes, policy, record, mode, rate, deterministic,
-                       run_dir=str(run_dir), flush_interval=flush_interval, first_episode=first_episode)
+    try:
+        plan = system_plan(cfg, scenario, overrides, seed, episodes, policy, record, mode, rate, deterministic,
+                           run_dir=str(run_dir), flush_interval=flush_interval, first_episode=first_episode)
+    except BaseException:
+        if not log_dir and not any(run_dir.iterdir()):  # ours, and nothing was started to log in it
+            run_dir.rmdir()
+        raise
     system = System(plan, run_dir / "logs")
     hold = SimulatorHold()
     team_policy = TeamPolicy([s.fully_qualified_name for s in plan if s.executable == "agent"])
