@@ -53,7 +53,7 @@ def evaluate_live(cfg: ScenarioConfig, scenario: str, overrides: list, policy: s
     try:
         result = run_up(cfg, scenario, overrides, evaluation_seed(0, 0), episodes, policy, "", "lockstep", 10.0,
                         False, run_dir, progress=progress)
-    except UpError:
+    except UpError:  # the nodes' logs stay, for what its message points to
         raise
     except BaseException:  # failed before the nodes had anything to log (a bad plan, an interrupt)
         shutil.rmtree(run_dir, ignore_errors=True)
