@@ -387,3 +387,27 @@ def test_an_agent_restarted_after_a_swap_acts_with_the_swapped_policy(tmp_path):
     assert result["restarts"]["jammer_0.agent"] == 1, result
     version = read_metadata(b)["version"]
     assert {a["agent"]: a["policy_version"] for a in result["agents"]} == {"jammer_0": version, "jammer_1": version}
+
+
+@pytest.mark.parametrize("raised, keep, kept", [(None, False, False), (ValueError, False, False),
+                                                ("up", False, True), (None, True, True)])
+def test_a_scratch_run_directory_stays_only_for_a_failed_run_or_when_kept(raised, keep, kept, monkeypatch, tmp_path):
+    """jam eval --live and jam bench ros: the logs of a run that went well, or that failed before
+    run_up could say why, go; an UpError's message names logs that must still be there."""
+    import tempfile
+
+    from jam_training.live.launcher import ScratchRunDir
+    from jam_training.live.supervisor import UpError
+
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))
+    error = UpError("the simulator exited (log: ...)", {}) if raised == "up" else raised and raised("bad plan")
+    try:
+        with ScratchRunDir("jam_test_") as run_dir:
+            (run_dir.path / "logs").mkdir()
+            run_dir.keep = keep
+            if error:
+                raise error
+    except (UpError, ValueError):
+        pass
+    assert run_dir.path.parent == tmp_path
+    assert run_dir.path.exists() == kept

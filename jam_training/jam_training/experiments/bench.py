@@ -112,29 +112,24 @@ def _bench_ros_once(cfg: ScenarioConfig, scenario: str, overrides: list[str], ep
 
     from jam_bag import bag_info
 
-    from ..live.launcher import run_up
+    from ..live.launcher import ScratchRunDir, run_up
 
-    run_dir = Path(tempfile.mkdtemp(prefix="jam_bench_ros_"))
-    bag = run_dir / "bag"
-    try:
+    with ScratchRunDir("jam_bench_ros_") as run_dir:
+        bag = run_dir.path / "bag"
         with own_ros_domain():
-            r = run_up(cfg, scenario, overrides, seed, episodes, "", str(bag), "lockstep", 10.0, False, str(run_dir))
-    except BaseException:  # the failure is reported; an empty or partial run directory is not kept
-        shutil.rmtree(run_dir, ignore_errors=True)
-        raise
-    steps = episodes * cfg.world.episode_steps
-    W = cfg.num_jammers
-    expected = {topics.JAM_STATUS: steps, topics.GROUND_TRUTH: steps, topics.EPISODE: 2 * episodes}
-    for w in range(W):
-        for name in (topics.BEARINGS, topics.BEAM_COMMAND, topics.DECISION, topics.BEAM_STATE):
-            expected[topics.jammer_topic(w, name)] = steps
-    info = bag_info(bag)
-    recorded = {t: v["count"] for t, v in info["topics"].items()}
-    lost = {t: n - recorded.get(t, 0) for t, n in expected.items() if recorded.get(t, 0) != n}
-    missed = int(sum(r.get("missed_commands", [])))
-    messages_lost = int(sum(max(v, 0) for v in lost.values())) + missed
-    if not messages_lost:  # a clean run's bag and logs are not what the benchmark is for
-        shutil.rmtree(run_dir, ignore_errors=True)
+            r = run_up(cfg, scenario, overrides, seed, episodes, "", str(bag), "lockstep", 10.0, False,
+                       str(run_dir.path))
+        run_dir.keep = True  # until the bag is read: a bag that cannot be read is worth keeping
+        steps = episodes * cfg.world.episode_steps
+        expected = {topics.JAM_STATUS: steps, topics.GROUND_TRUTH: steps, topics.EPISODE: 2 * episodes}
+        for w in range(cfg.num_jammers):
+            for name in (topics.BEARINGS, topics.BEAM_COMMAND, topics.DECISION, topics.BEAM_STATE):
+                expected[topics.jammer_topic(w, name)] = steps
+        recorded = {t: v["count"] for t, v in bag_info(bag)["topics"].items()}
+        lost = {t: n - recorded.get(t, 0) for t, n in expected.items() if recorded.get(t, 0) != n}
+        missed = int(sum(r.get("missed_commands", [])))
+        messages_lost = int(sum(max(v, 0) for v in lost.values())) + missed
+        run_dir.keep = bool(messages_lost)  # a clean run's bag and logs are not what the benchmark is for
     return {
         "scenario": cfg.name, "episodes": episodes, "steps": steps, "particles": cfg.filter.num_particles,
         "lockstep_steps_per_s": r.get("steps_per_s"),
@@ -142,7 +137,7 @@ def _bench_ros_once(cfg: ScenarioConfig, scenario: str, overrides: list[str], ep
                                 for a in r.get("agents", [])},
         "messages_lost": messages_lost,
         "lost_by_topic": lost, "missed_commands": missed, "bag_messages": sum(recorded.values()),
-        "kept_run_dir": str(run_dir) if messages_lost else None,  # bag and node logs, to see what was lost
+        "kept_run_dir": str(run_dir.path) if messages_lost else None,  # bag and node logs, to see what was lost
     }
 
 

@@ -5,16 +5,13 @@ tests/test_equivalence.py).
 """
 from __future__ import annotations
 
-import shutil
-import tempfile
 from typing import Optional
 
 from jam_sim.config import ScenarioConfig
 
 from ..evaluation.evaluate import (METRICS, evaluate, evaluate_seed_task, evaluation_seed, seed_ids, seed_policies,
                                    summarize)
-from ..live.launcher import run_up
-from ..live.supervisor import UpError
+from ..live.launcher import ScratchRunDir, run_up
 from .cluster import Cluster, Job
 
 
@@ -49,16 +46,9 @@ def evaluate_live(cfg: ScenarioConfig, scenario: str, overrides: list, policy: s
     """``episodes`` lockstep episodes through the ROS nodes (agents in action_mode auto), seeded as
     evaluation seed set 0: the same episodes as ``evaluate``'s first seed set.  The nodes' logs are
     kept only when the run fails (UpError names them)."""
-    run_dir = tempfile.mkdtemp(prefix="jam_eval_live_")
-    try:
+    with ScratchRunDir("jam_eval_live_") as run_dir:
         result = run_up(cfg, scenario, overrides, evaluation_seed(0, 0), episodes, policy, "", "lockstep", 10.0,
-                        False, run_dir, progress=progress)
-    except UpError:  # the nodes' logs stay, for what its message points to
-        raise
-    except BaseException:  # failed before the nodes had anything to log (a bad plan, an interrupt)
-        shutil.rmtree(run_dir, ignore_errors=True)
-        raise
-    shutil.rmtree(run_dir, ignore_errors=True)
+                        False, str(run_dir.path), progress=progress)
     return {"policy": policy, "episodes": result.get("episodes"), "seed_set": 0,
             **{k: result.get(k) for k in METRICS}, "missed_commands": result.get("missed_commands"),
             "agents": [{k: a.get(k) for k in ("agent", "policy_version", "decisions")} for a in result.get("agents", [])]}

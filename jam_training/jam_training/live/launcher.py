@@ -10,6 +10,7 @@ import ctypes
 import json
 import os
 import re
+import shutil
 import signal
 import subprocess
 import tempfile
@@ -442,6 +443,24 @@ class TeamPolicy(_PrivateClient):
                 return None
             paths.add(answer.values[0].string_value)
         return paths.pop() if len(paths) == 1 else None
+
+
+class ScratchRunDir:
+    """A run directory for a run_up whose logs matter only if it fails (`jam eval --live`, the ros
+    benchmark): kept when run_up raised UpError, whose message names the logs in it, or when the
+    caller sets ``keep``; removed on leaving the block otherwise."""
+
+    def __init__(self, prefix: str):
+        self.path = Path(tempfile.mkdtemp(prefix=prefix))
+        self.keep = False
+
+    def __enter__(self) -> "ScratchRunDir":
+        return self
+
+    def __exit__(self, exc_type, exc, tb) -> bool:
+        if not (self.keep or isinstance(exc, UpError)):
+            shutil.rmtree(self.path, ignore_errors=True)
+        return False
 
 
 def run_up(cfg: ScenarioConfig, scenario: str, overrides: list[str], seed: int, episodes: int, policy: str,
