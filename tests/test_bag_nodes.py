@@ -196,15 +196,22 @@ class _Listener:
         with self.lock:
             return [(t, m, at) for t, m, at in self.got if topic is None or t == topic]
 
-    def call(self, srv_type, name, request, timeout=10.0):
+    def call(self, srv_type, name, request, timeout=20.0, resend_s=2.0):
+        """The response, sending the (idempotent) request again every ``resend_s``: a server that
+        answers before it has matched this client's response reader drops the answer (rmw_fastrtps
+        waits 100 ms for it, then rclpy logs "failed to send response (timeout)"), which a loaded
+        machine's discovery can take longer than - a landing CI lost one that way."""
         client = self.node.create_client(srv_type, name)
         assert client.wait_for_service(timeout_sec=timeout), f"service {name} not available"
-        fut = client.call_async(request)
-        deadline = time.monotonic() + timeout
-        while not fut.done() and time.monotonic() < deadline:
-            time.sleep(0.01)
-        assert fut.done(), f"no response from {name}"
-        return fut.result()
+        futures, deadline = [], time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            futures.append(client.call_async(request))
+            resend_at = min(deadline, time.monotonic() + resend_s)
+            while time.monotonic() < resend_at:
+                if (answered := next((f for f in futures if f.done()), None)) is not None:
+                    return answered.result()
+                time.sleep(0.01)
+        raise AssertionError(f"no response from {name} to {len(futures)} request(s) in {timeout:.0f} s")
 
     def close(self):
         self.executor.shutdown(timeout_sec=2)

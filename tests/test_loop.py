@@ -59,7 +59,8 @@ def test_jam_up_sigint_stops_everything_and_finalizes_the_bag(tmp_path):
     # crashed the simulator, and the run lost its summary)
     logs = tmp_path / "run" / "logs"
     for key, code in result["exit_codes"].items():
-        assert code == 0, (key, code, (logs / f"{key}.log").read_text(errors="replace")[-3000:])
+        # a string, not a tuple: pytest shortens a tuple's repr in the middle, where the traceback is
+        assert code == 0, f"{key} exited {code}; its log ends:\n" + (logs / f"{key}.log").read_text(errors="replace")[-3000:]
     pids = subprocess.run(["pgrep", "-f", str(tmp_path)], capture_output=True, text=True).stdout.split()
     assert pids == []
     info = bag_info(bag)

@@ -339,6 +339,74 @@ def test_a_callback_error_while_the_context_is_up_still_propagates():
         context.try_shutdown()
 
 
+def test_a_callback_error_just_before_the_shutdown_counts_as_the_shutdown():
+    """rclpy's signal thread shuts the context down a moment after the signal, so a callback can
+    fail on it first (while the context still says ok): spin waits briefly for that shutdown."""
+    import threading
+
+    from rclpy.executors import ExternalShutdownException
+
+    from jam_contract.executors import SHUTDOWN_GRACE_S, spin
+
+    def fail_then_shut_down(context, publisher):
+        threading.Timer(SHUTDOWN_GRACE_S / 4, context.try_shutdown).start()
+        raise RuntimeError("Unable to convert call argument '0' to Python object")
+
+    context, node, executor = _node_with_timer(fail_then_shut_down)
+    try:
+        with pytest.raises(ExternalShutdownException) as caught:
+            spin(executor)
+        assert "call argument" in str(caught.value.__cause__)
+    finally:
+        executor.shutdown()
+        node.destroy_node()
+        context.try_shutdown()
+
+
+_SIGINT_MID_CALLBACK = """
+import os, signal, sys
+import rclpy
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from jam_contract.executors import init_node_process, make_executor, spin
+
+init_node_process(sys.argv)
+node = Node("sigint_probe")
+finished = []
+
+def step():
+    os.kill(os.getpid(), signal.SIGINT)  # Ctrl-C, arriving while a callback runs
+    total = 0
+    for k in range(200_000):  # Python bytecode, where a KeyboardInterrupt would be raised
+        total += k
+    finished.append(total)
+
+node.create_timer(0.01, step)
+executor = make_executor()
+executor.add_node(node)
+try:
+    spin(executor)
+    print("spin returned")
+except ExternalShutdownException:
+    print("shutdown after", len(finished), "whole callback(s)")
+"""
+
+
+@pytest.mark.parametrize("kind", ["events", "single"])
+def test_ctrl_c_ends_a_node_between_callbacks_never_inside_one(kind, tmp_path):
+    """With the nodes' init, SIGINT does what SIGTERM does (rclpy shuts the context down; the spin
+    ends after the callback under way) instead of raising KeyboardInterrupt inside it."""
+    import subprocess
+    import sys
+
+    env = ros_env() | {"JAM_EXECUTOR": kind}
+    script = tmp_path / "sigint_probe.py"
+    script.write_text(_SIGINT_MID_CALLBACK)
+    done = subprocess.run([sys.executable, str(script)], env=env, capture_output=True, text=True, timeout=60)
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert done.stdout.strip() == "shutdown after 1 whole callback(s)", (done.stdout, done.stderr[-2000:])
+
+
 @pytest.mark.parametrize("node", ["simulator", "agent"])
 def test_a_node_whose_spin_fails_still_writes_what_it_did(node, tmp_path, monkeypatch):
     """Whatever ends the spin (here an error no handler expects), the simulator's summary and the

@@ -32,7 +32,7 @@ from rclpy.lifecycle import LifecycleNode, TransitionCallbackReturn
 from rclpy.parameter import Parameter
 
 from jam_contract import codecs, records, topics
-from jam_contract.executors import freeze_startup_heap, make_executor, spin
+from jam_contract.executors import freeze_startup_heap, init_node_process, make_executor, spin
 from jam_contract.params import ParameterError, declare
 from jam_interfaces import msg as jm
 from jam_interfaces import srv as js
@@ -275,7 +275,7 @@ class AgentNode(LifecycleNode):
 
 
 def main(argv=None) -> int:
-    rclpy.init(args=argv if argv is not None else sys.argv)
+    init_node_process(argv if argv is not None else sys.argv)
     node = AgentNode()
     if node.failed is not None:  # autostart could not configure: the reason is logged
         node.destroy_node()
@@ -286,7 +286,7 @@ def main(argv=None) -> int:
     executor.add_node(node)
     try:
         spin(executor)
-    except (KeyboardInterrupt, ExternalShutdownException):  # SIGINT / SIGTERM (rclpy's handlers)
+    except ExternalShutdownException:  # SIGINT / SIGTERM: rclpy's handlers shut the context down
         pass
     finally:  # also when spinning fails: the counters are what the run's summary reports, and the
         node.write_stats()  # node's endpoints leave the graph

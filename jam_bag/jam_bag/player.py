@@ -35,7 +35,7 @@ from std_srvs.srv import SetBool, Trigger
 
 from jam_bag import BagError, bag_info, iter_messages
 from jam_bag.recorder import message_class
-from jam_contract.executors import spin
+from jam_contract.executors import init_node_process, spin
 from jam_contract.params import declare
 
 CLOCK_TOPIC = "/clock"
@@ -233,7 +233,7 @@ class Player(Node):
 
 
 def main(args=None) -> int:
-    rclpy.init(args=args)
+    init_node_process(args)
     try:
         player = Player()
     except (BagError, ValueError, ParameterException) as err:
@@ -246,7 +246,7 @@ def main(args=None) -> int:
         spin(executor, until=player.finished)
         player.wait_for_acks()
         player.get_logger().info(f"done: {player.published} message(s) published")
-    except (KeyboardInterrupt, ExternalShutdownException):
+    except ExternalShutdownException:  # SIGINT / SIGTERM: rclpy's handlers shut the context down
         pass
     finally:
         player.destroy_node()

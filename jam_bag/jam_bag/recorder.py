@@ -22,7 +22,6 @@ from __future__ import annotations
 import importlib
 import json
 import os
-import signal
 import sys
 import time
 
@@ -39,7 +38,7 @@ from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
 from jam_bag import DEFAULT_CHUNK_SIZE, GAP_TOPIC, GAPS_KEY, BagError, BagWriter, normalize_type, type_hash
-from jam_contract.executors import freeze_startup_heap, make_executor, spin
+from jam_contract.executors import freeze_startup_heap, init_node_process, make_executor, spin
 from jam_contract.params import declare
 
 EXCLUDED_TOPICS = ("/rosout", "/parameter_events")
@@ -221,10 +220,7 @@ class Recorder(Node):
 
 
 def main(args=None) -> int:
-    # rclpy's handlers end the spin on SIGINT and SIGTERM alike (they shut the context down, between
-    # callbacks); SIGINT's KeyboardInterrupt on top could stop a message callback half-way through a write.
-    signal.signal(signal.SIGINT, lambda *_: None)
-    rclpy.init(args=args)
+    init_node_process(args)  # SIGINT as SIGTERM: no KeyboardInterrupt half-way through a write
     try:
         recorder = Recorder()
     except (BagError, ValueError, ParameterException) as err:

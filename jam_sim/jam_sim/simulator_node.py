@@ -31,7 +31,7 @@ from std_srvs.srv import SetBool
 from visualization_msgs.msg import MarkerArray
 
 from jam_contract import codecs, records, topics
-from jam_contract.executors import freeze_startup_heap, make_executor, spin
+from jam_contract.executors import freeze_startup_heap, init_node_process, make_executor, spin
 from jam_contract.params import ParameterError, declare
 from jam_interfaces import msg as jm
 
@@ -310,7 +310,7 @@ class SimulatorNode(Node):
 
 
 def main(argv=None) -> int:
-    rclpy.init(args=argv if argv is not None else sys.argv)
+    init_node_process(argv if argv is not None else sys.argv)
     node = SimulatorNode()
     freeze_startup_heap()
     executor = make_executor()
@@ -319,7 +319,7 @@ def main(argv=None) -> int:
     try:
         spin(executor, until=node.finished)
         rc = node.finished.result()
-    except (KeyboardInterrupt, ExternalShutdownException):  # SIGINT / SIGTERM (rclpy's handlers)
+    except ExternalShutdownException:  # SIGINT / SIGTERM: rclpy's handlers shut the context down
         # the context is shut down already: the episode under way ends without an END event, which
         # is what marks it incomplete for the dataset
         pass
