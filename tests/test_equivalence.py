@@ -147,7 +147,9 @@ def test_live_evaluation_of_the_default_policy_equals_the_in_process_one(tmp_pat
     os.environ.update({k: v for k, v in env.items() if k.startswith("ROS_")})
     monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))
     try:
-        live = evaluate_live(cfg, "paper_2v2", [f"world.episode_steps={STEPS}"], str(default_policy_path()), 2)
+        said = []
+        live = evaluate_live(cfg, "paper_2v2", [f"world.episode_steps={STEPS}"], str(default_policy_path()), 2,
+                             progress=said.append)
     finally:
         for k, v in saved.items():
             if v is None:
@@ -157,5 +159,6 @@ def test_live_evaluation_of_the_default_policy_equals_the_in_process_one(tmp_pat
     here = evaluate(cfg, "mappo_det", 2, 1, str(default_policy_path()), progress=False)["per_seed"][0]
     assert live["missed_commands"] == [0, 0]
     assert [p.name for p in tmp_path.iterdir() if p.name.startswith("jam_")] == []  # a good run's logs go
+    assert any("logs in" in line and "kept only if the run fails" in line for line in said), said  # as it said
     for k in ("leader_jammed_pct", "follower_jammed_pct", "all_jammed_pct", "mean_episode_reward"):
         assert live[k] == pytest.approx(here[k], abs=1e-9), k

@@ -466,10 +466,11 @@ class ScratchRunDir:
 def run_up(cfg: ScenarioConfig, scenario: str, overrides: list[str], seed: int, episodes: int, policy: str,
            record: str, mode: str, rate: float, deterministic: bool, log_dir: Optional[str] = None,
            progress=None, flush_interval: float = 1.0, restart_policy: Optional[RestartPolicy] = None,
-           warn=None, first_episode: int = 0) -> dict:
+           warn=None, first_episode: int = 0, scratch: bool = False) -> dict:
     """Run the live system, supervised (supervisor.Supervisor: a dead agent or recorder is restarted);
     returns the simulator's summary plus the agents' stats, ``restarts`` per node, the deaths seen
-    (``node_failures``) and ``bags``; ``warn`` (default ``progress``) is told of every death and restart.
+    (``node_failures``) and ``bags``; ``warn`` (default ``progress``) is told of every death and restart;
+    ``scratch``: the log directory is a ScratchRunDir's (progress says it goes after a good run).
     UpError (its ``result`` the same summary, with ``error``) when the system does not come up, the
     simulator fails or stops early, or a node is out of restarts."""
     warn = warn or progress
@@ -508,7 +509,8 @@ def run_up(cfg: ScenarioConfig, scenario: str, overrides: list[str], seed: int, 
             hold.connect()
         team_policy.connect()  # now: its clients have found the agents' services before a restart asks
         if progress:
-            progress(f"started {len(system.procs)} processes; logs in {run_dir / 'logs'}")
+            progress(f"started {len(system.procs)} processes; logs in {run_dir / 'logs'}"
+                     + (" (kept only if the run fails)" if scratch else ""))
         while (sim_code := sim.poll()) is None and interrupted["sig"] is None:
             if (error := supervisor.check()) is not None:
                 break
