@@ -5,6 +5,7 @@ from __future__ import annotations
 import contextlib
 import json
 import math
+import signal
 import time
 from pathlib import Path
 
@@ -424,11 +425,13 @@ def test_a_node_whose_spin_fails_still_writes_what_it_did(node, tmp_path, monkey
 
     monkeypatch.setattr(module, "spin", failing_spin)
     monkeypatch.setenv("ROS_DOMAIN_ID", ros_env()["ROS_DOMAIN_ID"])
+    sigint = signal.getsignal(signal.SIGINT)  # a node's main sets it for its own process
     try:
         with pytest.raises(RuntimeError, match="no handler expects"):
             module.main(["prog", "--ros-args", "-p", f"{param}:={out}", "-r", "__ns:=/jammer_0"])
     finally:
         rclpy.try_shutdown()
+        signal.signal(signal.SIGINT, sigint)
     written = json.loads(out.read_text())
     assert written["aborted"] is True if node == "simulator" else written["decisions"] == 0
 

@@ -24,7 +24,8 @@ def init_node_process(args=None) -> None:
     C++ while it converts a message, where it can surface as a RuntimeError instead (a landing CI's
     simulator exited with status 1 on "Unable to convert call argument '0' to Python object" after
     SIGINT). rclpy chains the Python handler that was installed before init, so a no-op one
-    leaves only the shutdown."""
+    leaves only the shutdown. It stays for the process: a caller that is not a node's own process
+    (a test calling a node's main) restores SIGINT's handler afterwards."""
     import rclpy
 
     signal.signal(signal.SIGINT, lambda *_: None)
