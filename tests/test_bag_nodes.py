@@ -196,17 +196,18 @@ class _Listener:
         with self.lock:
             return [(t, m, at) for t, m, at in self.got if topic is None or t == topic]
 
-    def call(self, srv_type, name, request, timeout=20.0, resend_s=2.0):
-        """The response, sending the (idempotent) request again every ``resend_s``: a server that
-        answers before it has matched this client's response reader drops the answer (rmw_fastrtps
-        waits 100 ms for it, then rclpy logs "failed to send response (timeout)"), which a loaded
-        machine's discovery can take longer than - a landing CI lost one that way."""
+    def call(self, srv_type, name, request, timeout=10.0, resend_s=None):
+        """The response. With ``resend_s``, an idempotent request is sent again every ``resend_s``
+        (until ``timeout``): a server that answers before it has matched this client's response
+        reader drops the answer (rmw_fastrtps waits 100 ms for it, then rclpy logs "failed to send
+        response (timeout)"), which discovery on a loaded machine can outlast - right after a node
+        starts, a landing CI lost one that way."""
         client = self.node.create_client(srv_type, name)
         assert client.wait_for_service(timeout_sec=timeout), f"service {name} not available"
         futures, deadline = [], time.monotonic() + timeout
         while time.monotonic() < deadline:
             futures.append(client.call_async(request))
-            resend_at = min(deadline, time.monotonic() + resend_s)
+            resend_at = deadline if resend_s is None else min(deadline, time.monotonic() + resend_s)
             while time.monotonic() < resend_at:
                 if (answered := next((f for f in futures if f.done()), None)) is not None:
                     return answered.result()
@@ -311,7 +312,8 @@ def test_recorder_parameters_are_read_only_and_stamps_follow_sim_time(tmp_path):
                         tmp_path / "recorder.log")
             procs.append(rec)
             request = SetParameters.Request(parameters=[Parameter("output", value="elsewhere").to_parameter_msg()])
-            result = listener.call(SetParameters, "/recorder/set_parameters", request).results[0]
+            result = listener.call(SetParameters, "/recorder/set_parameters", request, timeout=20.0,
+                                   resend_s=2.0).results[0]  # right after the recorder starts
             assert not result.successful and "read-only" in result.reason
             wait_for(lambda: chatter.get_subscription_count() > 0 and clock_pub.get_subscription_count() > 0, 20,
                      what="the recorder to subscribe")

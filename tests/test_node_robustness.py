@@ -340,30 +340,6 @@ def test_a_callback_error_while_the_context_is_up_still_propagates():
         context.try_shutdown()
 
 
-def test_a_callback_error_just_before_the_shutdown_counts_as_the_shutdown():
-    """rclpy's signal thread shuts the context down a moment after the signal, so a callback can
-    fail on it first (while the context still says ok): spin waits briefly for that shutdown."""
-    import threading
-
-    from rclpy.executors import ExternalShutdownException
-
-    from jam_contract.executors import SHUTDOWN_GRACE_S, spin
-
-    def fail_then_shut_down(context, publisher):
-        threading.Timer(SHUTDOWN_GRACE_S / 4, context.try_shutdown).start()
-        raise RuntimeError("Unable to convert call argument '0' to Python object")
-
-    context, node, executor = _node_with_timer(fail_then_shut_down)
-    try:
-        with pytest.raises(ExternalShutdownException) as caught:
-            spin(executor)
-        assert "call argument" in str(caught.value.__cause__)
-    finally:
-        executor.shutdown()
-        node.destroy_node()
-        context.try_shutdown()
-
-
 _SIGINT_MID_CALLBACK = """
 import os, signal, sys
 import rclpy

@@ -229,7 +229,12 @@ class Player(Node):
     def wait_for_acks(self) -> None:
         """Until reliable subscribers have received everything published (at most 1 s per topic)."""
         for publisher in self.publishers_.values():
-            publisher.wait_for_all_acked(ACK_TIMEOUT)
+            try:
+                publisher.wait_for_all_acked(ACK_TIMEOUT)
+            except RuntimeError:  # RCLError: a signal shut the context down meanwhile, as for the spin
+                if self.context.ok():
+                    raise
+                raise ExternalShutdownException() from None
 
 
 def main(args=None) -> int:

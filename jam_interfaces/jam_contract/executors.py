@@ -1,5 +1,6 @@
 """The executor the simulator, agent and recorder spin with (the player keeps rclpy's
-SingleThreadedExecutor for its steady-clock timers), and the spin loop all four share.
+SingleThreadedExecutor for its steady-clock timers), the spin loop all four share, and their
+process's rclpy.init (init_node_process: SIGINT as SIGTERM).
 
 rclpy's EventsExecutor (C++ event queue, Jazzy: rclpy.experimental) costs far less per callback
 than the SingleThreadedExecutor, whose spin_once rebuilds a wait set each call; lockstep
@@ -10,26 +11,29 @@ from __future__ import annotations
 import contextlib
 import os
 import signal
-import threading
-
-# how long a callback error may precede the context's shutdown and still count as the shutdown:
-# rclpy's handler shuts the context down from its own thread, a moment after the signal
-SHUTDOWN_GRACE_S = 2.0
 
 
 def init_node_process(args=None) -> None:
-    """rclpy.init for a node's process, with SIGINT handled as SIGTERM is: rclpy's handler shuts the
-    context down and the spin ends between callbacks. Python's default SIGINT handler also raises
-    KeyboardInterrupt wherever the main thread is: half-way through a callback, or inside rclpy's
-    C++ while it converts a message, where it can surface as a RuntimeError instead (a landing CI's
-    simulator exited with status 1 on "Unable to convert call argument '0' to Python object" after
-    SIGINT). rclpy chains the Python handler that was installed before init, so a no-op one
-    leaves only the shutdown. It stays for the process: a caller that is not a node's own process
-    (a test calling a node's main) restores SIGINT's handler afterwards."""
+    """rclpy.init for a node's own process, with SIGINT handled as SIGTERM is: rclpy's handler shuts
+    the context down and the spin ends between callbacks. Python's default SIGINT handler also
+    raises KeyboardInterrupt wherever the main thread is: half-way through a callback, or inside
+    rclpy's C++ while it converts a message, where it can surface as a RuntimeError instead (a
+    landing CI's simulator exited with status 1 on "Unable to convert call argument '0' to Python
+    object" after SIGINT). rclpy's C handler calls the one it replaced, Python's, which runs the
+    Python-level handler set here: KeyboardInterrupt until rclpy.init has returned (a Ctrl-C
+    during a slow init still ends the process, as rclpy intends), nothing after. It stays for the
+    process; a test that calls a node's main in its own process restores SIGINT afterwards."""
     import rclpy
 
-    signal.signal(signal.SIGINT, lambda *_: None)
+    initialized = False
+
+    def on_sigint(signum, frame):
+        if not initialized:
+            raise KeyboardInterrupt
+
+    signal.signal(signal.SIGINT, on_sigint)
     rclpy.init(args=args)
+    initialized = True
 
 
 def make_executor(context=None):
@@ -67,8 +71,6 @@ def spin(executor, until=None, wake_s: float = 0.1) -> None:
     from rclpy.executors import ExternalShutdownException
 
     context = getattr(executor, "context", None)
-    shut_down = threading.Event()
-    (context or rclpy.get_default_context()).on_shutdown(shut_down.set)
 
     def context_ok() -> bool:
         return rclpy.ok(context=context) if context is not None else rclpy.ok()
@@ -82,9 +84,8 @@ def spin(executor, until=None, wake_s: float = 0.1) -> None:
         except RuntimeError as err:  # rclpy's RCLError is one
             # rclpy shuts the context down from its signal thread, so a callback running at that
             # moment fails in publish() ("publisher's context is invalid"): that is the shutdown,
-            # and its node must stop as from a signal (summary written), not die with a traceback.
-            # The error can come a moment before the shutdown itself: it is waited for, briefly.
-            if context_ok() and not shut_down.wait(SHUTDOWN_GRACE_S):
+            # and its node must stop as from a signal (summary written), not die with a traceback
+            if context_ok():
                 raise
             raise ExternalShutdownException() from err
     if not finished():  # a run that ended just before the signal still ended
