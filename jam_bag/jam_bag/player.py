@@ -35,7 +35,7 @@ from std_srvs.srv import SetBool, Trigger
 
 from jam_bag import BagError, bag_info, iter_messages
 from jam_bag.recorder import message_class
-from jam_contract.executors import init_node_process, spin
+from jam_contract.executors import init_node_process, raise_as_shutdown, spin
 from jam_contract.params import declare
 
 CLOCK_TOPIC = "/clock"
@@ -231,10 +231,8 @@ class Player(Node):
         for publisher in self.publishers_.values():
             try:
                 publisher.wait_for_all_acked(ACK_TIMEOUT)
-            except RuntimeError:  # RCLError: a signal shut the context down meanwhile, as for the spin
-                if self.context.ok():
-                    raise
-                raise ExternalShutdownException() from None
+            except RuntimeError as err:  # a signal may have shut the context down meanwhile
+                raise_as_shutdown(err, self.context.ok)
 
 
 def main(args=None) -> int:

@@ -11,6 +11,7 @@ from __future__ import annotations
 import contextlib
 import os
 import signal
+from typing import NoReturn
 
 
 def init_node_process(args=None) -> None:
@@ -61,6 +62,19 @@ def freeze_startup_heap(gen0_threshold: int = 50_000) -> None:
     gc.set_threshold(gen0_threshold, 50, 100)
 
 
+def raise_as_shutdown(err: RuntimeError, context_ok) -> NoReturn:
+    """An rclpy call that failed (RCLError is a RuntimeError): as the signal's shutdown
+    (ExternalShutdownException) if the context is down, else the error itself. rclpy shuts the
+    context down from its signal thread, so a publish or an acknowledgement wait under way at that
+    moment fails ("publisher's context is invalid"): that is the shutdown, and its node must stop as
+    from a signal (summary written), not die with a traceback."""
+    from rclpy.executors import ExternalShutdownException
+
+    if context_ok():
+        raise err
+    raise ExternalShutdownException() from err
+
+
 def spin(executor, until=None, wake_s: float = 0.1) -> None:
     """Spin until ``until`` (a Future) is done; ExternalShutdownException, as rclpy's own spin raises
     it, when the context shuts down first (rclpy's SIGINT / SIGTERM handlers). Built on spin_once
@@ -82,12 +96,7 @@ def spin(executor, until=None, wake_s: float = 0.1) -> None:
         try:
             executor.spin_once(timeout_sec=wake_s)
         except RuntimeError as err:  # rclpy's RCLError is one
-            # rclpy shuts the context down from its signal thread, so a callback running at that
-            # moment fails in publish() ("publisher's context is invalid"): that is the shutdown,
-            # and its node must stop as from a signal (summary written), not die with a traceback
-            if context_ok():
-                raise
-            raise ExternalShutdownException() from err
+            raise_as_shutdown(err, context_ok)
     if not finished():  # a run that ended just before the signal still ended
         raise ExternalShutdownException()
 
