@@ -23,6 +23,17 @@ def test_actor_gaussian_head(cfg):
     assert torch.allclose(ent, ref.entropy(), atol=1e-5)
 
 
+@pytest.mark.parametrize("log_std_mode", ["state", "parameter"])
+def test_mean_std_is_the_forward_pass_std_averaged(cfg, log_std_mode):
+    actor = make_actor(cfg.with_overrides({"policy.log_std_mode": log_std_mode, "policy.log_std_init": -1.5}), 0)
+    x = torch.randn(64, actor.input_dim)
+    with torch.no_grad():
+        std = actor(x)[1]
+        assert actor.mean_std(x) == pytest.approx(float(std.mean()), rel=1e-6)
+    if log_std_mode == "parameter":
+        assert actor.mean_std(x) == pytest.approx(math.exp(-1.5), rel=1e-6)
+
+
 def test_actor_layers_follow_table_ii(cfg):
     actor = make_actor(cfg)
     linears = [m for m in actor.body if isinstance(m, torch.nn.Linear)]

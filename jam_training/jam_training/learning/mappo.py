@@ -274,7 +274,7 @@ class Learner:
             groups.append((self.actors[k], self.critics[k], torch.from_numpy(np.ascontiguousarray(x)),
                            torch.from_numpy(np.ascontiguousarray(cx)), f32(a), f32(lp), adv_t, ret_t))
         with torch.no_grad():
-            diag["policy_std"] = float(np.mean([g[0](g[2])[1].mean().item() for g in groups]))
+            diag["policy_std"] = float(np.mean([actor.mean_std(x) for actor, _, x, *_ in groups]))
         return groups, diag
 
     def _schedule(self, tcfg: TrainingConfig, progress: float) -> float:
