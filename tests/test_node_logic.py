@@ -186,3 +186,31 @@ def test_a_commit_past_the_episode_end_counts_on_and_a_late_cancel_says_so(cfg, 
     late.load(str(other), hold=True)
     assert "already passed" in late.commit(RUN, 4, steps + 2)
     assert late.cancel() and late.pending is None  # staged, not yet acting: cancelled
+
+
+def test_a_resent_commit_is_accepted_again_pending_or_taken_over_but_not_after_a_cancel(cfg, tmp_path):
+    """jam swap resends a request it had no answer to (the answer can be lost while discovery is
+    under way): the same commit again must not turn a swap that happened into a reported failure."""
+    from jam_agent.checkpoint import save_policy
+    from jam_agent.team import make_actor
+    from jam_contract.records import Observation
+
+    other = tmp_path / "other.safetensors"
+    save_policy(other, make_actor(cfg, 7), cfg)
+
+    def obs(step):
+        return Observation(0, step, 0, 0.0, np.array([0.1, -0.2]), cfg.sensing.bearing_noise_std, RUN)
+
+    core = AgentCore(cfg, 0, 0)
+    core.decide(obs(0))
+    new = core.load(str(other), hold=True)
+    assert core.commit(RUN, 0, 3) is None and core.commit(RUN, 0, 3) is None  # pending: the same again
+    assert core.commit(RUN, 0, 4) == "no policy staged"  # another step is not a resend
+    for t in (1, 2, 3):
+        core.decide(obs(t))
+    assert core.version == new and core.counters["swaps"] == 1
+    assert core.commit(RUN, 0, 3) is None  # taken over already: the resend still succeeds
+    core.load(str(other), hold=True)
+    assert "already passed" in core.commit(RUN, 0, 3)  # staged anew: a new swap, not a resend
+    assert core.commit(RUN, 0, 8) is None and core.cancel()
+    assert core.commit(RUN, 0, 8) == "no policy staged"  # cancelled: a late copy does not revive it

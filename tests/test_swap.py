@@ -95,6 +95,49 @@ def test_a_refusal_rolls_back_the_agents_that_accepted(tmp_path, policies, capsy
             probe.close()
 
 
+def test_an_unanswered_request_is_sent_again_and_the_first_answer_counts():
+    """jam swap's calls (call_service): a server that never answers the first copy (as when its answer
+    is dropped before discovery has matched the client) is answered on the resend; without resending
+    the call gives up at its timeout, and no unanswered copy stays pending in the client."""
+    import time
+
+    import rclpy
+    from rclpy.callback_groups import ReentrantCallbackGroup
+    from rclpy.task import Future
+
+    from jam_contract.executors import call_service, private_node
+    from jam_interfaces.srv import Reload
+
+    seen = []
+
+    async def first_copy_unanswered(request, response):
+        seen.append(request.action)
+        if len(seen) == 1:
+            await Future()  # never done: this copy gets no answer
+        response.success, response.message = True, f"copy {len(seen)}"
+        return response
+
+    probe = Probe(ros_env())
+    server = rclpy.create_node("agent", namespace="/jammer_0", context=probe.ctx)
+    # reentrant: the copy waiting forever must not hold the service's callback group
+    server.create_service(Reload, "/jammer_0/reload", first_copy_unanswered, callback_group=ReentrantCallbackGroup())
+    probe.executor.add_node(server)
+    try:
+        with private_node("jam_swap_test") as (node, executor):
+            client = node.create_client(Reload, "/jammer_0/reload")
+            assert client.wait_for_service(timeout_sec=20)
+            t0 = time.monotonic()
+            answer = call_service(client, executor, Reload.Request(action=Reload.Request.STATUS), 20, resend_s=0.5)
+            assert answer is not None and answer.message == "copy 2" and time.monotonic() - t0 < 10
+            seen.clear()
+            assert call_service(client, executor, Reload.Request(action=Reload.Request.STATUS), 1.5) is None
+            assert seen == [Reload.Request.STATUS] and not client._pending_requests
+    finally:
+        probe.executor.remove_node(server)
+        server.destroy_node()
+        probe.close()
+
+
 def test_every_expected_agent_accepting_is_a_swap(tmp_path, policies, capsys):
     a, b = policies
     env = ros_env()

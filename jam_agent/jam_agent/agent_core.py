@@ -42,6 +42,7 @@ class AgentCore:
         self.pending = None  # (actor, version, acting mode) to take over at a step boundary
         self.pending_at = None  # None: the next step; HOLD: a commit will say; (run, episode, step): then
         self.committed_took_over = False  # the last committed policy acts already: too late to cancel it
+        self.last_commit = None  # (run, episode, step) of the last commit accepted: jam swap may resend it
         self.run_id = None  # the simulator run being answered; episode and step count within it
         self.episode = None
         self.last_step = -1
@@ -76,13 +77,18 @@ class AgentCore:
         or at the first step of another run. A step at or past the episode's end counts on into the
         next episodes (jam swap adds its margin without knowing the episode length; read as "the next
         episode's first step" it would come at once for one agent and be passed for the other).
-        None, or why not (nothing held, or already passed)."""
+        None, or why not (nothing held, or already passed). The commit accepted last, once more, is
+        accepted again, pending or taken over: jam swap resends a request it had no answer to."""
+        episode, step = episode + step // self.cfg.world.episode_steps, step % self.cfg.world.episode_steps
+        if (run_id, episode, step) == self.last_commit and (self.pending_at == self.last_commit
+                                                            or self.committed_took_over):
+            return None
         if self.pending is None or self.pending_at != HOLD:
             return "no policy staged"
-        episode, step = episode + step // self.cfg.world.episode_steps, step % self.cfg.world.episode_steps
         if self.run_id == run_id and self.episode is not None and (self.episode, self.last_step) >= (episode, step):
             return f"step {run_id:#x}/{episode}/{step} already passed (at {self.episode}/{self.last_step})"
         self.pending_at, self.committed_took_over = (run_id, episode, step), False
+        self.last_commit = self.pending_at
         return None
 
     def cancel(self) -> bool:

@@ -238,7 +238,8 @@ class AgentNode(LifecycleNode):
             why = core.commit(request.run_id, request.episode, request.step)
             response.success, response.message = why is None, why or (
                 f"takes over at episode {request.episode} step {request.step} (run {request.run_id:#x})")
-            response.policy_version = core.pending[1] if why is None else core.version
+            # the staged policy's version; once it has taken over (a resent commit), the running one's
+            response.policy_version = core.pending[1] if why is None and core.pending else core.version
             if why is None:
                 self.get_logger().info(f"staged policy {response.message}")
                 self._recording_path = True  # the parameter shows the policy that will run, without a reload

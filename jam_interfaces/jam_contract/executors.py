@@ -11,7 +11,8 @@ from __future__ import annotations
 import contextlib
 import os
 import signal
-from typing import NoReturn
+import time
+from typing import NoReturn, Optional
 
 
 def init_node_process(args=None) -> None:
@@ -121,3 +122,26 @@ def private_node(name: str, executor_kind: str = "single"):
         executor.shutdown()
         node.destroy_node()
         rclpy.shutdown(context=ctx)
+
+
+def call_service(client, executor, request, timeout: float, resend_s: Optional[float] = None):
+    """The response to ``request``, spinning ``executor``, or None after ``timeout`` seconds.
+
+    With ``resend_s``, an idempotent request is sent again after each ``resend_s`` without an answer:
+    a server that answers before it has matched this client's response reader drops the answer
+    (rmw_fastrtps waits 100 ms for the match, then rclpy logs "failed to send response (timeout)"),
+    and discovery on a loaded machine can outlast that right after a node starts. The first answer
+    to any copy counts; the copies still unanswered are forgotten."""
+    futures, deadline = [], time.monotonic() + timeout
+    try:
+        while (left := deadline - time.monotonic()) > 0:
+            futures.append(client.call_async(request))
+            executor.spin_until_future_complete(futures[-1], timeout_sec=left if resend_s is None else min(left, resend_s))
+            answered = next((f for f in futures if f.done()), None)
+            if answered is not None:
+                return answered.result()
+        return None
+    finally:
+        for future in futures:
+            if not future.done():
+                client.remove_pending_request(future)  # a late answer then completes nothing

@@ -75,6 +75,7 @@ def swap_policy(policy: str, agents: Optional[list[str]] = None, timeout: float 
 
 SWAP_MARGIN_STEPS = 25  # the least the common step is set ahead of the furthest agent
 SWAP_LEAD_S = 1.0  # and at least this much time ahead, at the rate the agents are stepping
+SWAP_RESEND_S = 2.0  # a request unanswered this long is sent again (an answer can be lost at start-up)
 SWAP_IDLE_S = 2.0  # agents whose position does not change this long are not stepping (no simulator)
 
 
@@ -90,12 +91,11 @@ def _swap_all_or_none(node, executor, targets: list[str], path: str, timeout: fl
     """Stage the policy on every agent (loaded, validated, held), then commit it at one step ahead of
     them all: every agent takes it over at that same step (or at the first step of the next run). A
     refusal in either phase cancels the staged policy everywhere."""
+    from jam_contract.executors import call_service
     from jam_interfaces.srv import Reload
 
-    def call(t: str, **fields) -> Optional[object]:
-        future = clients[t].call_async(Reload.Request(**fields))
-        executor.spin_until_future_complete(future, timeout_sec=timeout)
-        return future.result() if future.done() else None
+    def call(t: str, **fields) -> Optional[object]:  # every action is idempotent: resent without an answer
+        return call_service(clients[t], executor, Reload.Request(**fields), timeout, resend_s=SWAP_RESEND_S)
 
     clients = {t: node.create_client(Reload, t.rsplit("/", 1)[0] + "/reload") for t in targets}
     missing = [t for t, c in clients.items() if not c.wait_for_service(timeout_sec=timeout)]
