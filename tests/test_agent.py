@@ -32,6 +32,9 @@ def test_mean_std_is_the_forward_pass_std_averaged(cfg, log_std_mode):
         assert actor.mean_std(x) == pytest.approx(float(std.mean()), rel=1e-6)
     if log_std_mode == "parameter":
         assert actor.mean_std(x) == pytest.approx(math.exp(-1.5), rel=1e-6)
+        with torch.no_grad():
+            actor.log_std.fill_(3.0)  # above log_std_max: clamped as in the forward pass
+        assert actor.mean_std(x) == pytest.approx(math.exp(cfg.policy.log_std_max), rel=1e-6)
 
 
 def test_actor_layers_follow_table_ii(cfg):

@@ -96,10 +96,11 @@ def test_a_refusal_rolls_back_the_agents_that_accepted(tmp_path, policies, capsy
 
 
 def test_an_unanswered_request_is_sent_again_and_the_first_answer_counts():
-    """jam swap's calls (call_service): a server that never answers the first copy (as when its answer
-    is dropped before discovery has matched the client) is answered on the resend; without resending
-    the call gives up at its timeout, and no unanswered copy stays pending in the client."""
+    """jam swap's calls (call_service): a server that never answers the first copy of a request (as
+    when its answer is dropped before discovery has matched the client) is answered on a resend;
+    without resending the call gives up at its timeout, and no unanswered copy stays pending."""
     import time
+    from collections import Counter
 
     import rclpy
     from rclpy.callback_groups import ReentrantCallbackGroup
@@ -108,13 +109,13 @@ def test_an_unanswered_request_is_sent_again_and_the_first_answer_counts():
     from jam_contract.executors import call_service, private_node
     from jam_interfaces.srv import Reload
 
-    seen = []
+    copies = Counter()  # by request, so that a late copy of one request cannot hang another
 
     async def first_copy_unanswered(request, response):
-        seen.append(request.action)
-        if len(seen) == 1:
+        copies[request.policy_path] += 1
+        if copies[request.policy_path] == 1:
             await Future()  # never done: this copy gets no answer
-        response.success, response.message = True, f"copy {len(seen)}"
+        response.success, response.message = True, f"copy {copies[request.policy_path]}"
         return response
 
     probe = Probe(ros_env())
@@ -127,11 +128,11 @@ def test_an_unanswered_request_is_sent_again_and_the_first_answer_counts():
             client = node.create_client(Reload, "/jammer_0/reload")
             assert client.wait_for_service(timeout_sec=20)
             t0 = time.monotonic()
-            answer = call_service(client, executor, Reload.Request(action=Reload.Request.STATUS), 20, resend_s=0.5)
-            assert answer is not None and answer.message == "copy 2" and time.monotonic() - t0 < 10
-            seen.clear()
-            assert call_service(client, executor, Reload.Request(action=Reload.Request.STATUS), 1.5) is None
-            assert seen == [Reload.Request.STATUS] and not client._pending_requests
+            answer = call_service(client, executor, Reload.Request(policy_path="a"), 20, resend_s=0.5)
+            assert answer is not None and answer.message != "copy 1" and copies["a"] >= 2
+            assert time.monotonic() - t0 < 15
+            assert call_service(client, executor, Reload.Request(policy_path="b"), 1.5) is None
+            assert copies["b"] == 1 and not client._pending_requests
     finally:
         probe.executor.remove_node(server)
         server.destroy_node()

@@ -235,12 +235,13 @@ class AgentNode(LifecycleNode):
             if ok:
                 self._staged_path = request.policy_path
         elif request.action == R.COMMIT:
+            held = core.pending_at
             why = core.commit(request.run_id, request.episode, request.step)
             response.success, response.message = why is None, why or (
                 f"takes over at episode {request.episode} step {request.step} (run {request.run_id:#x})")
             # the staged policy's version; once it has taken over (a resent commit), the running one's
             response.policy_version = core.pending[1] if why is None and core.pending else core.version
-            if why is None:
+            if why is None and core.pending_at != held:  # not a resent commit, done already
                 self.get_logger().info(f"staged policy {response.message}")
                 self._recording_path = True  # the parameter shows the policy that will run, without a reload
                 try:

@@ -125,23 +125,31 @@ def private_node(name: str, executor_kind: str = "single"):
 
 
 def call_service(client, executor, request, timeout: float, resend_s: Optional[float] = None):
-    """The response to ``request``, spinning ``executor``, or None after ``timeout`` seconds.
+    """The response to ``request``, spinning ``executor``, or None after ``timeout`` seconds (or as
+    soon as the context shuts down).
 
     With ``resend_s``, an idempotent request is sent again after each ``resend_s`` without an answer:
     a server that answers before it has matched this client's response reader drops the answer
     (rmw_fastrtps waits 100 ms for the match, then rclpy logs "failed to send response (timeout)"),
     and discovery on a loaded machine can outlast that right after a node starts. The first answer
-    to any copy counts; the copies still unanswered are forgotten."""
-    futures, deadline = [], time.monotonic() + timeout
+    to any copy counts, as soon as it comes; the copies still unanswered are forgotten."""
+    from rclpy.task import Future
+
+    answered, copies, deadline = Future(), [], time.monotonic() + timeout
+
+    def first_answer(copy) -> None:
+        if not answered.done() and copy.exception() is None:
+            answered.set_result(copy.result())
+
     try:
         while (left := deadline - time.monotonic()) > 0:
-            futures.append(client.call_async(request))
-            executor.spin_until_future_complete(futures[-1], timeout_sec=left if resend_s is None else min(left, resend_s))
-            answered = next((f for f in futures if f.done()), None)
-            if answered is not None:
-                return answered.result()
-        return None
+            copies.append(client.call_async(request))
+            copies[-1].add_done_callback(first_answer)
+            executor.spin_until_future_complete(answered, timeout_sec=left if resend_s is None else min(left, resend_s))
+            if answered.done() or resend_s is None or not executor.context.ok():
+                break
+        return answered.result() if answered.done() else None
     finally:
-        for future in futures:
-            if not future.done():
-                client.remove_pending_request(future)  # a late answer then completes nothing
+        for copy in copies:
+            if not copy.done():
+                client.remove_pending_request(copy)  # a late answer then completes nothing

@@ -75,6 +75,7 @@ def swap_policy(policy: str, agents: Optional[list[str]] = None, timeout: float 
 
 SWAP_MARGIN_STEPS = 25  # the least the common step is set ahead of the furthest agent
 SWAP_LEAD_S = 1.0  # and at least this much time ahead, at the rate the agents are stepping
+NO_ANSWER = "no answer"
 SWAP_RESEND_S = 2.0  # a request unanswered this long is sent again (an answer can be lost at start-up)
 SWAP_IDLE_S = 2.0  # agents whose position does not change this long are not stepping (no simulator)
 
@@ -87,39 +88,39 @@ def _margin(before, after, elapsed: float) -> int:
     return max(SWAP_MARGIN_STEPS, int((after.step - before.step) / elapsed * SWAP_LEAD_S) + 1)
 
 
-def _swap_all_or_none(node, executor, targets: list[str], path: str, timeout: float) -> dict[str, dict]:
-    """Stage the policy on every agent (loaded, validated, held), then commit it at one step ahead of
-    them all: every agent takes it over at that same step (or at the first step of the next run). A
-    refusal in either phase cancels the staged policy everywhere."""
-    from jam_contract.executors import call_service
+def _outcome(answer) -> dict:
+    return {"success": answer is not None and answer.success, "reason": NO_ANSWER if answer is None else answer.message}
+
+
+def _cancel_all(call, targets: list[str], why: str, results: dict) -> dict:
+    """Cancel the staged (or committed) policy wherever it was accepted, and wherever no answer came:
+    the request may have been done all the same."""
     from jam_interfaces.srv import Reload
 
-    def call(t: str, **fields) -> Optional[object]:  # every action is idempotent: resent without an answer
-        return call_service(clients[t], executor, Reload.Request(**fields), timeout, resend_s=SWAP_RESEND_S)
-
-    clients = {t: node.create_client(Reload, t.rsplit("/", 1)[0] + "/reload") for t in targets}
-    missing = [t for t, c in clients.items() if not c.wait_for_service(timeout_sec=timeout)]
-    if missing:  # nothing is touched
-        return {t: {"success": False, "reason": "reload service not available" if t in missing
-                    else "not swapped: another agent is unreachable"} for t in targets}
-
-    def cancel(why: str, results: dict) -> dict:
-        for t in targets:
+    for t in targets:
+        if results[t]["success"] or results[t]["reason"] == NO_ANSWER:
+            back = call(t, action=Reload.Request.CANCEL)
+            failed = None if back is not None and back.success else NO_ANSWER if back is None else back.message
             if results[t]["success"]:
-                back = call(t, action=Reload.Request.CANCEL)
-                results[t] = {"success": False, "reason": why if back is not None and back.success else
-                              f"staged, and cancelling failed ({'no answer' if back is None else back.message})"}
-        return results
+                results[t] = {"success": False, "reason": why if failed is None else
+                              f"staged, and cancelling failed ({failed})"}
+            elif failed is not None:
+                results[t]["reason"] += f", and cancelling failed ({failed})"
+    return results
 
-    t_first = time.monotonic()
-    answers = {t: call(t, policy_path=path, action=Reload.Request.STAGE) for t in targets}
-    staged = {t: {"success": a is not None and a.success, "reason": "no answer" if a is None else a.message}
-              for t, a in answers.items()}
-    if not all(r["success"] for r in staged.values()):
-        return cancel("rolled back: its staged policy was cancelled (another agent refused)", staged)
-    # staged once more on the first agent: how fast the steps go decides how far ahead the common step
-    # is (measured within one episode: the answers do not say how long an episode is)
+
+def _stage_all(call, targets: list[str], path: str) -> tuple[dict, int]:
+    """STAGE on every agent: ({agent: answer or None}, steps ahead for the commit). The first agent
+    is staged once more: how fast the steps go decides how far ahead the common step is (measured
+    within one episode: the answers do not say how long an episode is)."""
+    from jam_interfaces.srv import Reload
+
+    answers = {targets[0]: call(targets[0], policy_path=path, action=Reload.Request.STAGE)}
+    t_first = time.monotonic()  # its position was read just before this answer (resent copies or not)
+    answers.update({t: call(t, policy_path=path, action=Reload.Request.STAGE) for t in targets[1:]})
     first = answers[targets[0]]
+    if not all(a is not None and a.success for a in answers.values()):
+        return answers, 0
     for _ in range(3):
         again, elapsed = call(targets[0], policy_path=path, action=Reload.Request.STAGE), time.monotonic() - t_first
         if again is None or not again.success:
@@ -128,19 +129,41 @@ def _swap_all_or_none(node, executor, targets: list[str], path: str, timeout: fl
         if (again.run_id, again.episode) == (first.run_id, first.episode):
             break
         first, t_first = again, time.monotonic()
+    return answers, _margin(first, answers[targets[0]], elapsed)
+
+
+def _swap_all_or_none(node, executor, targets: list[str], path: str, timeout: float) -> dict[str, dict]:
+    """Stage the policy on every agent (loaded, validated, held), then commit it at one step ahead of
+    them all: every agent takes it over at that same step (or at the first step of the next run). A
+    refusal in either phase cancels the staged policy everywhere."""
+    from jam_contract.executors import call_service
+    from jam_interfaces.srv import Reload
+
+    def call(t: str, **fields) -> Optional[object]:  # every action jam swap sends may be resent
+        return call_service(clients[t], executor, Reload.Request(**fields), timeout, resend_s=SWAP_RESEND_S)
+
+    clients = {t: node.create_client(Reload, t.rsplit("/", 1)[0] + "/reload") for t in targets}
+    missing = [t for t, c in clients.items() if not c.wait_for_service(timeout_sec=timeout)]
+    if missing:  # nothing is touched
+        return {t: {"success": False, "reason": "reload service not available" if t in missing
+                    else "not swapped: another agent is unreachable"} for t in targets}
+    answers, margin = _stage_all(call, targets, path)
+    staged = {t: _outcome(a) for t, a in answers.items()}
+    if not all(r["success"] for r in staged.values()):
+        return _cancel_all(call, targets, "rolled back: its staged policy was cancelled (another agent refused)", staged)
+    if len({a.policy_version for a in answers.values()}) > 1:  # the file changed while it was being staged
+        return _cancel_all(call, targets, "not swapped: the agents staged different versions (was the policy file "
+                           "rewritten?)", staged)
     runs = {a.run_id for a in answers.values()}
     if len(runs) > 1:  # a new run is just starting: no common step yet
-        return cancel("not swapped: the agents are not in one run yet (one is starting); try again", staged)
+        return _cancel_all(call, targets, "not swapped: the agents are not in one run yet (one is starting); try again",
+                           staged)
     episode, step = max((a.episode, a.step) for a in answers.values())
-    margin = _margin(first, answers[targets[0]], elapsed)
     at = dict(run_id=runs.pop(), episode=episode, step=max(0, step + margin))
-    committed = {}
-    for t in targets:
-        a = call(t, action=Reload.Request.COMMIT, **at)
-        committed[t] = {"success": a is not None and a.success, "reason": "no answer" if a is None else a.message}
+    committed = {t: _outcome(call(t, action=Reload.Request.COMMIT, **at)) for t in targets}
     if not all(r["success"] for r in committed.values()):
-        return cancel(f"not swapped: another agent could not commit at episode {episode} step {at['step']}",
-                      committed)
+        return _cancel_all(call, targets, f"not swapped: another agent could not commit at episode {episode} step "
+                           f"{at['step']}", committed)
     return _until_taken_over(call, targets, answers[targets[0]].policy_version, at, timeout)
 
 
