@@ -95,6 +95,47 @@ def test_a_refusal_rolls_back_the_agents_that_accepted(tmp_path, policies, capsy
             probe.close()
 
 
+@pytest.mark.slow  # the swap waits out its 10 s timeout
+def test_an_agent_that_never_answers_is_cancelled_too_and_nothing_is_swapped(tmp_path, policies, capsys):
+    """An agent whose STAGE gets no answer (even resent) may have staged all the same: the swap fails,
+    and it is sent CANCEL as the agents that accepted are."""
+    import rclpy
+    from rclpy.callback_groups import ReentrantCallbackGroup
+    from rclpy.task import Future
+
+    from jam_interfaces.srv import Reload
+
+    received = []
+
+    async def stage_unanswered(request, response):
+        received.append(request.action)
+        if request.action == Reload.Request.STAGE:
+            await Future()  # never answered
+        response.success, response.message = True, "cancelled"
+        return response
+
+    a, b = policies
+    env = ros_env()
+    with processes() as procs:
+        procs.append(_agent(env, tmp_path, 0, a))
+        probe = Probe(env)
+        silent = rclpy.create_node("agent", namespace="/jammer_1", context=probe.ctx)
+        silent.create_service(Reload, "/jammer_1/reload", stage_unanswered, callback_group=ReentrantCallbackGroup())
+        probe.executor.add_node(silent)
+        try:
+            probe.wait_for_node("agent", "/jammer_0")
+            code, results = _swap(capsys, "--policy", str(b))
+            assert code == 1, results
+            assert results["/jammer_1/agent"] == {"success": False, "reason": "no answer"}, results
+            assert "rolled back" in results["/jammer_0/agent"]["reason"], results
+            assert received.count(Reload.Request.STAGE) >= 2 and received[-1] == Reload.Request.CANCEL, received
+            assert _policy_path(probe, "/jammer_0/agent") == str(a)  # untouched: staged, then cancelled
+        finally:
+            probe.executor.remove_node(silent)
+            silent.destroy_node()
+            probe.close()
+
+
 def test_an_unanswered_request_is_sent_again_and_the_first_answer_counts():
     """jam swap's calls (call_service): a server that never answers the first copy of a request (as
     when its answer is dropped before discovery has matched the client) is answered on a resend;
