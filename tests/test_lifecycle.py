@@ -100,3 +100,56 @@ def test_an_agent_that_cannot_configure_stops_the_start_up_at_once_naming_it(tmp
         with live_system(tmp_path, policy=str(bad)):
             pass
     assert time.monotonic() - t0 < 45  # not the 60 s start-up timeout
+
+
+def test_a_transition_whose_answer_is_lost_is_seen_done_through_get_state_and_never_sent_twice():
+    """jam up's start-up (activate_lifecycle_nodes) against real services that make each transition
+    but never answer it (as when the answer is dropped before discovery has matched jam up's client):
+    the agent is still brought up, each transition sent once (a second configure would be refused).
+    A refused transition still fails, naming the node."""
+    import rclpy
+    from lifecycle_msgs.msg import State, Transition
+    from lifecycle_msgs.srv import ChangeState, GetState
+    from rclpy.callback_groups import ReentrantCallbackGroup
+    from rclpy.task import Future
+
+    from jam_training.live.lifecycle import activate_lifecycle_nodes
+
+    goal = {Transition.TRANSITION_CONFIGURE: State.PRIMARY_STATE_INACTIVE,
+            Transition.TRANSITION_ACTIVATE: State.PRIMARY_STATE_ACTIVE}
+    state, sent = {"id": State.PRIMARY_STATE_UNCONFIGURED}, []
+
+    async def change_unanswered(request, response):
+        sent.append(request.transition.id)
+        state["id"] = goal[request.transition.id]
+        await Future()  # made, never answered
+
+    def get_state(request, response):
+        response.current_state = State(id=state["id"], label="whatever")
+        return response
+
+    def refuse(request, response):
+        response.success = False
+        return response
+
+    probe = Probe(ros_env())
+    nodes = [rclpy.create_node("agent", namespace=ns, context=probe.ctx) for ns in ("/silent", "/refusing")]
+    nodes[0].create_service(ChangeState, "/silent/agent/change_state", change_unanswered,
+                            callback_group=ReentrantCallbackGroup())
+    nodes[0].create_service(GetState, "/silent/agent/get_state", get_state)
+    nodes[1].create_service(ChangeState, "/refusing/agent/change_state", refuse)
+    nodes[1].create_service(GetState, "/refusing/agent/get_state", get_state)
+    for node in nodes:
+        probe.executor.add_node(node)
+    try:
+        t0 = time.monotonic()
+        activate_lifecycle_nodes(["/silent/agent"], timeout=30)
+        assert sent == [Transition.TRANSITION_CONFIGURE, Transition.TRANSITION_ACTIVATE]
+        assert time.monotonic() - t0 < 20
+        with pytest.raises(RuntimeError, match="/refusing/agent refused to configure"):
+            activate_lifecycle_nodes(["/refusing/agent"], timeout=30)
+    finally:
+        for node in nodes:
+            probe.executor.remove_node(node)
+            node.destroy_node()
+        probe.close()

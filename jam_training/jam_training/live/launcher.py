@@ -22,6 +22,7 @@ from typing import Optional
 from jam_contract import topics
 from jam_sim.config import ScenarioConfig
 
+from .lifecycle import activate_lifecycle_nodes, deactivate_lifecycle_nodes
 from .supervisor import (RestartPolicy, StartupError, Supervisor, UpError, describe_exit, log_errors,
                          output_dir_problem)
 
@@ -229,70 +230,6 @@ class System:
             return []
         return deactivate_lifecycle_nodes([agents[k] for k in running], timeout, log_dir=self.log_dir,
                                           dead=lambda: [k for k in running if self.procs[k].poll() is not None])
-
-
-def activate_lifecycle_nodes(names: list[str], timeout: float, dead=lambda: [], log_dir: Path = Path(".")) -> None:
-    """Configure, then activate, every lifecycle node in ``names`` through its standard services
-    (``<node>/change_state``), and check that each reports ``active`` (``<node>/get_state``).
-    RuntimeError naming the node when one does not come up, refuses a transition, or dies
-    (``dead()``: the processes that have exited)."""
-    _drive_lifecycle_nodes(names, ("configure", "activate"), "active", timeout, dead, log_dir)
-
-
-def deactivate_lifecycle_nodes(names: list[str], timeout: float, dead=lambda: [], log_dir: Path = Path(".")) -> list[str]:
-    """Deactivate every lifecycle node in ``names`` (an agent then waits until its last messages
-    are acknowledged) and check that each reports ``inactive``. Each node on its own: returns why
-    any did not (a stop goes on whatever happens)."""
-    return _drive_lifecycle_nodes(names, ("deactivate",), "inactive", timeout, dead, log_dir, strict=False)
-
-
-def _drive_lifecycle_nodes(names: list[str], transitions: tuple[str, ...], wanted: str, timeout: float,
-                           dead, log_dir: Path, strict: bool = True) -> list[str]:
-    """Take every node through ``transitions`` to the state ``wanted``; strict: RuntimeError at the
-    first that does not get there, else the reasons of all that did not."""
-    from lifecycle_msgs.msg import State, Transition
-    from lifecycle_msgs.srv import ChangeState, GetState
-
-    from jam_contract.executors import private_node
-
-    ids = {"configure": Transition.TRANSITION_CONFIGURE, "activate": Transition.TRANSITION_ACTIVATE,
-           "deactivate": Transition.TRANSITION_DEACTIVATE}
-    wanted_id = {"active": State.PRIMARY_STATE_ACTIVE, "inactive": State.PRIMARY_STATE_INACTIVE}[wanted]
-    deadline = time.monotonic() + timeout
-
-    def call(client, request, what: str):
-        while not client.wait_for_service(timeout_sec=0.2):
-            if dead():
-                raise RuntimeError(f"{', '.join(dead())} exited before {what}; see its log in {log_dir}")
-            if time.monotonic() > deadline:
-                raise RuntimeError(f"no {client.srv_name} service within {timeout:.0f} s; see {log_dir}")
-        future = client.call_async(request)
-        while not future.done():  # a configure loads the policy and compiles kernels: seconds
-            executor.spin_once(timeout_sec=0.2)
-            if dead() or time.monotonic() > deadline:
-                why = f"{', '.join(dead())} exited" if dead() else "no answer"
-                raise RuntimeError(f"{client.srv_name} ({what}): {why}; see {log_dir}")
-        return future.result()
-
-    def drive(name: str) -> None:
-        client = node.create_client(ChangeState, f"{name}/change_state")
-        for label in transitions:
-            if not call(client, ChangeState.Request(transition=Transition(id=ids[label])), label).success:
-                raise RuntimeError(f"{name} refused to {label}; its log in {log_dir} says why")
-
-    failed: list[str] = []
-    with private_node("jam_up_lifecycle") as (node, executor):
-        for name in names:
-            try:
-                drive(name)
-                state = call(node.create_client(GetState, f"{name}/get_state"), GetState.Request(), "get_state")
-                if state.current_state.id != wanted_id:
-                    raise RuntimeError(f"{name} is {state.current_state.label}, not {wanted}; see {log_dir}")
-            except RuntimeError as err:
-                if strict:
-                    raise
-                failed.append(str(err))
-    return failed
 
 
 def wait_for_subscriptions(node_name: str, wanted: list[str], timeout: float, dead=lambda: []) -> bool:

@@ -1,0 +1,113 @@
+"""Lifecycle nodes (the agents) driven through their standard services, as `jam up` starts and
+stops them: <node>/change_state for each transition, <node>/get_state to check the state reached."""
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+
+def activate_lifecycle_nodes(names: list[str], timeout: float, dead=lambda: [], log_dir: Path = Path(".")) -> None:
+    """Configure, then activate, every lifecycle node in ``names`` through its standard services
+    (``<node>/change_state``), and check that each reports ``active`` (``<node>/get_state``).
+    RuntimeError naming the node when one does not come up, refuses a transition, or dies
+    (``dead()``: the processes that have exited)."""
+    _drive_lifecycle_nodes(names, ("configure", "activate"), "active", timeout, dead, log_dir)
+
+
+def deactivate_lifecycle_nodes(names: list[str], timeout: float, dead=lambda: [], log_dir: Path = Path(".")) -> list[str]:
+    """Deactivate every lifecycle node in ``names`` (an agent then waits until its last messages
+    are acknowledged) and check that each reports ``inactive``. Each node on its own: returns why
+    any did not (a stop goes on whatever happens)."""
+    return _drive_lifecycle_nodes(names, ("deactivate",), "inactive", timeout, dead, log_dir, strict=False)
+
+
+LIFECYCLE_POLL_S = 2.0  # a transition unanswered this long: get_state says whether it happened
+
+
+class _LifecycleDriver:
+    """Drives nodes through lifecycle transitions from a private node, each node on its own.
+
+    A node that answers before discovery has matched this client's response reader drops the answer
+    (rmw_fastrtps waits 100 ms for the match), which a loaded machine can outlast. A transition is
+    not idempotent (a second configure is refused), so it is sent once; while its answer is
+    missing, get_state (which is idempotent, and resent) tells whether the node has reached the
+    transition's goal."""
+
+    def __init__(self, node, executor, timeout: float, dead, log_dir: Path):
+        self.node, self.executor, self.dead, self.log_dir = node, executor, dead, log_dir
+        self.timeout, self.deadline = timeout, time.monotonic() + timeout
+
+    def fail_if_late(self, what: str) -> None:
+        if self.dead():
+            raise RuntimeError(f"{', '.join(self.dead())} exited before {what}; see its log in {self.log_dir}")
+        if time.monotonic() > self.deadline:
+            raise RuntimeError(f"{what}: no answer within {self.timeout:.0f} s; see {self.log_dir}")
+
+    def state(self, get_state):
+        """The node's lifecycle State, or None when no answer came meanwhile."""
+        from lifecycle_msgs.srv import GetState
+
+        from jam_contract.executors import call_service
+
+        answer = call_service(get_state, self.executor, GetState.Request(), LIFECYCLE_POLL_S,
+                              resend_s=LIFECYCLE_POLL_S / 2)
+        return None if answer is None else answer.current_state
+
+    def transition(self, change, get_state, transition_id: int, goal_id: int, label: str) -> bool:
+        """True once the node has made the transition (it answered so, or get_state shows its goal)."""
+        from lifecycle_msgs.msg import Transition
+        from lifecycle_msgs.srv import ChangeState
+
+        future = change.call_async(ChangeState.Request(transition=Transition(id=transition_id)))
+        try:
+            while True:  # a configure loads the policy and compiles kernels: seconds
+                self.executor.spin_until_future_complete(future, timeout_sec=LIFECYCLE_POLL_S)
+                if future.done():
+                    return future.result().success
+                if getattr(self.state(get_state), "id", None) == goal_id:
+                    return True  # made; its answer was lost
+                self.fail_if_late(f"{change.srv_name} ({label})")
+        finally:
+            if not future.done():
+                change.remove_pending_request(future)
+
+    def drive(self, name: str, transitions: tuple[str, ...], wanted: str) -> None:
+        from lifecycle_msgs.msg import State, Transition
+        from lifecycle_msgs.srv import ChangeState, GetState
+
+        ids = {"configure": Transition.TRANSITION_CONFIGURE, "activate": Transition.TRANSITION_ACTIVATE,
+               "deactivate": Transition.TRANSITION_DEACTIVATE}
+        goals = {"configure": State.PRIMARY_STATE_INACTIVE, "activate": State.PRIMARY_STATE_ACTIVE,
+                 "deactivate": State.PRIMARY_STATE_INACTIVE, "active": State.PRIMARY_STATE_ACTIVE,
+                 "inactive": State.PRIMARY_STATE_INACTIVE}
+        change = self.node.create_client(ChangeState, f"{name}/change_state")
+        get_state = self.node.create_client(GetState, f"{name}/get_state")  # matched meanwhile
+        for client in (change, get_state):
+            while not client.wait_for_service(timeout_sec=0.2):
+                self.fail_if_late(f"the {client.srv_name} service")
+        for label in transitions:
+            if not self.transition(change, get_state, ids[label], goals[label], label):
+                raise RuntimeError(f"{name} refused to {label}; its log in {self.log_dir} says why")
+        while (state := self.state(get_state)) is None:
+            self.fail_if_late(f"{name}/get_state")
+        if state.id != goals[wanted]:
+            raise RuntimeError(f"{name} is {state.label}, not {wanted}; see {self.log_dir}")
+
+
+def _drive_lifecycle_nodes(names: list[str], transitions: tuple[str, ...], wanted: str, timeout: float,
+                           dead, log_dir: Path, strict: bool = True) -> list[str]:
+    """Take every node through ``transitions`` to the state ``wanted``; strict: RuntimeError at the
+    first that does not get there, else the reasons of all that did not (see _LifecycleDriver)."""
+    from jam_contract.executors import private_node
+
+    failed: list[str] = []
+    with private_node("jam_up_lifecycle") as (node, executor):
+        driver = _LifecycleDriver(node, executor, timeout, dead, log_dir)
+        for name in names:
+            try:
+                driver.drive(name, transitions, wanted)
+            except RuntimeError as err:
+                if strict:
+                    raise
+                failed.append(str(err))
+    return failed
