@@ -106,8 +106,9 @@ class Actor(nn.Module):
         """The policy's standard deviation, averaged over the inputs ``x`` (no forward pass needed
         when it is a parameter: the update logs it every time, on the whole batch)."""
         if self.log_std is not None:
-            return float(self.log_std.clamp(self.cfg.log_std_min, self.cfg.log_std_max).exp()[0])
-        return float(self(x)[1].mean())
+            return float(self.log_std.detach().clamp(self.cfg.log_std_min, self.cfg.log_std_max).exp().mean())
+        with torch.no_grad():
+            return float(self(x)[1].mean())
 
     def log_prob(self, x: torch.Tensor, action: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """(log-probability of ``action``, entropy) under the current policy."""
