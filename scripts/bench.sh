@@ -28,6 +28,10 @@ rows = [
       f"{ros['decision_p99_ms_worst_run'][a]:.2f})", f"{v['p50']:.2f} / {v['p99']:.2f}", "p99 <= 2")
      for a, v in lat.items()] + [
     ("jam bench ros", "messages_lost (all runs)", str(ros["messages_lost"]), "0"),
+] + [("jam bench ros", f"CPU ms per step, while stepping (median run): {name}", f"{ms:.2f}", "")
+     for name, ms in ros.get("cpu_ms_per_step", {}).items()] + [
+    ("jam bench ros", f"CPU ms per step, all nodes (median run; busy cores {ros.get('busy_cores', 0):.2f} "
+     f"of {ros.get('cores')})", f"{ros.get('cpu_ms_per_step_total', 0):.2f}", ""),
     ("jam bench train", "seconds_per_100_episodes", f"{train['seconds_per_100_episodes']:.1f}", "<= 18"),
     ("jam bench train", "paper-scale training (5,000 episodes), minutes", f"{train['paper_scale_minutes']:.1f}", "<= 15"),
     ("jam bench train", "loop_iteration_s (10 live episodes + train + swap)", f"{train['loop_iteration_s']:.1f}", "<= 60"),

@@ -117,6 +117,24 @@ def test_ros_benchmark_reports_the_median_run_and_every_loss():
     assert summarize_ros_runs([run(400.0, 1.0, 0)])["lockstep_steps_per_s"] == 400.0
 
 
+def test_ros_benchmark_charges_each_node_its_cpu_between_the_first_and_the_last_step():
+    from jam_training.experiments.bench import _node_name, cpu_ms_per_step
+
+    assert _node_name(["/venv/bin/python", "/ws/install/jam_agent/lib/jam_agent/agent", "--ros-args", "-r",
+                       "__node:=agent", "-r", "__ns:=/jammer_1"]) == "jammer_1/agent"
+    assert _node_name(["/venv/bin/python", "/ws/install/jam_sim/lib/jam_sim/simulator", "--ros-args"]) == "simulator"
+    assert _node_name(["/venv/bin/python", "-c", "pass"]) is None
+    # start-up CPU before the first step (10 s of it here) is not charged; a node seen only after the
+    # start, or gone before the end, has no figure rather than a wrong one
+    samples = [(0.0, {"simulator": 10.0, "jammer_0/agent": 5.0}), (1.0, {"simulator": 10.5, "jammer_0/agent": 5.4}),
+               (2.0, {"simulator": 11.5, "jammer_0/agent": 6.2, "late": 1.0}), (3.0, {"late": 1.5})]
+    out = cpu_ms_per_step(samples, 0.5, 2.0, steps=100)
+    assert out["cpu_ms_per_step"] == pytest.approx({"simulator": 12.5, "jammer_0/agent": 10.0})
+    assert out["cpu_ms_per_step_total"] == pytest.approx(22.5)
+    assert out["busy_cores"] == pytest.approx(2.25 / 1.5)
+    assert cpu_ms_per_step(samples, 5.0, 6.0, steps=100) == {} and cpu_ms_per_step([], 0.0, 1.0, 10) == {}
+
+
 def test_training_benchmark_reports_the_pair_of_median_ratio():
     """Training and collection alone are timed in pairs; the pair of median ratio is reported, its
     two timings together (not the median of each, which could come from different pairs)."""

@@ -174,6 +174,8 @@ def test_simulator_realtime_without_agents_never_blocks(tmp_path):
     assert s["mode"] == "realtime" and s["steps"] == 60 and not s["aborted"], s
     assert s["wall_s"] < 3.0, s  # 60 ticks at 100 Hz: about 0.6 s
     assert s["missed_commands"] == [60, 60], s
+    started, ended = s["stepping_monotonic_s"]  # on this process's clock too (jam bench ros's CPU window)
+    assert t0 < started < ended < time.monotonic() and ended - started == pytest.approx(s["wall_s"]), s
 
 
 @pytest.mark.slow

@@ -293,7 +293,9 @@ class SimulatorNode(Node):
         return self.core.summary() | {
             "wall_s": wall, "steps_per_s": self.core.metrics.steps / wall if wall > 0 else None,
             "aborted": self.aborted, "episodes_completed": self.episode - self.first_episode, "mode": self.mode,
-            "first_episode": self.first_episode}
+            "first_episode": self.first_episode,
+            # on time.monotonic(), which every process of the machine shares (jam bench ros's CPU figures)
+            "stepping_monotonic_s": [self.t_run, self.t_end or time.monotonic()]}
 
     def write_summary(self) -> dict:
         summary = self.summary()

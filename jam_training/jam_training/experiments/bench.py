@@ -10,7 +10,7 @@ import shutil
 import tempfile
 import time
 from pathlib import Path
-from typing import Sequence
+from typing import Optional, Sequence
 
 import numba
 import numpy as np
@@ -107,6 +107,73 @@ def summarize_ros_runs(results: list[dict]) -> dict:
         "missed_commands": sum(r["missed_commands"] for r in results)}
 
 
+def _node_name(cmdline: list[str]) -> Optional[str]:
+    """'simulator', 'recorder', 'jammer_0/agent', ... for a node process started from the workspace."""
+    exe = next((arg for arg in cmdline if "/lib/jam_" in arg), None)
+    if exe is None:
+        return None
+    namespace = next((arg.split(":=", 1)[1].strip("/") for arg in cmdline if arg.startswith("__ns:=")), "")
+    return f"{namespace}/{Path(exe).name}" if namespace else Path(exe).name
+
+
+class NodeCpuSampler:
+    """CPU seconds (user + system, all threads) of every node process below this one, sampled every
+    ``period`` seconds on time.monotonic() (one clock for all processes on Linux) in a thread."""
+
+    def __init__(self, period: float = 0.05):
+        import threading
+
+        self.period, self.samples = period, []  # [(t, {node: cpu_s})]
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="cpu-sampler", daemon=True)
+
+    def _run(self) -> None:
+        import psutil
+
+        me, procs = psutil.Process(), {}
+        while not self._stop.wait(self.period):
+            with contextlib.suppress(psutil.Error):
+                for child in me.children(recursive=True):
+                    if child.pid not in procs:
+                        with contextlib.suppress(psutil.Error):
+                            procs[child.pid] = (child, _node_name(child.cmdline()))
+            now, cpu = time.monotonic(), {}
+            for child, name in list(procs.values()):
+                if name is not None:
+                    with contextlib.suppress(psutil.Error):  # gone: it no longer counts
+                        times = child.cpu_times()
+                        cpu[name] = cpu.get(name, 0.0) + times.user + times.system
+            self.samples.append((now, cpu))
+
+    def __enter__(self) -> "NodeCpuSampler":
+        self._thread.start()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self._stop.set()
+        self._thread.join()
+
+
+def cpu_ms_per_step(samples: list[tuple[float, dict]], start: float, end: float, steps: int) -> dict:
+    """Each node's CPU milliseconds per step between ``start`` and ``end`` (its samples linearly
+    interpolated at both), and the cores they kept busy together: {} unless samples bracket both."""
+    def at(t: float, name: str) -> Optional[float]:
+        points = [(ts, cpu[name]) for ts, cpu in samples if name in cpu]
+        for (t0, c0), (t1, c1) in zip(points, points[1:]):
+            if t0 <= t <= t1:
+                return c0 + (c1 - c0) * (t - t0) / (t1 - t0) if t1 > t0 else c0
+        return None
+
+    names = sorted({name for _, cpu in samples for name in cpu})
+    used = {name: (b - a) for name in names
+            if (a := at(start, name)) is not None and (b := at(end, name)) is not None}
+    if not used or steps <= 0 or end <= start:
+        return {}
+    return {"cpu_ms_per_step": {name: 1000 * c / steps for name, c in used.items()},
+            "cpu_ms_per_step_total": 1000 * sum(used.values()) / steps,
+            "busy_cores": sum(used.values()) / (end - start)}
+
+
 def _bench_ros_once(cfg: ScenarioConfig, scenario: str, overrides: list[str], episodes: int, seed: int) -> dict:
     from jam_contract import topics
 
@@ -116,7 +183,7 @@ def _bench_ros_once(cfg: ScenarioConfig, scenario: str, overrides: list[str], ep
 
     with ScratchRunDir("jam_bench_ros_") as run_dir:
         bag = run_dir.path / "bag"
-        with own_ros_domain():
+        with own_ros_domain(), NodeCpuSampler() as sampler:
             r = run_up(cfg, scenario, overrides, seed, episodes, "", str(bag), "lockstep", 10.0, False,
                        str(run_dir.path))
         run_dir.keep = True  # until the bag is read: a bag that cannot be read is worth keeping
@@ -138,6 +205,9 @@ def _bench_ros_once(cfg: ScenarioConfig, scenario: str, overrides: list[str], ep
         "messages_lost": messages_lost,
         "lost_by_topic": lost, "missed_commands": missed, "bag_messages": sum(recorded.values()),
         "kept_run_dir": str(run_dir.path) if messages_lost else None,  # bag and node logs, to see what was lost
+        # while stepping: what each node costs, and how much of the machine they use (the cores it has)
+        **cpu_ms_per_step(sampler.samples, *r.get("stepping_monotonic_s", (0.0, 0.0)), steps),
+        "cores": os.cpu_count(),
     }
 
 
