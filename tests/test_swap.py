@@ -95,8 +95,7 @@ def test_a_refusal_rolls_back_the_agents_that_accepted(tmp_path, policies, capsy
             probe.close()
 
 
-@pytest.mark.slow  # the swap waits out its 10 s timeout
-def test_an_agent_that_never_answers_is_cancelled_too_and_nothing_is_swapped(tmp_path, policies, capsys):
+def test_an_agent_that_never_answers_is_cancelled_too_and_nothing_is_swapped(tmp_path, policies):
     """An agent whose STAGE gets no answer (even resent) may have staged all the same: the swap fails,
     and it is sent CANCEL as the agents that accepted are."""
     import rclpy
@@ -104,6 +103,7 @@ def test_an_agent_that_never_answers_is_cancelled_too_and_nothing_is_swapped(tmp
     from rclpy.task import Future
 
     from jam_interfaces.srv import Reload
+    from jam_training.live.swap import swap_policy
 
     received = []
 
@@ -124,8 +124,7 @@ def test_an_agent_that_never_answers_is_cancelled_too_and_nothing_is_swapped(tmp
         probe.executor.add_node(silent)
         try:
             probe.wait_for_node("agent", "/jammer_0")
-            code, results = _swap(capsys, "--policy", str(b))
-            assert code == 1, results
+            results = swap_policy(str(b), expected=2, timeout=3.0)  # STAGE sent twice, then given up
             assert results["/jammer_1/agent"] == {"success": False, "reason": "no answer"}, results
             assert "rolled back" in results["/jammer_0/agent"]["reason"], results
             assert received.count(Reload.Request.STAGE) >= 2 and received[-1] == Reload.Request.CANCEL, received
