@@ -130,19 +130,22 @@ class NodeCpuSampler:
     def _run(self) -> None:
         import psutil
 
-        me, procs = psutil.Process(), {}
+        me, procs, scanned = psutil.Process(), {}, -1.0
         while not self._stop.wait(self.period):
+            rescan = time.monotonic() - scanned >= 1.0  # children() reads all of /proc: once a second
+            if rescan:
+                scanned = time.monotonic()
             with contextlib.suppress(psutil.Error):
-                for child in me.children(recursive=True):
-                    if child.pid not in procs:
+                for child in me.children(recursive=True) if rescan else ():
+                    if child.pid not in procs:  # named once it runs its node (not between fork and exec)
                         with contextlib.suppress(psutil.Error):
-                            procs[child.pid] = (child, _node_name(child.cmdline()))
+                            if (name := _node_name(child.cmdline())) is not None:
+                                procs[child.pid] = (child, name)
             now, cpu = time.monotonic(), {}
             for child, name in list(procs.values()):
-                if name is not None:
-                    with contextlib.suppress(psutil.Error):  # gone: it no longer counts
-                        times = child.cpu_times()
-                        cpu[name] = cpu.get(name, 0.0) + times.user + times.system
+                with contextlib.suppress(psutil.Error):  # gone: it no longer counts
+                    times = child.cpu_times()
+                    cpu[name] = cpu.get(name, 0.0) + times.user + times.system
             self.samples.append((now, cpu))
 
     def __enter__(self) -> "NodeCpuSampler":
