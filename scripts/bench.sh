@@ -16,6 +16,11 @@ import json, platform, subprocess, sys
 from datetime import datetime, timezone
 core, ros, train, sweep, env = (json.loads(a) for a in sys.argv[1:6])
 lat = ros["decision_latency_ms"]
+cpu_rows = [("jam bench ros", f"CPU ms per step, while stepping (median run): {name}", f"{ms:.2f}", "")
+            for name, ms in ros.get("cpu_ms_per_step", {}).items()]
+if cpu_rows:  # none when the sampler missed the stepping window
+    cpu_rows.append(("jam bench ros", f"CPU ms per step, all nodes (median run; busy cores {ros['busy_cores']:.2f} "
+                     f"of {ros['cores']})", f"{ros['cpu_ms_per_step_total']:.2f}", ""))
 rows = [
     ("jam bench core", "particle_steps_per_s (one core, median of 5)", f"{core['particle_steps_per_s'] / 1e6:.1f} M", ">= 20 M"),
     ("jam bench core", "env_steps_per_s, E = 1", f"{core['env_steps_per_s']['1']:,.0f}", ""),
@@ -28,10 +33,7 @@ rows = [
       f"{ros['decision_p99_ms_worst_run'][a]:.2f})", f"{v['p50']:.2f} / {v['p99']:.2f}", "p99 <= 2")
      for a, v in lat.items()] + [
     ("jam bench ros", "messages_lost (all runs)", str(ros["messages_lost"]), "0"),
-] + [("jam bench ros", f"CPU ms per step, while stepping (median run): {name}", f"{ms:.2f}", "")
-     for name, ms in ros.get("cpu_ms_per_step", {}).items()] + [
-    ("jam bench ros", f"CPU ms per step, all nodes (median run; busy cores {ros.get('busy_cores', 0):.2f} "
-     f"of {ros.get('cores')})", f"{ros.get('cpu_ms_per_step_total', 0):.2f}", ""),
+] + cpu_rows + [
     ("jam bench train", "seconds_per_100_episodes", f"{train['seconds_per_100_episodes']:.1f}", "<= 18"),
     ("jam bench train", "paper-scale training (5,000 episodes), minutes", f"{train['paper_scale_minutes']:.1f}", "<= 15"),
     ("jam bench train", "loop_iteration_s (10 live episodes + train + swap)", f"{train['loop_iteration_s']:.1f}", "<= 60"),

@@ -106,7 +106,7 @@ def test_a_transition_whose_answer_is_lost_is_seen_done_through_get_state_and_ne
     """jam up's start-up (activate_lifecycle_nodes) against real services that make each transition
     but never answer it (as when the answer is dropped before discovery has matched jam up's client):
     the agent is still brought up, each transition sent once (a second configure would be refused).
-    A refused transition still fails, naming the node."""
+    A refused transition fails, naming the node, whether its answer comes or not."""
     import rclpy
     from lifecycle_msgs.msg import State, Transition
     from lifecycle_msgs.srv import ChangeState, GetState
@@ -132,13 +132,24 @@ def test_a_transition_whose_answer_is_lost_is_seen_done_through_get_state_and_ne
         response.success = False
         return response
 
+    async def refuse_unanswered(request, response):
+        sent.append(request.transition.id)
+        await Future()  # refused (the state stays), never answered
+
+    def unconfigured(request, response):
+        response.current_state = State(id=State.PRIMARY_STATE_UNCONFIGURED, label="unconfigured")
+        return response
+
     probe = Probe(ros_env())
-    nodes = [rclpy.create_node("agent", namespace=ns, context=probe.ctx) for ns in ("/silent", "/refusing")]
+    nodes = [rclpy.create_node("agent", namespace=ns, context=probe.ctx) for ns in ("/silent", "/refusing", "/mute")]
     nodes[0].create_service(ChangeState, "/silent/agent/change_state", change_unanswered,
                             callback_group=ReentrantCallbackGroup())
     nodes[0].create_service(GetState, "/silent/agent/get_state", get_state)
     nodes[1].create_service(ChangeState, "/refusing/agent/change_state", refuse)
-    nodes[1].create_service(GetState, "/refusing/agent/get_state", get_state)
+    nodes[1].create_service(GetState, "/refusing/agent/get_state", unconfigured)
+    nodes[2].create_service(ChangeState, "/mute/agent/change_state", refuse_unanswered,
+                            callback_group=ReentrantCallbackGroup())
+    nodes[2].create_service(GetState, "/mute/agent/get_state", unconfigured)
     for node in nodes:
         probe.executor.add_node(node)
     try:
@@ -148,6 +159,10 @@ def test_a_transition_whose_answer_is_lost_is_seen_done_through_get_state_and_ne
         assert time.monotonic() - t0 < 20
         with pytest.raises(RuntimeError, match="/refusing/agent refused to configure"):
             activate_lifecycle_nodes(["/refusing/agent"], timeout=30)
+        t0, sent[:] = time.monotonic(), []
+        with pytest.raises(RuntimeError, match="/mute/agent refused to configure"):  # its answer lost: get_state
+            activate_lifecycle_nodes(["/mute/agent"], timeout=30)
+        assert sent == [Transition.TRANSITION_CONFIGURE] and time.monotonic() - t0 < 20
     finally:
         for node in nodes:
             probe.executor.remove_node(node)

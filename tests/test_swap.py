@@ -124,7 +124,10 @@ def test_an_agent_that_never_answers_is_cancelled_too_and_nothing_is_swapped(tmp
         probe.executor.add_node(silent)
         try:
             probe.wait_for_node("agent", "/jammer_0")
-            results = swap_policy(str(b), expected=2, timeout=3.0)  # STAGE sent twice, then given up
+            ready = probe.node.create_client(Reload, "/jammer_0/reload")  # configured: the 5 s are the swap's
+            wait_for(ready.service_is_ready, 30, what="the agent's reload service")
+            # named (no wait for the graph to list them); STAGE sent every 2 s, given up after 5
+            results = swap_policy(str(b), agents=["jammer_0", "jammer_1"], timeout=5.0)
             assert results["/jammer_1/agent"] == {"success": False, "reason": "no answer"}, results
             assert "rolled back" in results["/jammer_0/agent"]["reason"], results
             assert received.count(Reload.Request.STAGE) >= 2 and received[-1] == Reload.Request.CANCEL, received

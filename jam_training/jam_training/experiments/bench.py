@@ -108,12 +108,14 @@ def summarize_ros_runs(results: list[dict]) -> dict:
 
 
 def _node_name(cmdline: list[str]) -> Optional[str]:
-    """'simulator', 'recorder', 'jammer_0/agent', ... for a node process started from the workspace."""
+    """'simulator', 'recorder', 'jammer_0/agent', ... (namespace / node name, else the executable's)
+    for a node process started from the workspace."""
     exe = next((arg for arg in cmdline if "/lib/jam_" in arg), None)
     if exe is None:
         return None
-    namespace = next((arg.split(":=", 1)[1].strip("/") for arg in cmdline if arg.startswith("__ns:=")), "")
-    return f"{namespace}/{Path(exe).name}" if namespace else Path(exe).name
+    remapped = {arg.split(":=", 1)[0]: arg.split(":=", 1)[1].strip("/") for arg in cmdline
+                if arg.startswith(("__ns:=", "__node:="))}
+    return "/".join(p for p in (remapped.get("__ns", ""), remapped.get("__node", Path(exe).name)) if p)
 
 
 class NodeCpuSampler:
@@ -130,22 +132,22 @@ class NodeCpuSampler:
     def _run(self) -> None:
         import psutil
 
-        me, procs, scanned = psutil.Process(), {}, -1.0
+        me, procs, unnamed, scanned = psutil.Process(), {}, {}, -1.0
         while not self._stop.wait(self.period):
-            rescan = time.monotonic() - scanned >= 1.0  # children() reads all of /proc: once a second
-            if rescan:
+            if time.monotonic() - scanned >= 1.0:  # children() reads all of /proc: once a second
                 scanned = time.monotonic()
-            with contextlib.suppress(psutil.Error):
-                for child in me.children(recursive=True) if rescan else ():
-                    if child.pid not in procs:  # named once it runs its node (not between fork and exec)
-                        with contextlib.suppress(psutil.Error):
-                            if (name := _node_name(child.cmdline())) is not None:
-                                procs[child.pid] = (child, name)
+                with contextlib.suppress(psutil.Error):
+                    unnamed.update({c.pid: c for c in me.children(recursive=True) if c.pid not in procs})
+            for pid, child in list(unnamed.items()):  # named once it runs its node (not between fork and exec)
+                with contextlib.suppress(psutil.Error):
+                    if (name := _node_name(child.cmdline())) is not None:
+                        procs[pid] = (child, name)
+                        del unnamed[pid]
             now, cpu = time.monotonic(), {}
-            for child, name in list(procs.values()):
-                with contextlib.suppress(psutil.Error):  # gone: it no longer counts
+            for pid, (child, name) in list(procs.items()):
+                with contextlib.suppress(psutil.Error):  # gone: no sample
                     times = child.cpu_times()
-                    cpu[name] = cpu.get(name, 0.0) + times.user + times.system
+                    cpu[f"{name}#{pid}"] = times.user + times.system
             self.samples.append((now, cpu))
 
     def __enter__(self) -> "NodeCpuSampler":
@@ -159,7 +161,9 @@ class NodeCpuSampler:
 
 def cpu_ms_per_step(samples: list[tuple[float, dict]], start: float, end: float, steps: int) -> dict:
     """Each node's CPU milliseconds per step between ``start`` and ``end`` (its samples linearly
-    interpolated at both), and the cores they kept busy together: {} unless samples bracket both."""
+    interpolated at both), and the cores they kept busy together: {} unless samples bracket both.
+    Samples are keyed 'node#pid': a node that ran as more than one process meanwhile (restarted)
+    has no figure rather than a wrong one."""
     def at(t: float, name: str) -> Optional[float]:
         points = [(ts, cpu[name]) for ts, cpu in samples if name in cpu]
         for (t0, c0), (t1, c1) in zip(points, points[1:]):
@@ -167,9 +171,11 @@ def cpu_ms_per_step(samples: list[tuple[float, dict]], start: float, end: float,
                 return c0 + (c1 - c0) * (t - t0) / (t1 - t0) if t1 > t0 else c0
         return None
 
-    names = sorted({name for _, cpu in samples for name in cpu})
-    used = {name: (b - a) for name in names
-            if (a := at(start, name)) is not None and (b := at(end, name)) is not None}
+    pids: dict[str, list[str]] = {}  # node -> the processes sampled within the window
+    for key in sorted({key for ts, cpu in samples if start <= ts <= end for key in cpu}):
+        pids.setdefault(key.rsplit("#", 1)[0], []).append(key)
+    used = {name: (b - a) for name, (key, *others) in pids.items()
+            if not others and (a := at(start, key)) is not None and (b := at(end, key)) is not None}
     if not used or steps <= 0 or end <= start:
         return {}
     return {"cpu_ms_per_step": {name: 1000 * c / steps for name, c in used.items()},

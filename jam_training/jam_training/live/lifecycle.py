@@ -54,18 +54,30 @@ class _LifecycleDriver:
         return None if answer is None else answer.current_state
 
     def transition(self, change, get_state, transition_id: int, goal_id: int, label: str) -> bool:
-        """True once the node has made the transition (it answered so, or get_state shows its goal)."""
-        from lifecycle_msgs.msg import Transition
+        """Whether the node made the transition: as it answered, or - its answer lost - as get_state
+        shows. The node serves get_state only between transitions (its lifecycle services share one
+        mutually exclusive callback group), so a steady state other than the goal, seen twice
+        LIFECYCLE_POLL_S apart, is a transition refused (not one still to come)."""
+        from lifecycle_msgs.msg import State, Transition
         from lifecycle_msgs.srv import ChangeState
 
         future = change.call_async(ChangeState.Request(transition=Transition(id=transition_id)))
+        steady = (State.PRIMARY_STATE_UNCONFIGURED, State.PRIMARY_STATE_INACTIVE, State.PRIMARY_STATE_ACTIVE,
+                  State.PRIMARY_STATE_FINALIZED)
+        refused_seen = 0
         try:
             while True:  # a configure loads the policy and compiles kernels: seconds
                 self.executor.spin_until_future_complete(future, timeout_sec=LIFECYCLE_POLL_S)
                 if future.done():
                     return future.result().success
-                if getattr(self.state(get_state), "id", None) == goal_id:
+                state = getattr(self.state(get_state), "id", None)
+                if future.done():  # answered meanwhile after all
+                    return future.result().success
+                if state == goal_id:
                     return True  # made; its answer was lost
+                refused_seen = refused_seen + 1 if state in steady else 0
+                if refused_seen >= 2:
+                    return False  # refused; its answer was lost
                 self.fail_if_late(f"{change.srv_name} ({label})")
         finally:
             if not future.done():
