@@ -4,6 +4,7 @@ over at one step. Real agent
 processes; the refusing agent is a real node in the test process whose reload service declines."""
 from __future__ import annotations
 
+import contextlib
 import json
 import shutil
 
@@ -65,41 +66,50 @@ def test_a_missing_agent_means_no_agent_is_swapped(tmp_path, policies, capsys):
             probe.close()
 
 
-def test_a_refusal_rolls_back_the_agents_that_accepted(tmp_path, policies, capsys):
+@contextlib.contextmanager
+def _a_real_agent_and_a_test_node(tmp_path, policy, reload_callback):
+    """A real agent of jammer 0 (with ``policy``), and jammer 1's agent a node in the test process
+    whose reload service is ``reload_callback`` (in a reentrant group: it may wait forever). Yields
+    the probe once the real agent is up."""
     import rclpy
+    from rclpy.callback_groups import ReentrantCallbackGroup
+
     from jam_interfaces.srv import Reload
 
+    env = ros_env()
+    with processes() as procs:
+        procs.append(_agent(env, tmp_path, 0, policy))
+        probe = Probe(env)
+        fake = rclpy.create_node("agent", namespace="/jammer_1", context=probe.ctx)
+        fake.create_service(Reload, "/jammer_1/reload", reload_callback, callback_group=ReentrantCallbackGroup())
+        probe.executor.add_node(fake)
+        try:
+            probe.wait_for_node("agent", "/jammer_0")
+            yield probe
+        finally:
+            probe.executor.remove_node(fake)
+            fake.destroy_node()
+            probe.close()
+
+
+def test_a_refusal_rolls_back_the_agents_that_accepted(tmp_path, policies, capsys):
     def refuse(request, response):
         response.success, response.message = False, "refused by the test"
         return response
 
     a, b = policies
-    env = ros_env()
-    with processes() as procs:
-        procs.append(_agent(env, tmp_path, 0, a))
-        probe = Probe(env)
-        refusing = rclpy.create_node("agent", namespace="/jammer_1", context=probe.ctx)
-        refusing.create_service(Reload, "/jammer_1/reload", refuse)
-        probe.executor.add_node(refusing)
-        try:
-            probe.wait_for_node("agent", "/jammer_0")
-            code, results = _swap(capsys, "--policy", str(b))
-            assert code == 1, results
-            assert results["/jammer_1/agent"] == {"success": False, "reason": "refused by the test"}
-            assert not results["/jammer_0/agent"]["success"]
-            assert "rolled back" in results["/jammer_0/agent"]["reason"]
-            assert _policy_path(probe, "/jammer_0/agent") == str(a)  # untouched: staged, then cancelled
-        finally:
-            probe.executor.remove_node(refusing)
-            refusing.destroy_node()
-            probe.close()
+    with _a_real_agent_and_a_test_node(tmp_path, a, refuse) as probe:
+        code, results = _swap(capsys, "--policy", str(b))
+        assert code == 1, results
+        assert results["/jammer_1/agent"] == {"success": False, "reason": "refused by the test"}
+        assert not results["/jammer_0/agent"]["success"]
+        assert "rolled back" in results["/jammer_0/agent"]["reason"]
+        assert _policy_path(probe, "/jammer_0/agent") == str(a)  # untouched: staged, then cancelled
 
 
 def test_an_agent_that_never_answers_is_cancelled_too_and_nothing_is_swapped(tmp_path, policies):
     """An agent whose STAGE gets no answer (even resent) may have staged all the same: the swap fails,
     and it is sent CANCEL as the agents that accepted are."""
-    import rclpy
-    from rclpy.callback_groups import ReentrantCallbackGroup
     from rclpy.task import Future
 
     from jam_interfaces.srv import Reload
@@ -115,27 +125,15 @@ def test_an_agent_that_never_answers_is_cancelled_too_and_nothing_is_swapped(tmp
         return response
 
     a, b = policies
-    env = ros_env()
-    with processes() as procs:
-        procs.append(_agent(env, tmp_path, 0, a))
-        probe = Probe(env)
-        silent = rclpy.create_node("agent", namespace="/jammer_1", context=probe.ctx)
-        silent.create_service(Reload, "/jammer_1/reload", stage_unanswered, callback_group=ReentrantCallbackGroup())
-        probe.executor.add_node(silent)
-        try:
-            probe.wait_for_node("agent", "/jammer_0")
-            ready = probe.node.create_client(Reload, "/jammer_0/reload")  # configured: the 5 s are the swap's
-            wait_for(ready.service_is_ready, 30, what="the agent's reload service")
-            # named (no wait for the graph to list them); STAGE sent every 2 s, given up after 5
-            results = swap_policy(str(b), agents=["jammer_0", "jammer_1"], timeout=5.0)
-            assert results["/jammer_1/agent"] == {"success": False, "reason": "no answer"}, results
-            assert "rolled back" in results["/jammer_0/agent"]["reason"], results
-            assert received.count(Reload.Request.STAGE) >= 2 and received[-1] == Reload.Request.CANCEL, received
-            assert _policy_path(probe, "/jammer_0/agent") == str(a)  # untouched: staged, then cancelled
-        finally:
-            probe.executor.remove_node(silent)
-            silent.destroy_node()
-            probe.close()
+    with _a_real_agent_and_a_test_node(tmp_path, a, stage_unanswered) as probe:
+        ready = probe.node.create_client(Reload, "/jammer_0/reload")  # configured: the 5 s are the swap's
+        wait_for(ready.service_is_ready, 30, what="the agent's reload service")
+        # named (no wait for the graph to list them); STAGE sent every 2 s, given up after 5
+        results = swap_policy(str(b), agents=["jammer_0", "jammer_1"], timeout=5.0)
+        assert results["/jammer_1/agent"] == {"success": False, "reason": "no answer"}, results
+        assert "rolled back" in results["/jammer_0/agent"]["reason"], results
+        assert received.count(Reload.Request.STAGE) >= 2 and received[-1] == Reload.Request.CANCEL, received
+        assert _policy_path(probe, "/jammer_0/agent") == str(a)  # untouched: staged, then cancelled
 
 
 def test_an_unanswered_request_is_sent_again_and_the_first_answer_counts():
