@@ -128,10 +128,11 @@ def test_ros_benchmark_charges_each_node_its_cpu_between_the_first_and_the_last_
                        "__node:=recorder_b"]) == "recorder_b"
     # start-up CPU before the first step (10 s of it here) is not charged; a node seen only after the
     # start, gone before the end, or restarted meanwhile (two processes) has no figure, not a wrong one
-    samples = [(0.0, {"simulator#1": 10.0, "jammer_0/agent#2": 5.0, "recorder#3": 2.0}),
-               (1.0, {"simulator#1": 10.5, "jammer_0/agent#2": 5.4, "recorder#4": 0.1}),
-               (2.0, {"simulator#1": 11.5, "jammer_0/agent#2": 6.2, "late#5": 1.0, "recorder#4": 0.3}),
-               (3.0, {"late#5": 1.5})]
+    sim, agent, late = ("simulator", 1), ("jammer_0/agent", 2), ("late", 5)
+    samples = [(0.0, {sim: 10.0, agent: 5.0, ("recorder", 3): 2.0}),
+               (1.0, {sim: 10.5, agent: 5.4, ("recorder", 4): 0.1}),
+               (2.0, {sim: 11.5, agent: 6.2, late: 1.0, ("recorder", 4): 0.3}),
+               (3.0, {late: 1.5})]
     out = cpu_ms_per_step(samples, 0.5, 2.0, steps=100)
     assert out["cpu_ms_per_step"] == pytest.approx({"simulator": 12.5, "jammer_0/agent": 10.0})
     assert out["cpu_ms_per_step_total"] == pytest.approx(22.5)

@@ -125,7 +125,7 @@ class NodeCpuSampler:
     def __init__(self, period: float = 0.05):
         import threading
 
-        self.period, self.samples = period, []  # [(t, {node: cpu_s})]
+        self.period, self.samples = period, []  # [(t, {(node, pid): cpu_s})]
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name="cpu-sampler", daemon=True)
 
@@ -147,7 +147,7 @@ class NodeCpuSampler:
             for pid, (child, name) in list(procs.items()):
                 with contextlib.suppress(psutil.Error):  # gone: no sample
                     times = child.cpu_times()
-                    cpu[f"{name}#{pid}"] = times.user + times.system
+                    cpu[(name, pid)] = times.user + times.system
             self.samples.append((now, cpu))
 
     def __enter__(self) -> "NodeCpuSampler":
@@ -162,18 +162,18 @@ class NodeCpuSampler:
 def cpu_ms_per_step(samples: list[tuple[float, dict]], start: float, end: float, steps: int) -> dict:
     """Each node's CPU milliseconds per step between ``start`` and ``end`` (its samples linearly
     interpolated at both), and the cores they kept busy together: {} unless samples bracket both.
-    Samples are keyed 'node#pid': a node that ran as more than one process meanwhile (restarted)
+    Samples are keyed (node, pid): a node that ran as more than one process meanwhile (restarted)
     has no figure rather than a wrong one."""
-    def at(t: float, name: str) -> Optional[float]:
-        points = [(ts, cpu[name]) for ts, cpu in samples if name in cpu]
+    def at(t: float, key: tuple) -> Optional[float]:
+        points = [(ts, cpu[key]) for ts, cpu in samples if key in cpu]
         for (t0, c0), (t1, c1) in zip(points, points[1:]):
             if t0 <= t <= t1:
                 return c0 + (c1 - c0) * (t - t0) / (t1 - t0) if t1 > t0 else c0
         return None
 
-    pids: dict[str, list[str]] = {}  # node -> the processes sampled within the window
+    pids: dict[str, list[tuple]] = {}  # node -> its processes sampled within the window
     for key in sorted({key for ts, cpu in samples if start <= ts <= end for key in cpu}):
-        pids.setdefault(key.rsplit("#", 1)[0], []).append(key)
+        pids.setdefault(key[0], []).append(key)
     used = {name: (b - a) for name, (key, *others) in pids.items()
             if not others and (a := at(start, key)) is not None and (b := at(end, key)) is not None}
     if not used or steps <= 0 or end <= start:

@@ -11,14 +11,14 @@ def activate_lifecycle_nodes(names: list[str], timeout: float, dead=lambda: [], 
     (``<node>/change_state``), and check that each reports ``active`` (``<node>/get_state``).
     RuntimeError naming the node when one does not come up, refuses a transition, or dies
     (``dead()``: the processes that have exited)."""
-    _drive_lifecycle_nodes(names, ("configure", "activate"), "active", timeout, dead, log_dir)
+    _drive_lifecycle_nodes(names, ("configure", "activate"), timeout, dead, log_dir)
 
 
 def deactivate_lifecycle_nodes(names: list[str], timeout: float, dead=lambda: [], log_dir: Path = Path(".")) -> list[str]:
     """Deactivate every lifecycle node in ``names`` (an agent then waits until its last messages
     are acknowledged) and check that each reports ``inactive``. Each node on its own: returns why
     any did not (a stop goes on whatever happens)."""
-    return _drive_lifecycle_nodes(names, ("deactivate",), "inactive", timeout, dead, log_dir, strict=False)
+    return _drive_lifecycle_nodes(names, ("deactivate",), timeout, dead, log_dir, strict=False)
 
 
 LIFECYCLE_POLL_S = 2.0  # a transition unanswered this long: get_state says whether it happened
@@ -68,10 +68,8 @@ class _LifecycleDriver:
         try:
             while True:  # a configure loads the policy and compiles kernels: seconds
                 self.executor.spin_until_future_complete(future, timeout_sec=LIFECYCLE_POLL_S)
-                if future.done():
-                    return future.result().success
-                state = getattr(self.state(get_state), "id", None)
-                if future.done():  # answered meanwhile after all
+                state = None if future.done() else getattr(self.state(get_state), "id", None)
+                if future.done():  # answered (also while get_state was asked)
                     return future.result().success
                 if state == goal_id:
                     return True  # made; its answer was lost
@@ -83,15 +81,16 @@ class _LifecycleDriver:
             if not future.done():
                 change.remove_pending_request(future)
 
-    def drive(self, name: str, transitions: tuple[str, ...], wanted: str) -> None:
+    def drive(self, name: str, transitions: tuple[str, ...]) -> None:
+        """Through ``transitions``, then check the node is in the last one's goal state."""
         from lifecycle_msgs.msg import State, Transition
         from lifecycle_msgs.srv import ChangeState, GetState
 
         ids = {"configure": Transition.TRANSITION_CONFIGURE, "activate": Transition.TRANSITION_ACTIVATE,
                "deactivate": Transition.TRANSITION_DEACTIVATE}
         goals = {"configure": State.PRIMARY_STATE_INACTIVE, "activate": State.PRIMARY_STATE_ACTIVE,
-                 "deactivate": State.PRIMARY_STATE_INACTIVE, "active": State.PRIMARY_STATE_ACTIVE,
-                 "inactive": State.PRIMARY_STATE_INACTIVE}
+                 "deactivate": State.PRIMARY_STATE_INACTIVE}
+        wanted = {State.PRIMARY_STATE_INACTIVE: "inactive", State.PRIMARY_STATE_ACTIVE: "active"}[goals[transitions[-1]]]
         change = self.node.create_client(ChangeState, f"{name}/change_state")
         get_state = self.node.create_client(GetState, f"{name}/get_state")  # matched meanwhile
         for client in (change, get_state):
@@ -102,13 +101,13 @@ class _LifecycleDriver:
                 raise RuntimeError(f"{name} refused to {label}; its log in {self.log_dir} says why")
         while (state := self.state(get_state)) is None:
             self.fail_if_late(f"{name}/get_state")
-        if state.id != goals[wanted]:
+        if state.id != goals[transitions[-1]]:
             raise RuntimeError(f"{name} is {state.label}, not {wanted}; see {self.log_dir}")
 
 
-def _drive_lifecycle_nodes(names: list[str], transitions: tuple[str, ...], wanted: str, timeout: float,
-                           dead, log_dir: Path, strict: bool = True) -> list[str]:
-    """Take every node through ``transitions`` to the state ``wanted``; strict: RuntimeError at the
+def _drive_lifecycle_nodes(names: list[str], transitions: tuple[str, ...], timeout: float, dead, log_dir: Path,
+                           strict: bool = True) -> list[str]:
+    """Take every node through ``transitions`` to the last one's goal state; strict: RuntimeError at the
     first that does not get there, else the reasons of all that did not (see _LifecycleDriver)."""
     from jam_contract.executors import private_node
 
@@ -117,7 +116,7 @@ def _drive_lifecycle_nodes(names: list[str], transitions: tuple[str, ...], wante
         driver = _LifecycleDriver(node, executor, timeout, dead, log_dir)
         for name in names:
             try:
-                driver.drive(name, transitions, wanted)
+                driver.drive(name, transitions)
             except RuntimeError as err:
                 if strict:
                     raise
