@@ -26,15 +26,27 @@ def _state(probe, ns):
     return _call(probe, GetState, f"{ns}/agent/get_state", GetState.Request()).current_state.label
 
 
-def test_agent_started_by_hand_configures_and_activates_itself(tmp_path):
+def test_agent_started_by_hand_configures_and_activates_itself_and_refuses_what_active_does_not_offer(tmp_path):
+    """A transition its state does not offer (configure by id, as a second jam up on the domain
+    sends to a running agent; cleanup by label) is answered success=false: rclpy's own handler
+    raises there, which ended the agent's spin."""
+    from lifecycle_msgs.msg import Transition
+    from lifecycle_msgs.srv import ChangeState
+
     log = tmp_path / "agent.log"
     env = ros_env()
     with processes() as procs:
-        procs.append(start([executable("jam_agent", "agent"), "--ros-args", "-r", "__ns:=/jammer_0"], env, log))
+        agent = start([executable("jam_agent", "agent"), "--ros-args", "-r", "__ns:=/jammer_0"], env, log)
+        procs.append(agent)
         probe = Probe(env)
         try:
             assert _state(probe, "/jammer_0") == "active", log.read_text()
             wait_for(lambda: probe.node.count_subscribers("/jammer_0/bearings") > 0, 20, what="bearings subscription")
+            for transition in (Transition(id=Transition.TRANSITION_CONFIGURE), Transition(label="cleanup")):
+                answer = _call(probe, ChangeState, "/jammer_0/agent/change_state", ChangeState.Request(transition=transition))
+                assert not answer.success
+            assert _state(probe, "/jammer_0") == "active" and agent.poll() is None, log.read_text()
+            assert "change_state refused: transition 1 is not available in state 'active'" in log.read_text()
         finally:
             probe.close()
 
@@ -168,3 +180,33 @@ def test_a_transition_whose_answer_is_lost_is_seen_done_through_get_state_and_ne
             probe.executor.remove_node(node)
             node.destroy_node()
         probe.close()
+
+
+def test_a_second_system_on_the_same_domain_stops_at_start_up_and_leaves_the_running_one_active(tmp_path):
+    """A second jam up on the domain of a running system: its lifecycle requests would reach the
+    running agents too (one service name, two servers), so it refuses before sending any."""
+    from jam_sim.config import load_scenario
+    from livesystem import live_system
+    from jam_training.live.launcher import System, on_domain, system_plan
+    from jam_training.live.supervisor import StartupError
+
+    with live_system(tmp_path / "first", episodes=0) as (first, env, _):
+        cfg = load_scenario("paper_2v2")
+        plan = system_plan(cfg, "paper_2v2", [], 1, 1, "", "", "lockstep", 10.0, run_dir=str(tmp_path / "second"))
+        second = System(plan, tmp_path / "second" / "logs", env)
+        with on_domain(env["ROS_DOMAIN_ID"]):
+            try:
+                with pytest.raises(StartupError, match=r"(/jammer_0/agent on ROS_DOMAIN_ID \d+ is active before this "
+                                                       r"start-up configured it|2 nodes named /jammer_0/agent on "
+                                                       r"ROS_DOMAIN_ID \d+): another system runs on this domain"):
+                    second.start_before_simulator(cfg.num_jammers)
+            finally:
+                second.stop_all()
+        probe = Probe(env)
+        try:
+            for w in range(2):
+                assert _state(probe, f"/jammer_{w}") == "active"
+        finally:
+            probe.close()
+        assert not first.dead(), [first.failure(k) for k in first.dead()]
+        assert not any("change_state refused" in log.read_text() for log in first.logs.values())

@@ -50,6 +50,7 @@ SUCCESS, FAILURE = TransitionCallbackReturn.SUCCESS, TransitionCallbackReturn.FA
 class AgentNode(LifecycleNode):
     def __init__(self, **kwargs):
         super().__init__("agent", **kwargs)
+        self._guard_change_state()
         self.core = None
         self.failed = None  # why configure failed (autostart exits with it)
         self._subscription = None
@@ -84,6 +85,28 @@ class AgentNode(LifecycleNode):
 
 
     # -- lifecycle ---------------------------------------------------------------------------------
+    def _guard_change_state(self) -> None:
+        """change_state answers success=false to a transition the current state does not offer
+        (configure on an active agent, as a second `jam up` on the same domain sends). rclpy 7.1's
+        own handler raises on a transition id that is not available, and a callback that raises ends
+        the node's spin: one bad request would kill the agent."""
+        service = self._service_change_state
+        handle = service.callback
+
+        def on_change_state(request, response):
+            transition = request.transition
+            offered = self._state_machine.available_transitions  # (id, label, start, ..., goal, ...)
+            if not any((transition.label or transition.id) == (label if transition.label else tid)
+                       for tid, label, *_ in offered):
+                state = self._state_machine.current_state[1]
+                self.get_logger().warn(f"change_state refused: transition {transition.label or transition.id} "
+                                       f"is not available in state '{state}' (another jam up on this domain?)")
+                response.success = False
+                return response
+            return handle(request, response)
+
+        service.callback = on_change_state
+
     def on_configure(self, state) -> TransitionCallbackReturn:
         log = self.get_logger()
         try:

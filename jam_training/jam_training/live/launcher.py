@@ -22,7 +22,7 @@ from typing import Optional
 from jam_contract import topics
 from jam_sim.config import ScenarioConfig
 
-from .lifecycle import activate_lifecycle_nodes, deactivate_lifecycle_nodes
+from .lifecycle import AnotherSystemError, activate_lifecycle_nodes, deactivate_lifecycle_nodes
 from .supervisor import (RestartPolicy, StartupError, Supervisor, UpError, describe_exit, log_errors,
                          output_dir_problem)
 
@@ -135,6 +135,7 @@ class System:
         self.procs: dict[str, subprocess.Popen] = {}
         self.logs: dict[str, Path] = {}  # each node's current log (a restart gets <key>.<n>.log)
         self.params_file = write_params_file(plan, self.log_dir / "params.yaml")
+        self.namesakes_seen = False  # another system's nodes of the same names on the domain
 
     @staticmethod
     def key(spec: NodeSpec) -> str:
@@ -171,6 +172,9 @@ class System:
         try:
             activate_lifecycle_nodes([s.fully_qualified_name for s in agents], timeout,
                                      dead=self.dead, log_dir=self.log_dir)
+        except AnotherSystemError as err:
+            self.namesakes_seen = True  # stop_all must not deactivate by name: the other system's agents too
+            raise StartupError(str(err)) from None
         except RuntimeError as err:  # name the cause: a dead node's exit, or what a refusing agent logged
             if self.dead():
                 raise StartupError(self._why(str(err))) from None
@@ -216,7 +220,7 @@ class System:
         rest = sorted((k for k in self.procs if k not in simulators), key=lambda k: "recorder" in k)
         for key in simulators:
             self.stop(key)
-        if any("recorder" in k and self.procs[k].poll() is None for k in rest):
+        if any("recorder" in k and self.procs[k].poll() is None for k in rest) and not self.namesakes_seen:
             self.deactivate_agents()
         for key in rest:
             self.stop(key)
