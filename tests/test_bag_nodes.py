@@ -281,7 +281,7 @@ def test_player_rate_order_topics_clock_and_pause(tmp_path):
 # the nodes' parameters are typed, checked and read-only; the recorder stamps with the node clock
 # =================================================================================================
 @pytest.mark.ros
-@pytest.mark.parametrize("bad", ["max_bag_size:=-1", "chunk_size:=big", "flush_interval:=true"])
+@pytest.mark.parametrize("bad", ["max_bag_size:=-1", "chunk_size:=big", "flush_interval:=true", "flush_intervall:=1.0"])
 def test_recorder_refuses_bad_parameters(tmp_path, bad):
     out = tmp_path / "never"
     with processes() as procs:

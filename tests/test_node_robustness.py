@@ -129,6 +129,7 @@ def test_agent_drops_bad_input_and_stays_alive(tmp_path):
 @pytest.mark.parametrize("param, message", [
     ("scenario:=no_such_preset", "presets: paper_2v2"),
     ("policy_path:=/nonexistent.safetensors", "no such checkpoint"),
+    ("polcy_path:=/x.safetensors", "unknown parameter(s) 'polcy_path' (did you mean policy_path?)"),
 ])
 def test_agent_refuses_bad_config(tmp_path, param, message):
     log = tmp_path / "agent.log"
@@ -142,16 +143,22 @@ def test_agent_refuses_bad_config(tmp_path, param, message):
     assert "Traceback" not in text, text
 
 
-def test_simulator_refuses_bad_mode(tmp_path):
+@pytest.mark.parametrize("param, messages", [
+    ("mode:=sideways", ["sideways", "lockstep or realtime"]),
+    # rclpy types -p 0 as an integer, which a double parameter refuses: the message says what to write
+    ("wait_for_agents:=0", ["wait_for_agents", "a floating-point parameter: write e.g. 1.0, not 1"]),
+    ("marker_evry:=5", ["unknown parameter(s) 'marker_evry' (did you mean marker_every?)", "simulator takes: "]),
+])
+def test_simulator_refuses_a_bad_or_unknown_parameter_naming_it(tmp_path, param, messages):
     log = tmp_path / "sim.log"
     t0 = time.monotonic()
     with processes() as procs:
-        sim = start(_sim_cmd("mode:=sideways"), ros_env(), log)
+        sim = start(_sim_cmd(param), ros_env(), log)
         procs.append(sim)
         rc = sim.wait(30)
     text = _log(log)
     assert rc == 2, text
-    assert "sideways" in text and "lockstep or realtime" in text, text
+    assert all(m in text for m in messages), text
     assert time.monotonic() - t0 < 15, "the bad parameter must be refused at once"
 
 

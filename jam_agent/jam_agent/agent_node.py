@@ -33,7 +33,7 @@ from rclpy.parameter import Parameter
 
 from jam_contract import codecs, records, topics
 from jam_contract.executors import freeze_startup_heap, init_node_process, make_executor, spin
-from jam_contract.params import ParameterError, declare
+from jam_contract.params import ParameterError, declare, refuse_unknown_parameters
 from jam_interfaces import msg as jm
 from jam_interfaces import srv as js
 from jam_sim.config import ConfigError, load_scenario, parse_overrides
@@ -59,6 +59,7 @@ class AgentNode(LifecycleNode):
         self._recording_path = False  # set while a committed swap records its file in policy_path
         try:
             self._declare_parameters()
+            refuse_unknown_parameters(self)
         except ParameterError as err:
             self.failed = str(err)
             self.get_logger().fatal(self.failed)

@@ -36,7 +36,7 @@ from std_srvs.srv import SetBool, Trigger
 from jam_bag import BagError, bag_info, iter_messages
 from jam_bag.recorder import message_class
 from jam_contract.executors import init_node_process, raise_as_shutdown, spin
-from jam_contract.params import declare
+from jam_contract.params import declare, refuse_unknown_parameters
 
 CLOCK_TOPIC = "/clock"
 CLOCK_PERIOD_S = 0.025  # /clock at 40 Hz in the gaps between messages (rosbag2's default rate)
@@ -63,6 +63,7 @@ class Player(Node):
     def __init__(self):
         super().__init__("player")
         self._declare_parameters()
+        refuse_unknown_parameters(self)
         if not self.bag:
             raise ValueError("parameter 'bag' is required (-p bag:=path/to/bag)")
         self.finished = Future()

@@ -39,7 +39,7 @@ from std_srvs.srv import Trigger
 
 from jam_bag import DEFAULT_CHUNK_SIZE, GAP_TOPIC, GAPS_KEY, BagError, BagWriter, normalize_type, type_hash
 from jam_contract.executors import freeze_startup_heap, init_node_process, make_executor, spin
-from jam_contract.params import declare
+from jam_contract.params import declare, refuse_unknown_parameters
 
 EXCLUDED_TOPICS = ("/rosout", "/parameter_events")
 DISCOVERY_PERIOD_S = 0.5
@@ -75,6 +75,7 @@ class Recorder(Node):
         chunk_size = declare(self, "chunk_size", DEFAULT_CHUNK_SIZE, "MCAP chunk size in bytes", low=1)
         flush_interval = declare(self, "flush_interval", 0.0, "seconds between forced chunk ends; 0 = never",
                                  low=0.0, high=3600.0)
+        refuse_unknown_parameters(self)
         self.output = output or os.path.join("bags", time.strftime("jam_%Y_%m_%d-%H_%M_%S"))
         self.writer = BagWriter(self.output, max_bag_size_bytes=max_bag_size, chunk_size=chunk_size)
         entries = self.get_parameter_or("topics", Parameter("topics", value=[])).value

@@ -38,7 +38,28 @@ def declare(node, name: str, default: Any, description: str, *, read_only: bool 
     try:
         value = node.declare_parameter(name, default, desc).value
     except ParameterException as err:  # type or range: rclpy's message names the parameter
-        raise ParameterError(f"parameter '{name}': {err}") from None
+        hint = " (a floating-point parameter: write e.g. 1.0, not 1)" if isinstance(default, float) else ""
+        raise ParameterError(f"parameter '{name}': {err}{hint}") from None
     if choices and value not in choices:
         raise ParameterError(f"parameter '{name}' must be {' or '.join(choices)}, got '{value}'")
     return value
+
+
+def refuse_unknown_parameters(node) -> None:
+    """ParameterError naming each parameter given to ``node`` (-p, a params file) that it does not
+    declare, with the closest declared names: rclpy ignores such a value, so a misspelt
+    ``-p polcy_path:=...`` would otherwise start the node silently with its default. Call it after
+    the node has declared all its parameters."""
+    import difflib
+
+    given = getattr(node, "_parameter_overrides", {})  # rclpy keeps no public list of the overrides
+    unknown = sorted(n for n in given if not node.has_parameter(n) and not n.startswith("qos_overrides."))
+    if unknown:
+        known = sorted(node.list_parameters([], 0).names)  # depth 0: every declared name
+
+        def named(n: str) -> str:
+            near = difflib.get_close_matches(n, known, n=2)
+            return f"'{n}'" + (f" (did you mean {' or '.join(near)}?)" if near else "")
+
+        raise ParameterError(f"unknown parameter(s) {'; '.join(map(named, unknown))}; "
+                             f"{node.get_name()} takes: {', '.join(known)}")

@@ -32,7 +32,7 @@ from visualization_msgs.msg import MarkerArray
 
 from jam_contract import codecs, records, topics
 from jam_contract.executors import freeze_startup_heap, init_node_process, make_executor, spin
-from jam_contract.params import ParameterError, declare
+from jam_contract.params import ParameterError, declare, refuse_unknown_parameters
 from jam_interfaces import msg as jm
 
 from .angles import wrap
@@ -53,6 +53,7 @@ class SimulatorNode(Node):
         self.summary_written = False
         try:
             self._declare_parameters()
+            refuse_unknown_parameters(self)
             self.cfg = load_scenario(self.scenario, parse_overrides(self.overrides))
         except (ConfigError, ParameterError) as err:
             self.error = str(err)
