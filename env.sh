@@ -4,6 +4,7 @@
 # - puts the repo's bin/ (the `jam` command) on PATH
 # - ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST unless already set (keeps DDS traffic on this host)
 # - FASTRTPS_DEFAULT_PROFILES_FILE: the project's Fast DDS defaults, unless already set
+# - JAM_ROOT: this checkout, which jam's default paths (results/runs, docs) are under from any directory
 # Run scripts/setup.sh first (and again after changing packages; it is a no-op when nothing changed).
 if [ -n "${BASH_VERSION:-}" ]; then
     _jam_root="$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)"
@@ -39,6 +40,8 @@ case ":$PATH:" in
     *) export PATH="$_jam_root/bin:$PATH" ;;
 esac
 export ROS_AUTOMATIC_DISCOVERY_RANGE="${ROS_AUTOMATIC_DISCOVERY_RANGE:-LOCALHOST}"
+# the checkout: jam's default paths (results/runs, docs) are under it from any directory
+export JAM_ROOT="$_jam_root"
 # Fast DDS defaults for lockstep rates (jam_interfaces/dds/fastdds_profiles.xml says what and why)
 export FASTRTPS_DEFAULT_PROFILES_FILE="${FASTRTPS_DEFAULT_PROFILES_FILE:-$_jam_root/ros_ws/install/jam_interfaces/share/jam_interfaces/dds/fastdds_profiles.xml}"
 

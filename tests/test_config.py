@@ -325,6 +325,39 @@ def test_invalid_override_is_a_config_error_naming_the_field():
         load_scenario("paper_2v2", overrides={"sensing.bearing_noise_sd": 0.2})
 
 
+def test_a_set_error_names_the_set_and_close_field_names_not_the_preset_file(capsys):
+    """jam config --set world.foo=1 once said 'invalid scenario configuration (.../presets/paper_2v2.yaml):
+    field world.foo: Extra inputs are not permitted', as if the preset were wrong."""
+    from jam_training.cli import main
+
+    for item, expected in [
+            ("world.foo=1", "unknown field 'world.foo' (from --set); the fields of 'world': region_size, jammers"),
+            ("sensing.bearing_noise_sd=0.2", "unknown field 'sensing.bearing_noise_sd' (from --set); did you mean "
+                                             "'sensing.bearing_noise_std'?"),
+            ("bearing_noise_std=0.2", "did you mean 'sensing.bearing_noise_std'?"),  # the same name, elsewhere
+            ("world.jammers.0.facing=1", "field 'world.jammers' (from --set) is a list: --set sets it whole, as a "
+                                         "YAML list, not an item of it; e.g. --set 'world.jammers=[{position: "),
+            ("world.region_size=-1", "invalid --set value: field 'world.region_size': Input should be greater"),
+            ("world.jammers=5", "invalid --set value: field 'world.jammers': Input should be a valid list")]:
+        assert main(["config", "--set", item]) == 2, item
+        err = capsys.readouterr().err
+        assert expected in err, (item, err)
+        assert "presets" not in err and "paper_2v2.yaml" not in err, err
+    jammers = "[{position: [10, 10], facing: 0.5}]"  # the whole list, as the message says, works
+    assert main(["config", "--set", f"world.jammers={jammers}"]) == 0
+    assert yaml.safe_load(capsys.readouterr().out)["world"]["jammers"] == [{"position": [10.0, 10.0], "facing": 0.5}]
+
+
+def test_an_error_of_the_file_itself_still_names_the_file(tmp_path):
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("world: {region_size: -1}\n")
+    with pytest.raises(ConfigError, match=r"invalid scenario configuration \(.*bad.yaml\): field 'world.region_size'"):
+        load_scenario(bad, {"beam.beamwidth_deg": 20})
+    with pytest.raises(ConfigError, match="unknown field 'world.num_adversary' \\(from override\\); did you mean "
+                                          "'world.num_adversaries'"):
+        load_scenario("paper_2v2").with_overrides({"world.num_adversary": 3})
+
+
 def test_with_overrides_is_a_copy():
     base = load_scenario("paper_2v3")
     cfg = base.with_overrides({"world.follower_aim_prob": 0.5, "reward.mode": "team", "name": "x"})

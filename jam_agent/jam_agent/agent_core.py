@@ -11,7 +11,7 @@ import numpy as np
 from jam_sim.config import ConfigError, ScenarioConfig
 
 from .actor import apply_action
-from .checkpoint import CheckpointError, load_policy, untrained_version
+from .checkpoint import CheckpointError, load_policy, training_mismatches, untrained_version
 from .team import JammerTeam, make_actor
 
 LATENCY_WINDOW = 10_000  # decisions kept for the latency percentiles: memory stays bounded in long runs
@@ -51,15 +51,20 @@ class AgentCore:
         self.counters = {"received": 0, "runs": 0, "decisions": 0, "missing_bearings": 0, "swaps": 0,
                          "noise_std_mismatch": 0, "foreign_publishers": 0}
         self.rejected: dict[str, int] = {}
+        # where this scenario differs from the training scenario of the policy loaded last (its
+        # fields that change what the actor sees or the world's motion), "field: trained X, now Y"
+        # each; empty for the untrained actor and for a policy used as trained
+        self.training_mismatches: list[str] = []
         self.latencies_ns: deque[int] = deque(maxlen=LATENCY_WINDOW)  # the newest decisions only
 
     def load(self, path: str, immediate: bool = False, hold: bool = False) -> str:
         """Validate a checkpoint; it becomes active at the next step (or now; or, held, at the step a
-        commit names: jam swap's staging). Raises CheckpointError."""
+        commit names: jam swap's staging). Raises CheckpointError. Sets ``training_mismatches``."""
         if isinstance(self.pending_at, tuple):  # committed for a step not reached yet: it stays
             raise CheckpointError(f"a committed swap is pending for episode {self.pending_at[1]} step "
                                   f"{self.pending_at[2]}; load again once it has taken over")
         ckpt = load_policy(path, self.cfg)
+        self.training_mismatches = [str(m) for m in training_mismatches(ckpt.metadata, self.cfg, path)]
         self.committed_took_over = False
         if immediate:
             self._activate(ckpt.actor, ckpt.version, ckpt.acting_mode)

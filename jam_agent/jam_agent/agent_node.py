@@ -185,17 +185,22 @@ class AgentNode(LifecycleNode):
         deterministic = True if self.p_deterministic else ACTION_MODES[self.p_mode]
         core = AgentCore(cfg, jammer, self.p_seed, deterministic)
         core.warm_up()
-        from .policies import default_policy_path
+        from .policies import default_policy_path, no_default_warning
 
-        shipped = default_policy_path()
+        shipped = default_policy_path(cfg)
         if self.p_policy:
             core.load(self.p_policy, immediate=True)
         elif shipped is not None:
             core.load(str(shipped), immediate=True)
             self.get_logger().info(f"no policy_path: using the shipped default policy {shipped.name}")
         else:
-            self.get_logger().warn("no policy_path and no shipped default policy: using an untrained seeded actor")
+            self.get_logger().warn(no_default_warning(cfg))
+        self._warn_training_mismatches(core)
         return core
+
+    def _warn_training_mismatches(self, core: AgentCore) -> None:
+        if core.training_mismatches:
+            self.get_logger().warn("policy used outside its training scenario: " + "; ".join(core.training_mismatches))
 
     # -- data and swaps ------------------------------------------------------------------------------
     def _on_bearings(self, msg) -> None:
@@ -234,6 +239,7 @@ class AgentNode(LifecycleNode):
             return False, str(err)
         self.get_logger().info(f"policy {path} (version {version}) "
                                f"{'staged' if hold else 'takes over at the next step'}")
+        self._warn_training_mismatches(self.core)
         return True, version
 
     def _on_params(self, params) -> SetParametersResult:

@@ -9,15 +9,16 @@ from __future__ import annotations
 
 import hashlib
 import json
+import re
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Optional
+from typing import Any, NamedTuple, Optional
 
 import torch
 from safetensors import SafetensorError, safe_open
 from safetensors.torch import save_file
 
-from jam_sim.config import ConfigError, PolicyConfig, ScenarioConfig
+from jam_sim.config import ConfigError, PolicyConfig, ScenarioConfig, from_dict, load_scenario, preset_names
 
 from .actor import Actor
 
@@ -87,8 +88,20 @@ def save_policy(path, actor: Actor, cfg: ScenarioConfig, training_episodes: int 
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(path.name + ".tmp")
     save_file(tensors, str(tmp), metadata=meta)
+    tmp.chmod(0o666 & ~_umask())  # safetensors writes 0600: a shipped or installed policy must be readable
     tmp.replace(path)
     return version
+
+
+def _umask() -> int:
+    """This process's umask, read without setting it (os.umask would change it for every thread)."""
+    try:
+        for line in Path("/proc/self/status").read_text().splitlines():
+            if line.startswith("Umask:"):
+                return int(line.split()[1], 8)
+    except (OSError, ValueError, IndexError):
+        pass
+    return 0o022
 
 
 def read_metadata(path) -> dict[str, str]:
@@ -194,3 +207,81 @@ def untrained_version(seed: int) -> str:
     return f"untrained-seed{int(seed)}"
 
 
+
+
+# -- what a policy was trained on ---------------------------------------------------------------
+# The scenario fields that change what the actor sees or how the world it acts in moves: a policy
+# used where one of them differs from its training acts outside what it learned. Not compared: the
+# episode length (the actor does not see time), the reward (it scores, it does not move anything),
+# the filter's process noise and belief encoding (the policy's own: the team uses the file's), and
+# the policy and training sections (the file's own architecture).
+TRAINING_RELEVANT = ("world.region_size", "world.jammers", "world.num_adversaries", "world.leader_start",
+                     "world.follower_start", "world.follower_spacing", "world.step_length", "world.turn_angle_deg",
+                     "world.repeat_prob", "world.follower_aim_prob", "world.follow_distance",
+                     "beam.beamwidth_deg", "beam.max_slew_deg", "sensing.bearing_noise_std", "sensing.frame",
+                     "filter.num_particles", "filter.resampling")
+
+
+class Mismatch(NamedTuple):
+    """A training-relevant field whose value differs from the policy's training scenario."""
+    field: str
+    trained: Any
+    now: Any
+
+    def __str__(self) -> str:
+        return f"{self.field}: trained {self.trained}, now {self.now}"
+
+
+def _field(cfg: ScenarioConfig, dotted: str):
+    value = cfg.model_dump(mode="json")
+    for part in dotted.split("."):
+        value = value[part]
+    return value
+
+
+def scenario_differences(trained: ScenarioConfig, cfg: ScenarioConfig) -> list[Mismatch]:
+    """The TRAINING_RELEVANT fields where ``cfg`` (the scenario a policy is used in) differs from
+    ``trained`` (the one it was trained in), in that order; empty when it is used as trained."""
+    return [Mismatch(f, _field(trained, f), _field(cfg, f)) for f in TRAINING_RELEVANT
+            if _field(trained, f) != _field(cfg, f)]
+
+
+_CELL = re.compile(r"_pm(\d+(?:\.\d*)?(?:e-?\d+)?)$")
+
+
+def training_scenario(meta: dict[str, str], path=None) -> Optional[ScenarioConfig]:
+    """The scenario a policy was trained in: its ``scenario_config`` (or a resume state's
+    ``config``); for a file that records neither, its preset ``scenario`` with its ``recipe``, at
+    the p_m of the sweep cell directory (<scenario>_pm<p_m>, jam sweep's layout) it lies in or was
+    shipped from. None when that cannot be told (a scenario from a YAML file, a bad record)."""
+    for key in ("scenario_config", "config"):
+        if meta.get(key):
+            try:
+                return from_dict(json.loads(meta[key]), f"policy metadata {key}")
+            except (ValueError, TypeError):
+                return None
+    name = meta.get("scenario", "")
+    if name not in preset_names():
+        return None
+    overrides: dict[str, Any] = {}
+    origin = meta.get("shipped_from") or path
+    for d in Path(origin).parents if origin else ():
+        m = _CELL.search(d.name)
+        if m and d.name[:m.start()] == name:
+            overrides["sensing.bearing_noise_std"] = float(m.group(1))
+            break
+    try:
+        return load_scenario(name, overrides, recipe=meta.get("recipe") or "paper")
+    except (ConfigError, OSError, ValueError):
+        return None
+
+
+def training_mismatches(meta: dict[str, str], cfg: ScenarioConfig, path=None) -> list[Mismatch]:
+    """Where ``cfg`` differs from the policy's training scenario (scenario_differences); a policy
+    whose training scenario cannot be told, and that was trained for another scenario name, is
+    reported as that one difference."""
+    trained = training_scenario(meta, path)
+    if trained is None:
+        name = meta.get("scenario", "?")
+        return [] if name == cfg.name else [Mismatch("scenario (its configuration is not recorded)", name, cfg.name)]
+    return scenario_differences(trained, cfg)

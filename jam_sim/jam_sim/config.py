@@ -6,7 +6,9 @@ Angles are radians unless the field name says ``_deg``.
 """
 from __future__ import annotations
 
+import difflib
 import math
+import os
 from pathlib import Path
 from typing import Annotated, Any, Literal, Optional
 
@@ -19,6 +21,24 @@ RECIPE_DIR = PRESET_DIR / "recipes"
 
 class ConfigError(ValueError):
     """A configuration that does not fit the schema; the message names the field."""
+
+
+def project_root() -> Path:
+    """The checkout the project runs from, which relative default paths (results/runs, docs) are
+    under whatever the current directory: $JAM_ROOT (env.sh exports it), else the nearest directory
+    above this package holding env.sh and bin/jam (the source tree, or the colcon install space
+    inside it), else the current directory."""
+    if os.environ.get("JAM_ROOT"):
+        return Path(os.environ["JAM_ROOT"])
+    for parent in Path(__file__).resolve().parents:
+        if (parent / "env.sh").is_file() and (parent / "bin" / "jam").is_file():
+            return parent
+    return Path.cwd()
+
+
+def project_path(relative: str | Path) -> Path:
+    """``relative`` under project_root(): a default path that does not depend on the current directory."""
+    return project_root() / relative
 
 
 class _Strict(BaseModel):
@@ -211,7 +231,10 @@ class ScenarioConfig(_Strict):
 
     def with_overrides(self, overrides: dict[str, Any]) -> "ScenarioConfig":
         """A copy with dotted-path overrides, e.g. {"sensing.bearing_noise_std": 0.2}."""
-        return from_dict(_deep_merge(self.model_dump(mode="python"), _expand_dotted(overrides)))
+        nested = _expand_dotted(overrides)
+        check_override_fields(nested, "override")
+        return from_dict(_deep_merge(self.model_dump(mode="python"), nested), overridden=_leaf_keys(nested),
+                         override_source="override")
 
     def to_yaml(self) -> str:
         return yaml.safe_dump(self.model_dump(mode="json"), sort_keys=False)
@@ -238,21 +261,106 @@ def _deep_merge(base: dict[str, Any], extra: dict[str, Any]) -> dict[str, Any]:
     return out
 
 
-def _format_error(err: ValidationError, source: str) -> str:
-    lines = []
+# -- overrides: checked against the schema before they are merged, so that their errors name them --
+def _section(annotation) -> Optional[type[BaseModel]]:
+    return annotation if isinstance(annotation, type) and issubclass(annotation, BaseModel) else None
+
+
+def _is_sequence(annotation) -> bool:
+    return getattr(annotation, "__origin__", annotation) in (list, tuple)
+
+
+def _field_names(model: type[BaseModel] = ScenarioConfig, prefix: str = "") -> list[str]:
+    """Every dotted field name of the schema, sections included."""
+    names = []
+    for name, info in model.model_fields.items():
+        names.append(prefix + name)
+        sub = _section(info.annotation)
+        if sub is not None:
+            names += _field_names(sub, f"{prefix}{name}.")
+    return names
+
+
+def _unknown_field(dotted: str, model: type[BaseModel], prefix: str, source: str) -> ConfigError:
+    """An unknown field, with the close matches of its name: in its section, or the same or a close
+    name elsewhere (e.g. bearing_noise_std -> sensing.bearing_noise_std)."""
+    leaf = dotted[len(prefix):].split(".")[0]
+    here = [prefix + n for n in difflib.get_close_matches(leaf, list(model.model_fields), n=3, cutoff=0.6)]
+    anywhere = [n for n in _field_names() if difflib.SequenceMatcher(None, leaf, n.rsplit(".", 1)[-1]).ratio() >= 0.85]
+    matches = list(dict.fromkeys(here + anywhere))[:4]
+    message = f"unknown field '{dotted}' (from {source})"
+    if matches:
+        return ConfigError(f"{message}; did you mean {' or '.join(repr(m) for m in matches)}?")
+    section = f"'{prefix.rstrip('.')}'" if prefix else "a scenario"
+    return ConfigError(f"{message}; the fields of {section}: {', '.join(model.model_fields)}")
+
+
+def _example(info) -> str:
+    value = info.get_default(call_default_factory=True)
+    if isinstance(value, (list, tuple)):
+        value = [v.model_dump(mode="json") if isinstance(v, BaseModel) else v for v in value]
+    return yaml.safe_dump(value, default_flow_style=True, sort_keys=False, width=10_000).strip()
+
+
+def check_override_fields(nested: dict[str, Any], source: str = "--set",
+                          model: type[BaseModel] = ScenarioConfig, prefix: str = "") -> None:
+    """ConfigError naming the override (and ``source``) for a field the schema does not have, or for
+    an item of a list (a list is given whole)."""
+    for key, value in nested.items():
+        dotted = f"{prefix}{key}"
+        info = model.model_fields.get(str(key))
+        if info is None:
+            raise _unknown_field(dotted, model, prefix, source)
+        if not isinstance(value, dict):
+            continue
+        sub = _section(info.annotation)
+        if sub is not None:
+            check_override_fields(value, source, sub, dotted + ".")
+        elif _is_sequence(info.annotation):
+            raise ConfigError(f"field '{dotted}' (from {source}) is a list: {source} sets it whole, as a YAML list, "
+                              f"not an item of it; e.g. {source} '{dotted}={_example(info)}'")
+        else:
+            raise ConfigError(f"unknown field '{dotted}.{next(iter(value))}' (from {source}): '{dotted}' is a value, "
+                              "not a section")
+
+
+def _leaf_keys(nested: dict[str, Any], prefix: str = "") -> list[str]:
+    keys = []
+    for key, value in nested.items():
+        if isinstance(value, dict) and value:
+            keys += _leaf_keys(value, f"{prefix}{key}.")
+        else:
+            keys.append(f"{prefix}{key}")
+    return keys
+
+
+def _blames(field: str, overridden) -> bool:
+    """Whether the error at ``field`` comes from an override (the field, inside it, or a section
+    check over it)."""
+    return any(field == k or field.startswith(k + ".") or k.startswith(field + ".") for k in overridden)
+
+
+def _format_error(err: ValidationError, source: str, overridden=(), override_source: str = "--set") -> str:
+    lines, blamed = [], []
     for e in err.errors():
         field = ".".join(str(p) for p in e["loc"]) or "<root>"
-        lines.append(f"field '{field}': {e['msg']}" + (f" (got {e['input']!r})" if "input" in e and not isinstance(e["input"], dict) else ""))
+        blamed.append(_blames(field, overridden))
+        got = f" (got {e['input']!r})" if "input" in e and not isinstance(e["input"], dict) else ""
+        lines.append(f"field '{field}'{f' (from {override_source})' if blamed[-1] else ''}: {e['msg']}{got}")
+    if all(blamed):
+        return f"invalid {override_source} value: " + "; ".join(line.replace(f" (from {override_source})", "", 1)
+                                                                for line in lines)
     return f"invalid scenario configuration ({source}): " + "; ".join(lines)
 
 
-def from_dict(data: dict[str, Any], source: str = "dict") -> ScenarioConfig:
+def from_dict(data: dict[str, Any], source: str = "dict", overridden=(), override_source: str = "--set") -> ScenarioConfig:
+    """``overridden``: the dotted fields set by overrides, which an error in them is blamed on."""
     if not isinstance(data, dict):
         raise ConfigError(f"invalid scenario configuration ({source}): expected a mapping, got {type(data).__name__}")
     try:
         return ScenarioConfig.model_validate(data)
     except ValidationError as err:
-        raise ConfigError(_format_error(err, source)) from None
+        raise ConfigError(_format_error(err, source, overridden, override_source)) from None
 
 
 def parse_overrides(items) -> dict[str, Any]:
@@ -322,8 +430,11 @@ def load_scenario(name_or_path: str | Path = "paper_2v2", overrides: Optional[di
         raise ConfigError(f"scenario file {path} is not valid YAML: {err}") from None
     if data is None:  # an empty document: all defaults
         data = {}
+    nested = _expand_dotted(overrides or {})
+    check_override_fields(nested)  # before the file: an override's error names it, not the preset
     if isinstance(data, dict):
         data.setdefault("name", path.stem)
         if isinstance(data.get("training", {}), dict):
             data = apply_recipe(data, recipe, overrides)
-    return from_dict(data, source=str(path))
+    # training.recipe is --recipe's field: the recipe's own values are not the override's
+    return from_dict(data, source=str(path), overridden=[k for k in _leaf_keys(nested) if k != "training.recipe"])

@@ -14,10 +14,11 @@ import tempfile
 from pathlib import Path
 from typing import Optional, Sequence
 
-from jam_sim.config import ConfigError, ScenarioConfig, load_scenario, parse_overrides, preset_names, recipe_names
+from jam_sim.config import (ConfigError, ScenarioConfig, load_scenario, parse_overrides, preset_names, project_path,
+                            recipe_names)
 
 from .console import emit, err, note, print_json
-from .strategies import ALL_STRATEGIES, TRAINING_STRATEGIES, get_strategy
+from .strategies import ALL_STRATEGIES, TRAINING_STRATEGIES
 
 
 def _scenario(args) -> ScenarioConfig:
@@ -46,6 +47,12 @@ def _add_scenario_args(p: argparse.ArgumentParser) -> None:
                                                   "scenario's training.recipe, else paper)")
     p.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
                    help="override one configuration field, e.g. --set sensing.bearing_noise_std=0.2")
+
+
+def _project_dir_arg(p: argparse.ArgumentParser, flag: str, relative: str, help_text: str) -> None:
+    """A directory whose default is in the project's checkout whatever the current directory; a path
+    given on the command line is taken as given (a relative one from the current directory)."""
+    p.add_argument(flag, default=str(project_path(relative)), help=f"{help_text} (default: %(default)s)")
 
 
 def _add_ray_args(p: argparse.ArgumentParser, in_process_default: bool = False) -> None:
@@ -173,43 +180,61 @@ def cmd_swap(args) -> int:
     return 0 if all_swapped(results) else 1
 
 
+def _scenario_flags(args) -> list[str]:
+    """--scenario, --recipe and --set as given: what another command needs to configure the same world."""
+    flags = [] if args.scenario == "paper_2v2" else ["--scenario", args.scenario]
+    flags += ["--recipe", args.recipe] if args.recipe else []
+    return flags + [f for item in args.set for f in ("--set", item)]
+
+
 def cmd_train(args) -> int:
-    from .learning.train import train_run
+    import shlex
+
+    from .learning.train import TrainingInterrupted, finished_lines, finished_run, summary_table, train_run
 
     cfg = _scenario(args)
-    result = train_run(cfg, args.strategy, args.seed, args.out, episodes=args.episodes,
-                       progress=not args.no_progress, tensorboard=args.tensorboard, num_threads=args.threads)
-    emit(result, args.json, f"training run: {args.strategy} seed {args.seed}")
+    total = args.episodes if args.episodes is not None else cfg.training.episodes
+    finished_before = Path(args.out).is_dir() and finished_run(args.out, cfg, args.strategy, args.seed, total) is not None
+    try:
+        result = train_run(cfg, args.strategy, args.seed, args.out, episodes=args.episodes,
+                           progress=not args.no_progress, tensorboard=args.tensorboard,
+                           num_threads=args.threads, stop_signals=True)
+    except TrainingInterrupted as stop:
+        err(*stop.lines())
+        return 128 + stop.signum  # 130 after Ctrl-C, 143 after SIGTERM, as if the signal had ended it
+    if args.json:
+        print_json(result | {"already_finished": finished_before})
+        return 0
+    if finished_before:
+        err(*finished_lines(result, cfg))
+    emit(summary_table(result), False, f"training run: {args.strategy} seed {args.seed}")
+    err("evaluate it: " + shlex.join(["jam", "eval", "--policy", result["policy"], *_scenario_flags(args)]))
     return 0
 
 
 def cmd_eval(args) -> int:
-    from .evaluation.evaluate import summary_table
-    from .evaluation.policies import default_runs, default_strategy_and_policy
+    from .evaluation.evaluate import eval_plan, summary_table
     from .experiments.evaluations import evaluate_live, run_evaluation
 
     cfg = _scenario(args)
-    strategy, policy = (args.strategy, args.policy) if args.strategy else default_strategy_and_policy(args.policy)
-    if policy is None and args.noise is not None and get_strategy(strategy).trained:  # the sweep's cell at p_m,
-        at_noise = default_runs(strategy, cfg.name, cfg.training.recipe, args.noise)  # or the scenario's own
-        if at_noise.exists() or args.noise != load_scenario(args.scenario).sensing.bearing_noise_std:
-            policy = str(at_noise)
     if args.live:
         given = [flag for flag, v in (("--strategy", args.strategy), ("--seeds", args.seeds),
                                       ("--workers", args.workers), ("--address", args.address)) if v is not None]
         if given:
             raise ConfigError(f"--live evaluates a policy as the agents run it, on evaluation set 0 in this "
                               f"machine's ROS nodes: give --policy or nothing, not {', '.join(given)}")
-        result = evaluate_live(cfg, args.scenario, node_overrides(args), policy, args.episodes,
-                               progress=None if args.json else note("jam eval --live"))
-        emit(result, args.json, "live evaluation (ROS nodes, lockstep)")
-        return 0
-    try:
+    with tempfile.TemporaryDirectory(prefix="jam_eval_") as scratch:  # the untrained actor's file, if needed
+        plan = eval_plan(cfg, args.strategy, args.policy, args.noise, load_scenario(args.scenario).sensing
+                         .bearing_noise_std, 1 if args.live else args.seeds or 4, Path(scratch))
+        err(*plan.warnings)
+        if args.live:
+            result = evaluate_live(cfg, args.scenario, node_overrides(args), plan.live_policy, args.episodes,
+                                   progress=None if args.json else note("jam eval --live"))
+            emit(result, args.json, "live evaluation (ROS nodes, lockstep)")
+            return 0
         with contextlib.redirect_stdout(sys.stderr):
-            result = run_evaluation(cfg, strategy, args.episodes, args.seeds or 4, policy, args.workers, args.address,
-                                    progress=not args.json)
-    except FileNotFoundError as e:
-        raise ConfigError(str(e)) from None
+            result = plan.labelled(run_evaluation(cfg, plan.strategy, args.episodes, args.seeds or 4, plan.policy,
+                                                  args.workers, args.address, progress=not args.json))
     emit(result if args.json else summary_table(result, cfg), args.json,
          "evaluation (mean +- 95 % interval over seeds)")
     return 0
@@ -218,8 +243,8 @@ def cmd_eval(args) -> int:
 def cmd_loop(args) -> int:
     from .live.loop import iteration_line, loop_table, run_loop, starting_point
 
-    policy, args.recipe = starting_point(args.policy, args.recipe)
-    cfg = _scenario(args)
+    policy, args.recipe = starting_point(args.policy, args.recipe, load_scenario(args.scenario).name)
+    cfg = _scenario(args)  # with the recipe of the policy it goes on training
     out = args.out or tempfile.mkdtemp(prefix="jam_loop_")
     if not args.json:
         err(f"jam loop: {args.iterations} iteration(s) x {args.episodes} lockstep episode(s) of '{cfg.name}', "
@@ -232,9 +257,11 @@ def cmd_loop(args) -> int:
 
 
 def cmd_ship(args) -> int:
-    from .evaluation.evaluate import ship_policy
+    from .evaluation.shipping import ship_lines, ship_policy
 
-    result = ship_policy(_scenario(args), args.policy, args.out, args.episodes, progress=not args.json)
+    result = ship_policy(_scenario(args), args.policy, args.out, args.episodes, progress=not args.json,
+                         force=args.force)
+    err(*ship_lines(result))
     emit(result, args.json, "shipped policy")
     return 0
 
@@ -402,8 +429,11 @@ def build_parser() -> argparse.ArgumentParser:
     _add_scenario_args(p)
     p.add_argument("--strategy", choices=TRAINING_STRATEGIES, default="mappo")
     p.add_argument("--seed", type=int, default=0, help="training seed")
-    p.add_argument("--episodes", type=int, default=None, help="default: training.episodes (5000)")
-    p.add_argument("--out", required=True, help="run directory; an unfinished run there is resumed")
+    p.add_argument("--episodes", type=int, default=None,
+                   help="episodes to train to (default: training.episodes, 5000); a finished run asked for more "
+                        "trains on, unless its schedules count to its total (the best recipe's LR annealing)")
+    p.add_argument("--out", required=True, help="run directory; an unfinished or interrupted run there is resumed "
+                                                "from its last checkpoint (Ctrl-C and SIGTERM write one)")
     p.add_argument("--tensorboard", action="store_true", help="also write TensorBoard logs")
     p.add_argument("--threads", type=int, default=1,
                    help="CPU threads for the collector's particle filters (the same results with any "
@@ -416,8 +446,8 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("eval", help="evaluate a strategy: jammed %% and reward with 95 %% intervals over seeds")
     _add_scenario_args(p)
     p.add_argument("--strategy", choices=ALL_STRATEGIES,
-                   help="default: the policy (--policy, else the shipped default) in the mode its file records, "
-                        "exactly as a live agent acts with it")
+                   help="default: the policy (--policy, else the scenario's shipped default) as its file records: "
+                        "its strategy and acting mode, exactly as a live agent acts with it")
     p.add_argument("--policy", help="checkpoint file, run dir or root of seed*/ runs (default: the sweep's, "
                                     "results/runs/<scenario>[_pm<noise>]/<strategy>[_<recipe>])")
     p.add_argument("--live", action="store_true",
@@ -430,12 +460,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_eval)
 
-    p = sub.add_parser("ship", help="make a policy the shipped default, in the mode (stochastic or "
-                                     "deterministic) that jams more")
+    p = sub.add_parser("ship", help="make a policy the scenario's shipped default (in the repository's source tree), "
+                                     "in the mode (stochastic or deterministic) that jams more")
     _add_scenario_args(p)
-    p.add_argument("--policy", required=True, metavar="FILE")
-    p.add_argument("--out", default=None, help="default: jam_agent's shipped default policy file")
-    p.add_argument("--episodes", type=int, default=100, help="evaluation episodes per mode")
+    p.add_argument("--policy", required=True, metavar="FILE", help="a MAPPO policy file (or run dir) of the scenario")
+    p.add_argument("--out", default=None, help="default: jam_agent/jam_agent/policies/default_<scenario>.safetensors "
+                                               "of the source tree (scripts/setup.sh installs it for the nodes)")
+    p.add_argument("--episodes", type=int, default=100, help="evaluation episodes per mode (and of the old default)")
+    p.add_argument("--force", action="store_true", help="replace the default even with a policy that jams less")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_ship)
 
@@ -463,7 +495,7 @@ def build_parser() -> argparse.ArgumentParser:
                         "custom resource RESOURCE (ray start --resources)")
     p.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE", help="override a field in every cell")
     p.add_argument("--recipe", default=None, help=f"training recipe: {' | '.join(recipe_names())} (default paper)")
-    p.add_argument("--results", default="results/runs", help="where runs are saved")
+    _project_dir_arg(p, "--results", "results/runs", "where runs are saved")
     p.add_argument("--dry-run", action="store_true", help="list the runs and evaluations left to do, and stop")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_sweep)
@@ -475,7 +507,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--eval-episodes", type=int, default=100)
     _add_ray_args(p)
     p.add_argument("--rows", help="comma-separated row slugs (default: every row)")
-    p.add_argument("--results", default="results/ablation")
+    _project_dir_arg(p, "--results", "results/ablation", "where the ablation's runs are saved")
     p.add_argument("--dry-run", action="store_true", help="list the runs and evaluations left to do, and stop")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_ablate)
@@ -490,7 +522,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seeds", default="0,1,2,3")
     p.add_argument("--episodes", type=int, default=5000, help="training episodes per seed")
     p.add_argument("--eval-episodes", type=int, default=100)
-    p.add_argument("--results", default="results/runs")
+    _project_dir_arg(p, "--results", "results/runs", "where runs are saved")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_marl)
 
@@ -499,12 +531,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("what", nargs="?", choices=["results", "reliability"], default="results")
     p.add_argument("--quick", action="store_true", help="reliability: only the checks that take seconds")
     p.add_argument("--json", action="store_true")
-    p.add_argument("--results", default="results/runs")
+    _project_dir_arg(p, "--results", "results/runs", "the sweep's runs")
     p.add_argument("--ablation", nargs="+", default=None,
                    help="ablation results directories: one table each")
-    p.add_argument("--long-runs", default="results/runs_15k",
-                   help="runs trained to 15,000 episodes (jam sweep --results): Fig. 4 takes its 30° curves from there; a table sets each beside its 5,000-episode evaluation")
-    p.add_argument("--docs", default="docs")
+    _project_dir_arg(p, "--long-runs", "results/runs_15k",
+                     "runs trained to 15,000 episodes (jam sweep --results): Fig. 4 takes its 30° curves from "
+                     "there; a table sets each beside its 5,000-episode evaluation")
+    _project_dir_arg(p, "--docs", "docs", "where the page and its figures are written")
     p.set_defaults(func=cmd_report)
 
     p = sub.add_parser("swap", help="hot-swap a policy checkpoint into running agents")

@@ -10,17 +10,18 @@ import json
 import math
 import os
 import sys
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Optional, Sequence, Union
 
 import numpy as np
 
 from jam_agent.episodes import run_episode_batch
-from jam_sim.config import ScenarioConfig
+from jam_sim.config import ConfigError, ScenarioConfig
 from jam_sim.metrics import JamMetrics
 
 from ..strategies import get_strategy
-from .policies import make_controller, policy_files
+from .policies import eval_policy, first_policy_file, make_controller, policy_files, training_warnings
 
 METRICS = ("leader_jammed_pct", "follower_jammed_pct", "all_jammed_pct", "mean_episode_reward")
 # Student t quantiles t_{0.975, n-1} for small n (the paper uses 4 seeds)
@@ -79,8 +80,12 @@ def seed_ids(seeds: Union[int, Sequence[int]]) -> list[int]:
 
 def seed_policies(cfg: ScenarioConfig, strategy: str, seeds: Union[int, Sequence[int]],
                   policy: Optional[str] = None) -> list:
-    """Per seed, the policy files of a trained strategy's training seed; None for a baseline."""
+    """Per seed, the policy files of a trained strategy's training seed; None for a baseline (which
+    takes no policy: ConfigError when one is given)."""
     if not get_strategy(strategy).trained:
+        if policy:
+            raise ConfigError(f"strategy '{strategy}' is a baseline and acts with no policy: drop --policy {policy}, "
+                              "or evaluate the policy with a trained strategy (or without --strategy)")
         return [None] * len(seed_ids(seeds))
     return policy_files(policy, strategy, cfg.name, seeds, cfg.training.recipe)
 
@@ -99,8 +104,24 @@ def summarize(cfg: ScenarioConfig, strategy: str, episodes: int, per_seed: list[
     out["seed_ids"] = list(seeds) if seeds is not None else list(range(len(per_seed)))
     if s.trained:
         out["policies"] = [[str(f) for f in fs] for fs in files]
-        out["recipe"] = cfg.training.recipe
+        out["recipe"] = policies_recipe(files, cfg.training.recipe)
     return out
+
+
+def policies_recipe(files: list, default: str) -> str:
+    """The recipe that trained ``files``, as their metadata records it (``default``, the scenario's,
+    for files that record none); several: their names joined by '+'."""
+    from jam_agent.checkpoint import CheckpointError, read_metadata
+
+    recipes = []
+    for f in (f for fs in files for f in fs):
+        try:
+            recipe = read_metadata(f).get("recipe") or default
+        except CheckpointError:
+            recipe = default
+        if recipe not in recipes:
+            recipes.append(recipe)
+    return "+".join(recipes) or default
 
 
 def write_evaluation(path: Path, record: dict) -> dict:
@@ -175,23 +196,37 @@ def run_in_process(cfg: ScenarioConfig, episodes: int, envs: int, seed: int, det
             "deterministic": deterministic, **metrics.summary()}
 
 
-def ship_policy(cfg: ScenarioConfig, policy: str, out: Optional[str], episodes: int = 100,
-                progress: bool = True) -> dict:
-    """Copy ``policy`` to the shipped default (or ``out``), recording the acting mode that jams
-    more all adversaries on evaluation seed set 0; agents with action_mode auto then act in it."""
-    from pathlib import Path
+@dataclass
+class EvalPlan:
+    """What `jam eval` evaluates: the strategy, its policy argument, and what to warn about first."""
+    strategy: str
+    policy: Optional[str]
+    untrained: bool  # no policy given or shipped for the scenario: the agents' untrained seeded actor
+    warnings: list[str] = field(default_factory=list)
 
-    from jam_agent.checkpoint import load_policy, save_policy
-    from jam_agent.policies import DEFAULT_POLICY
+    @property
+    def live_policy(self) -> str:
+        """The agents' policy_path: one file (a run's or the first seed's), "" (their own fallback:
+        the untrained actor) when there is none."""
+        return "" if self.untrained or not self.policy else str(first_policy_file(self.policy))
 
-    scores = {mode: evaluate(cfg, strat, episodes, 1, policy, progress=progress)["all_jammed_pct"]["mean"]
-              for mode, strat in (("stochastic", "mappo"), ("deterministic", "mappo_det"))}
-    mode = max(scores, key=scores.get)
-    ckpt = load_policy(policy, cfg)
-    meta = {k: v for k, v in ckpt.metadata.items() if k in ("strategy", "recipe", "seed", "scenario_config")}
-    target = Path(out) if out else DEFAULT_POLICY
-    version = save_policy(target, ckpt.actor, cfg, int(ckpt.metadata["training_episodes"]),
-                          ckpt.metadata["observation"], extra_metadata={**meta, "acting_mode": mode,
-                                                                        "shipped_from": str(policy)})
-    return {"policy": str(target), "version": version, "acting_mode": mode,
-            **{f"all_jammed_pct_{m}": v for m, v in scores.items()}, "episodes": episodes}
+    def labelled(self, result: dict) -> dict:
+        if self.untrained:
+            result |= {"label": "untrained actor (policy seed 0)", "policies": [["untrained-seed0"]] * result["seeds"]}
+        return result
+
+
+def eval_plan(cfg: ScenarioConfig, strategy: Optional[str], policy: Optional[str], noise: Optional[float],
+              own_noise: float, seeds: int, scratch: Path) -> EvalPlan:
+    """`jam eval`'s plan (evaluation.policies.eval_policy), its policy files resolved up front (a
+    missing run, a baseline given a policy or a policy another strategy made: ConfigError), with a
+    warning for each policy used outside its training scenario, or for the untrained actor."""
+    from jam_agent.policies import no_default_warning
+
+    strategy, policy, untrained = eval_policy(cfg, strategy, policy, noise, own_noise, scratch)
+    try:
+        files = seed_policies(cfg, strategy, seeds, policy)
+    except FileNotFoundError as e:
+        raise ConfigError(str(e)) from None
+    warnings = [no_default_warning(cfg)] if untrained else training_warnings(cfg, [f for fs in files if fs for f in fs])
+    return EvalPlan(strategy, policy, untrained, [f"jam eval: warning: {w}" for w in warnings])

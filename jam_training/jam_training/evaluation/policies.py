@@ -9,12 +9,12 @@ from pathlib import Path
 from typing import Optional, Sequence, Union
 
 from jam_agent.baselines import make_baseline
-from jam_agent.checkpoint import CheckpointError, load_policy, read_metadata
+from jam_agent.checkpoint import CheckpointError, load_policy, read_metadata, save_policy
 from jam_agent.policies import default_policy_path
-from jam_agent.team import JammerTeam
+from jam_agent.team import JammerTeam, make_actor
 from jam_sim.config import ConfigError, ScenarioConfig
 
-from ..strategies import get_strategy
+from ..strategies import STRATEGIES, get_strategy
 
 RUNS = Path("results/runs")
 
@@ -42,9 +42,9 @@ def policy_files(policy: Optional[str], strategy: str, scenario: str, seeds: Uni
     root = Path(policy).resolve() if policy else default_runs(strategy, scenario, recipe)
     count = seeds if isinstance(seeds, int) else len(seeds)
     if root.is_file():
+        check_made_by([root], strategy)
         return [[root]] * count
-    runs = [root] if (root / "policy.safetensors").exists() else sorted(
-        (d for d in root.glob("seed*") if (d / "policy.safetensors").exists()), key=lambda d: int(d.name[4:]))
+    runs = run_dirs(root)
     if not runs:
         raise FileNotFoundError(f"no trained '{s.run_name}' policy under {root} (train one with `jam train`)")
     if not isinstance(seeds, int) and runs != [root]:  # exactly these seeds' runs, whichever others exist
@@ -55,7 +55,45 @@ def policy_files(policy: Optional[str], strategy: str, scenario: str, seeds: Uni
         runs = [found[f"seed{k}"] for k in seeds]
     if len(runs) < count:
         raise FileNotFoundError(f"{count} seeds asked, {len(runs)} trained '{s.run_name}' runs under {root}")
+    check_made_by([d / "policy.safetensors" for d in runs[:count]], strategy)
     return [jammer_policy_files(d) if s.trainer == "ippo" else [d / "policy.safetensors"] for d in runs[:count]]
+
+
+def run_dirs(root: Path) -> list[Path]:
+    """``root`` itself when it is a run directory (policy.safetensors), else its seed<k>/ runs in
+    seed order."""
+    if (root / "policy.safetensors").exists():
+        return [root]
+    seeds = (d for d in root.glob("seed*") if d.name[4:].isdigit() and (d / "policy.safetensors").exists())
+    return sorted(seeds, key=lambda d: int(d.name[4:]))
+
+
+def first_policy_file(policy: str) -> Path:
+    """What ``--policy`` names, as one checkpoint: the file, a run directory's policy.safetensors or
+    the first seed*/ run's under a root. CheckpointError when there is none."""
+    root = Path(policy)
+    if not root.is_dir():
+        return root
+    runs = run_dirs(root)
+    if not runs:
+        raise CheckpointError(f"{root}: no policy.safetensors in it, nor in seed<k>/ runs under it")
+    return runs[0] / "policy.safetensors"
+
+
+def check_made_by(files: list[Path], strategy: str) -> None:
+    """Refuse policies another training strategy made (their "strategy"): evaluated as ``strategy``
+    they would be labelled and acted with as what they are not. Files that name none pass."""
+    s = get_strategy(strategy)
+    for f in files:
+        try:
+            made_by = read_metadata(f).get("strategy")
+        except CheckpointError:
+            continue  # not a jam policy: loading it says why
+        if made_by is not None and made_by != s.run_name:
+            fits = [n for n, o in STRATEGIES.items() if o.trained and o.run_name == made_by]
+            raise ConfigError(f"{f} is a '{made_by}' policy, not a '{s.run_name}' one: evaluate it with "
+                              f"{' or '.join(f'--strategy {n}' for n in fits) or 'its own strategy'}, or "
+                              f"without --strategy (the strategy and acting mode its file records)")
 
 
 def jammer_policy_files(run: Path) -> list[Path]:
@@ -85,14 +123,68 @@ def make_controller(strategy: str, cfg: ScenarioConfig, num_envs: int, files: Op
                       observation=s.observation)
 
 
-def default_strategy_and_policy(policy: Optional[str]) -> tuple[str, str]:
-    """No strategy given: ``policy`` (else the shipped default) in the mode a live agent with
-    action_mode auto acts in - the mode recorded in the file."""
-    policy = policy or str(default_policy_path() or "")
+def default_strategy_and_policy(policy: Optional[str], cfg: Optional[ScenarioConfig] = None) -> tuple[str, str]:
+    """No strategy given: ``policy`` (a file, run directory or root of seed*/ runs; else ``cfg``'s
+    shipped default) acted with as its file says - the strategy that trained it and, for MAPPO, the
+    mode recorded in the file (as a live agent with action_mode auto acts). ("mappo", "") when no
+    policy is given and none is shipped for the scenario: an untrained actor (untrained_policy)."""
     if not policy:
-        raise ConfigError("no --strategy, no --policy and no shipped default policy")
+        shipped = default_policy_path(cfg.name if cfg is not None else "paper_2v2")
+        if shipped is None:
+            return "mappo", ""
+        policy = str(shipped)
     try:
-        mode = load_policy(policy).acting_mode
+        meta = read_metadata(first_policy_file(policy))
     except CheckpointError as err:
         raise ConfigError(str(err)) from None
-    return ("mappo_det" if mode == "deterministic" else "mappo"), policy
+    made_by = meta.get("strategy", "mappo")
+    if made_by not in STRATEGIES or not STRATEGIES[made_by].trainable:
+        raise ConfigError(f"{policy}: made by strategy '{made_by}', which jam eval does not know; give --strategy")
+    if made_by != "mappo":
+        return made_by, policy
+    return ("mappo_det" if meta.get("acting_mode") == "deterministic" else "mappo"), policy
+
+
+def untrained_policy(cfg: ScenarioConfig, directory: Path, policy_seed: int = 0) -> Path:
+    """The untrained seeded actor an agent acts with when it has no policy (policy seed 0: the
+    agent node's), as a policy file in ``directory``, so that it is evaluated as the agents run it."""
+    path = Path(directory) / f"untrained_{cfg.name}_seed{policy_seed}.safetensors"
+    save_policy(path, make_actor(cfg, policy_seed), cfg, extra_metadata={"strategy": "mappo"})
+    return path
+
+
+def eval_policy(cfg: ScenarioConfig, strategy: Optional[str], policy: Optional[str], noise: Optional[float],
+                own_noise: float, scratch: Path) -> tuple[str, Optional[str], bool]:
+    """`jam eval`'s strategy, policy argument, and whether that is the untrained actor (saved in
+    ``scratch``; no default is shipped for the scenario). No strategy: default_strategy_and_policy.
+    A trained strategy without a policy at ``noise`` other than the scenario's ``own_noise``: the
+    sweep's runs trained at it."""
+    if strategy is None:
+        strategy, policy = default_strategy_and_policy(policy, cfg)
+        if not policy:
+            return strategy, str(untrained_policy(cfg, scratch)), True
+        return strategy, policy, False
+    if policy is None and noise is not None and get_strategy(strategy).trained:  # the sweep's cell at p_m, or the scenario's own
+        at_noise = default_runs(strategy, cfg.name, cfg.training.recipe, noise)
+        if at_noise.exists() or noise != own_noise:
+            policy = str(at_noise)
+    return strategy, policy, False
+
+
+def training_warnings(cfg: ScenarioConfig, files: Sequence[Path]) -> list[str]:
+    """One line per policy file used where ``cfg`` differs from its training scenario (fields that
+    change what the actor sees or the world's motion): each field, its trained value and its value now."""
+    from jam_agent.checkpoint import training_mismatches
+
+    lines, seen = [], set()
+    for f in files:
+        if f in seen:
+            continue
+        seen.add(f)
+        try:
+            found = training_mismatches(read_metadata(f), cfg, f)
+        except CheckpointError:
+            continue  # not a jam policy: loading it says why
+        if found:
+            lines.append(f"{f} is used outside what it was trained on: " + "; ".join(str(m) for m in found))
+    return lines

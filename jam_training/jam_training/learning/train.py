@@ -16,7 +16,9 @@ import csv
 import fcntl
 import json
 import platform
+import signal
 import sys
+import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -252,16 +254,141 @@ def training_platform() -> dict:
 
 
 def train_run(cfg: ScenarioConfig, strategy: str, seed: int, out_dir, episodes: Optional[int] = None,
-              progress: bool = True, tensorboard: bool = False, num_threads: int = 1) -> dict:
+              progress: bool = True, tensorboard: bool = False, num_threads: int = 1,
+              stop_signals: bool = False) -> dict:
     """Train (or resume) one run; returns the final summary. Safe to interrupt at any point; RunBusy
-    while another process trains the same directory."""
+    while another process trains the same directory. Interrupted (KeyboardInterrupt, or with
+    ``stop_signals`` SIGINT / SIGTERM), it writes the resume state of its last whole update and raises
+    TrainingInterrupted; resumed, it goes on bit-identically."""
     Path(out_dir).mkdir(parents=True, exist_ok=True)
     with _exclusive(Path(out_dir)):
-        return _train_run(cfg, strategy, seed, out_dir, episodes, progress, tensorboard, num_threads)
+        return _train_run(cfg, strategy, seed, out_dir, episodes, progress, tensorboard, num_threads, stop_signals)
+
+
+class TrainingInterrupted(KeyboardInterrupt):
+    """A run stopped by Ctrl-C (or SIGTERM): where it got to and what the same command resumes from."""
+
+    def __init__(self, signum: int, out: Path, episodes: int, total: int, checkpoint_episodes: Optional[int],
+                 checkpoint_age: Optional[float]):
+        super().__init__(f"training interrupted after {episodes} of {total} episodes")
+        self.signum, self.out, self.episodes, self.total = int(signum), out, episodes, total
+        self.checkpoint_episodes, self.checkpoint_age = checkpoint_episodes, checkpoint_age
+
+    def __reduce__(self):  # picklable (a Ray task's error), though its arguments are not its message
+        return type(self), (self.signum, self.out, self.episodes, self.total, self.checkpoint_episodes,
+                            self.checkpoint_age)
+
+    def lines(self, prefix: str = "jam train") -> list[str]:
+        name = {signal.SIGINT: "Ctrl-C", signal.SIGTERM: "SIGTERM"}.get(self.signum, f"signal {self.signum}")
+        head = f"{prefix}: interrupted ({name}) after {self.episodes} of {self.total} episodes in {self.out}"
+        if self.checkpoint_episodes is None:
+            return [head, f"{prefix}: no checkpoint yet: the same command starts the run again"]
+        age = "just now" if self.checkpoint_age < 1 else f"{_duration(self.checkpoint_age)} ago"
+        lost = self.episodes - self.checkpoint_episodes
+        return [head, f"{prefix}: the checkpoint (written {age}) holds {self.checkpoint_episodes} episodes"
+                      + (f"; the {lost} since are trained again" if lost > 0 else "")
+                      + ": the same command resumes from it"]
+
+
+def _duration(seconds: float) -> str:
+    minutes, s = divmod(int(seconds), 60)
+    hours, m = divmod(minutes, 60)
+    return f"{hours} h {m} min" if hours else f"{m} min {s} s" if m else f"{s} s"
+
+
+class _Stopper:
+    """Ctrl-C and SIGTERM while a run trains. Collecting (most of the time) the run stops at once and
+    the batch is dropped: the learner is as its last update left it. During an update, its curve row
+    or a checkpoint (``critical``) the signal waits for it to end. A second signal stops at once.
+    ``install``: handle the signals (jam train; the main thread only); else only KeyboardInterrupt
+    is seen, wherever it comes."""
+
+    def __init__(self, install: bool):
+        self.signum: Optional[int] = None
+        self.busy = False
+        self.torn = False  # stopped inside a critical part: the learner or the run files may be half-changed
+        self._install = install and threading.current_thread() is threading.main_thread()
+        self._previous: dict = {}
+
+    def __enter__(self) -> "_Stopper":
+        if self._install:
+            for s in (signal.SIGINT, signal.SIGTERM):
+                if signal.getsignal(s) is not signal.SIG_IGN:  # an ignored one (nohup, a background job) stays so
+                    self._previous[s] = signal.signal(s, self._handle)
+        return self
+
+    def __exit__(self, *exc) -> None:
+        for s, handler in self._previous.items():
+            signal.signal(s, handler)
+
+    def _handle(self, signum, frame) -> None:
+        again, self.signum = self.signum is not None, self.signum or signum
+        if again or not self.busy:
+            raise KeyboardInterrupt
+
+    @contextlib.contextmanager
+    def critical(self):
+        self.busy = True
+        try:
+            yield
+        except BaseException:
+            self.torn = True
+            raise
+        finally:
+            self.busy = False
+        if self.signum is not None:  # came while it ran: stop now that it is whole
+            raise KeyboardInterrupt
+
+
+@dataclass
+class _Run:
+    cfg: ScenarioConfig
+    strategy: str
+    seed: int
+    total: int
+    paths: RunPaths
+    observation: str
+    parallel_filters: bool
+    learner: Optional[Learner] = None
+    saved_updates: Optional[int] = None  # the resume state on disk: its updates, and when it was written
+    saved_at: float = 0.0
+
+    def save(self) -> None:
+        save_learner(self.paths.checkpoint, self.learner, self.cfg, self.strategy, self.observation, self.seed,
+                     self.total)
+        self.saved_updates, self.saved_at = self.learner.updates, time.time()
+
+    def start(self) -> float:
+        """Load the resume state, or start the run; the training seconds already done."""
+        cfg, paths = self.cfg, self.paths
+        if paths.checkpoint.exists():
+            _check_same_run(paths.checkpoint, cfg, self.seed, self.total)
+            self.learner = load_learner(paths.checkpoint, cfg, self.strategy, self.seed)
+            self.saved_updates, self.saved_at = self.learner.updates, paths.checkpoint.stat().st_mtime
+            return _truncate_curve(paths.curve, self.learner.updates)  # rows past the checkpoint are redone
+        self.learner = new_learner(cfg, self.strategy, self.seed)
+        if cfg.training.imitation_teacher is not None:  # redone identically if the run stops before its first checkpoint
+            paths.imitation.write_text(json.dumps(
+                imitation_warm_start(self.learner, cfg, self.seed, self.observation), indent=1))
+        with paths.curve.open("w", newline="") as f:
+            csv.writer(f).writerow(CURVE_FIELDS)
+        return 0.0
+
+    def interrupted(self, stop: _Stopper) -> TrainingInterrupted:
+        """Write the resume state of the last whole update (unless the stop tore one), and say so."""
+        learner = self.learner
+        if learner is not None and not stop.torn and learner.updates > 0 and learner.updates != self.saved_updates:
+            stop.busy = True  # a second signal stops the write: the temp file is dropped, the last checkpoint stays
+            self.save()
+        episodes = self.learner.episodes if self.learner is not None else 0
+        saved = None if self.saved_updates is None else read_metadata(self.paths.checkpoint)["training_episodes"]
+        return TrainingInterrupted(stop.signum or signal.SIGINT, self.paths.root, episodes, self.total,
+                                   None if saved is None else int(saved),
+                                   None if saved is None else max(0.0, time.time() - self.saved_at))
 
 
 def _train_run(cfg: ScenarioConfig, strategy: str, seed: int, out_dir, episodes: Optional[int],
-               progress: bool, tensorboard: bool, num_threads: int) -> dict:
+               progress: bool, tensorboard: bool, num_threads: int, stop_signals: bool) -> dict:
     observation = training_strategy(strategy).observation  # ValueError for a strategy that is not trained
     # Torch stays on one thread whatever num_threads: a multi-threaded GEMM sums in another order, and
     # a run's result must not depend on the machine it ran on. num_threads > 1 (a run alone on the
@@ -272,75 +399,126 @@ def _train_run(cfg: ScenarioConfig, strategy: str, seed: int, out_dir, episodes:
     if parallel_filters:
         import numba
         numba.set_num_threads(min(num_threads, numba.config.NUMBA_NUM_THREADS))
-    tcfg = cfg.training
-    total = int(episodes if episodes is not None else tcfg.episodes)
+    total = int(episodes if episodes is not None else cfg.training.episodes)
     paths = RunPaths(Path(out_dir))
     paths.root.mkdir(parents=True, exist_ok=True)
     done = finished_run(paths.root, cfg, strategy, seed, total)
     if done is not None:
         return _answer(done, paths)
-    if paths.checkpoint.exists():
-        _check_same_run(paths.checkpoint, cfg, seed, total)
-        learner = load_learner(paths.checkpoint, cfg, strategy, seed)
-        seconds_before = _truncate_curve(paths.curve, learner.updates)  # rows past the checkpoint are redone
-    else:
-        seconds_before = 0.0
-        learner = new_learner(cfg, strategy, seed)
-        if tcfg.imitation_teacher is not None:  # redone identically if the run stops before its first checkpoint
-            paths.imitation.write_text(json.dumps(
-                imitation_warm_start(learner, cfg, seed, observation), indent=1))
-        with paths.curve.open("w", newline="") as f:
-            csv.writer(f).writerow(CURVE_FIELDS)
-    learner.parallel_update = parallel_filters  # bit-identical either way (test_training)
-    writer = None
-    if tensorboard:
-        from torch.utils.tensorboard import SummaryWriter
-        writer = SummaryWriter(str(paths.root / "tensorboard"))
-    from tqdm import tqdm
-
-    bar = tqdm(total=total, initial=learner.episodes, desc=f"{strategy} seed {seed}", unit="ep",
-               disable=not progress, file=sys.stderr, dynamic_ncols=True)
-    t_start = time.perf_counter() - seconds_before  # `seconds` counts the run's training time across resumes
-    while learner.episodes < total:
-        n = min(tcfg.episodes_per_update, total - learner.episodes)
-        ids = learner.episodes + np.arange(n)
-        team = JammerTeam(cfg, learner.acting(), n, observation=observation, parallel_filters=parallel_filters)
-        batch = collect(cfg, team, [training_seed(seed, int(k)) for k in ids], episode_ids=ids)
-        gen = torch.Generator().manual_seed(int(seed) * 100_003 + learner.updates)
-        stats = learner.update(batch, tcfg, gen, progress=learner.episodes / total)
-        metrics = batch.metrics()
-        row = {"update": learner.updates, "episodes": learner.episodes, **{k: metrics[k] for k in METRIC_FIELDS},
-               **{k: stats[k] for k in STAT_FIELDS}, "seconds": round(time.perf_counter() - t_start, 3)}
-        with paths.curve.open("a", newline="") as f:
-            csv.DictWriter(f, CURVE_FIELDS).writerow(row)
-        if writer is not None:
-            for k, v in row.items():
-                if k not in ("update", "episodes"):
-                    writer.add_scalar(k, v, learner.episodes)
-        if learner.updates % tcfg.checkpoint_every == 0 or learner.episodes >= total:
-            save_learner(paths.checkpoint, learner, cfg, strategy, observation, seed, total)
-        bar.update(n)
-        bar.set_postfix(all=f"{metrics['all_jammed_pct']:.1f}%", reward=f"{metrics['mean_episode_reward']:.0f}")
-    bar.close()
-    if writer is not None:
-        writer.close()
-    save_learner(paths.checkpoint, learner, cfg, strategy, observation, seed, total)
+    run = _Run(cfg, strategy, seed, total, paths, observation, parallel_filters)
+    with _Stopper(stop_signals) as stop:
+        try:
+            _train(run, run.start(), stop, progress, tensorboard)
+        except KeyboardInterrupt:
+            raise run.interrupted(stop) from None
+    learner = run.learner
+    run.save()
     version = export_policies(paths, learner, cfg, observation, strategy)
+    config = cfg.model_dump(mode="json")
+    config["training"]["episodes"] = total  # what it trained to (--episodes), not the default budget
     summary = {"strategy": strategy, "seed": seed, "scenario": cfg.name, "episodes": learner.episodes,
                "updates": learner.updates, "policy_version": version,
                "policy": paths.policy.name,  # beside done.json: the record holds wherever the run is copied
                "platform": training_platform(),  # of the process that finished it (a resume may move)
-               "config": cfg.model_dump(mode="json")}  # what finished_run checks a request against
+               "config": config}  # what finished_run checks a request against
     if paths.imitation.exists():  # the warm start's teacher episodes come on top of the PPO episodes
         summary["imitation"] = json.loads(paths.imitation.read_text())
     paths.done.write_text(json.dumps(summary, indent=1))
     return _answer(summary, paths)
 
 
+def _train(run: _Run, seconds_before: float, stop: _Stopper, progress: bool, tensorboard: bool) -> None:
+    """PPO updates until the run's total; a checkpoint every training.checkpoint_every updates and at the end."""
+    cfg, tcfg, learner, paths, seed = run.cfg, run.cfg.training, run.learner, run.paths, run.seed
+    learner.parallel_update = run.parallel_filters  # bit-identical either way (test_training)
+    writer = None
+    if tensorboard:
+        from torch.utils.tensorboard import SummaryWriter
+        writer = SummaryWriter(str(paths.root / "tensorboard"))
+    from tqdm import tqdm
+
+    bar = tqdm(total=run.total, initial=learner.episodes, desc=f"{run.strategy} seed {seed}", unit="ep",
+               disable=not progress, file=sys.stderr, dynamic_ncols=True)
+    t_start = time.perf_counter() - seconds_before  # `seconds` counts the run's training time across resumes
+    try:
+        while learner.episodes < run.total:
+            n = min(tcfg.episodes_per_update, run.total - learner.episodes)
+            ids = learner.episodes + np.arange(n)
+            team = JammerTeam(cfg, learner.acting(), n, observation=run.observation,
+                              parallel_filters=run.parallel_filters)
+            batch = collect(cfg, team, [training_seed(seed, int(k)) for k in ids], episode_ids=ids)
+            with stop.critical():
+                gen = torch.Generator().manual_seed(int(seed) * 100_003 + learner.updates)
+                stats = learner.update(batch, tcfg, gen, progress=learner.episodes / run.total)
+                metrics = batch.metrics()
+                row = {"update": learner.updates, "episodes": learner.episodes,
+                       **{k: metrics[k] for k in METRIC_FIELDS}, **{k: stats[k] for k in STAT_FIELDS},
+                       "seconds": round(time.perf_counter() - t_start, 3)}
+                with paths.curve.open("a", newline="") as f:
+                    csv.DictWriter(f, CURVE_FIELDS).writerow(row)
+                if writer is not None:
+                    for k, v in row.items():
+                        if k not in ("update", "episodes"):
+                            writer.add_scalar(k, v, learner.episodes)
+                if learner.updates % tcfg.checkpoint_every == 0 or learner.episodes >= run.total:
+                    run.save()
+            bar.update(n)
+            bar.set_postfix(all=f"{metrics['all_jammed_pct']:.1f}%", reward=f"{metrics['mean_episode_reward']:.0f}")
+    finally:
+        bar.close()
+        if writer is not None:
+            writer.close()
+
+
+def curve_tail(path: Path, updates: int = 10) -> Optional[dict]:
+    """How the run ended: the mean all-jammed % and episode reward of the curve's last ``updates``
+    rows (a row counts the episodes up to and including its update's batch)."""
+    if not path.exists():
+        return None
+    with path.open(newline="") as f:
+        rows = list(csv.DictReader(f))
+    if not rows:
+        return None
+    tail, before = rows[-updates:], int(rows[-updates - 1]["episodes"]) if len(rows) > updates else 0
+    mean = lambda k: round(float(np.mean([float(r[k]) for r in tail])), 3)  # noqa: E731
+    return {"updates": len(tail), "episodes": int(tail[-1]["episodes"]) - before,
+            "all_jammed_pct": mean("all_jammed_pct"), "mean_episode_reward": mean("mean_episode_reward")}
+
+
 def _answer(done: dict, paths: RunPaths) -> dict:
     """What train_run returns for a finished run, the first time or again: its done.json, with the
-    policy file where it is now (done.json names it from its own directory)."""
-    return done | {"policy": str(paths.root / done.get("policy", paths.policy.name))}
+    policy file where it is now (done.json names it from its own directory), the curve, and how the
+    run ended (``final``: its last updates, from the curve)."""
+    return done | {"policy": str(paths.root / done.get("policy", paths.policy.name)), "curve": str(paths.curve),
+                   "final": curve_tail(paths.curve)}
+
+
+def summary_table(result: dict) -> dict:
+    """jam train's summary for people (--json gives the whole record, configuration included)."""
+    final = result.get("final") or {}
+    last = f"last {final.get('updates', 0)} updates, {final.get('episodes', 0)} episodes"
+    table = {"scenario": result["scenario"], "recipe": (result.get("config") or {}).get("training", {}).get("recipe"),
+             "strategy": result["strategy"], "seed": result["seed"], "episodes trained": result["episodes"],
+             "updates": result["updates"]}
+    if "imitation" in result:
+        table["imitation episodes"] = result["imitation"].get("episodes")
+    if final:
+        table[f"all jammed % ({last})"] = final["all_jammed_pct"]
+        table[f"episode reward ({last})"] = final["mean_episode_reward"]
+    return table | {"policy": result["policy"], "curve": result["curve"]}
+
+
+def finished_lines(result: dict, cfg: ScenarioConfig, prefix: str = "jam train") -> list[str]:
+    """What to say when the run asked for had finished already: nothing was trained, and how to train on."""
+    n, root = result["episodes"], Path(result["policy"]).parent
+    lines = [f"{prefix}: {root} holds this run already finished at {n} episodes: nothing trained"]
+    if schedules_count_to_total(cfg):
+        lines.append(f"{prefix}: its learning-rate / entropy schedules ran to {n} episodes, so it is not trained "
+                     f"further: for a longer run, train a new one in another --out with a larger --episodes")
+    else:
+        lines.append(f"{prefix}: to train it further, run the same command with a larger --episodes "
+                     f"(e.g. --episodes {2 * n}): it resumes from its last checkpoint")
+    return lines
 
 
 def train_on_batch(learner: Learner, batch: RolloutBatch, cfg: ScenarioConfig, seed: int = 0) -> dict:

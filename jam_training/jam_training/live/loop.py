@@ -22,10 +22,10 @@ from .launcher import System, system_plan
 from .swap import swap_policy
 
 
-def starting_point(policy: Optional[str], recipe: Optional[str]) -> tuple[str, Optional[str]]:
+def starting_point(policy: Optional[str], recipe: Optional[str], scenario: str = "paper_2v2") -> tuple[str, Optional[str]]:
     """The policy a loop starts from (None: the shipped default; "": an untrained actor) and its
     recipe: without one given, go on training a policy with the recipe that made it."""
-    policy = policy if policy is not None else str(default_policy_path() or "")
+    policy = policy if policy is not None else str(default_policy_path(scenario) or "")
     if recipe is None and policy:
         try:
             recipe = read_metadata(policy).get("recipe")
