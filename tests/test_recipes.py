@@ -94,25 +94,16 @@ def test_running_mean_std_is_exact_over_batches():
     {},  # the best recipe itself: separate optimizers, value and input normalization, global state
     {"training.separate_optimizers": False, "policy.critic_input": "global_state", "training.value_loss": "mse"},
 ])
-def test_any_recipe_resumes_bit_identically(tmp_path, overrides, monkeypatch):
+def test_any_recipe_resumes_bit_identically(tmp_path, overrides, interrupt_collection):
     """Interrupted after its second update (as by Ctrl-C), then resumed: the same policy as a run
     never interrupted, schedules (LR annealing) and running statistics included."""
-    import jam_training.learning.train as train_mod
 
     cfg = load_scenario("paper_2v2", {**SMALL, **overrides}, recipe="best")
     full = train_run(cfg, "mappo", 2, tmp_path / "full", episodes=8, progress=False)
-    real_collect, calls = train_mod.collect, []
-
-    def interrupted_collect(*args, **kwargs):
-        calls.append(1)
-        if len(calls) == 3:
-            raise KeyboardInterrupt
-        return real_collect(*args, **kwargs)
-
-    monkeypatch.setattr(train_mod, "collect", interrupted_collect)
+    restore_collection = interrupt_collection(3)
     with pytest.raises(KeyboardInterrupt):
         train_run(cfg, "mappo", 2, tmp_path / "part", episodes=8, progress=False)
-    monkeypatch.setattr(train_mod, "collect", real_collect)
+    restore_collection()
     resumed = train_run(cfg, "mappo", 2, tmp_path / "part", episodes=8, progress=False)
     assert resumed["policy_version"] == full["policy_version"]
     rows = _rows(tmp_path / "part" / "curve.csv")

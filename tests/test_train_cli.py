@@ -68,30 +68,21 @@ def test_a_finished_run_asked_again_says_nothing_was_trained_and_how_to_train_on
     assert "not trained further" in lines[1] and "another --out" in lines[1]
 
 
-def test_an_interrupt_while_collecting_checkpoints_the_last_update_and_resumes_bit_identically(tmp_path, monkeypatch):
+def test_an_interrupt_while_collecting_checkpoints_the_last_update_and_resumes_bit_identically(tmp_path, interrupt_collection):
     """A checkpoint every 50 updates, interrupted during the third update's collection: the run
     writes the resume state of its second update (not only what the last periodic checkpoint had),
     and resumed from there ends bit-identical to a run never interrupted."""
-    import jam_training.learning.train as train_mod
     from jam_training.learning.train import TrainingInterrupted, train_run
 
     cfg = load_scenario("paper_2v2", TINY)
     assert cfg.training.checkpoint_every == 50
     full = train_run(cfg, "mappo", 3, tmp_path / "full", episodes=8, progress=False)
-    real_collect, calls = train_mod.collect, []
-
-    def interrupted_collect(*args, **kwargs):
-        calls.append(1)
-        if len(calls) == 3:
-            raise KeyboardInterrupt
-        return real_collect(*args, **kwargs)
-
-    monkeypatch.setattr(train_mod, "collect", interrupted_collect)
+    restore_collection = interrupt_collection(3)
     with pytest.raises(TrainingInterrupted) as stop:
         train_run(cfg, "mappo", 3, tmp_path / "part", episodes=8, progress=False)
     assert (stop.value.episodes, stop.value.checkpoint_episodes, stop.value.signum) == (4, 4, signal.SIGINT)
     assert "the same command resumes from it" in stop.value.lines()[-1]
-    monkeypatch.setattr(train_mod, "collect", real_collect)
+    restore_collection()
     resumed = train_run(cfg, "mappo", 3, tmp_path / "part", episodes=8, progress=False)
     assert resumed["policy_version"] == full["policy_version"]
     assert [r["update"] for r in _curve(tmp_path / "part")] == ["1", "2", "3", "4"]
