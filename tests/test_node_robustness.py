@@ -148,6 +148,7 @@ def test_agent_refuses_bad_config(tmp_path, param, message):
     # rclpy types -p 0 as an integer, which a double parameter refuses: the message says what to write
     ("wait_for_agents:=0", ["wait_for_agents", "a floating-point parameter: write e.g. 1.0, not 1"]),
     ("marker_evry:=5", ["unknown parameter(s) 'marker_evry' (did you mean marker_every?)", "simulator takes: "]),
+    ("rate:=0.0", ["parameter 'rate'", "out of range"]),  # a float: no hint about writing one
 ])
 def test_simulator_refuses_a_bad_or_unknown_parameter_naming_it(tmp_path, param, messages):
     log = tmp_path / "sim.log"
@@ -159,6 +160,7 @@ def test_simulator_refuses_a_bad_or_unknown_parameter_naming_it(tmp_path, param,
     text = _log(log)
     assert rc == 2, text
     assert all(m in text for m in messages), text
+    assert ("write e.g. 1.0" in text) == (param == "wait_for_agents:=0"), text
     assert time.monotonic() - t0 < 15, "the bad parameter must be refused at once"
 
 

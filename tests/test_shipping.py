@@ -128,6 +128,9 @@ def test_eval_without_a_default_for_the_scenario_uses_the_untrained_actor_and_sa
     assert result["label"] == "untrained actor (policy seed 0)" and result["policies"] == [["untrained-seed0"]]
     assert "untrained seeded actor" in out.err and "--policy" in out.err
     assert "results/runs/paper_2v2_beam15/mappo_best/seed<k>" in out.err
+    # on a cluster the untrained actor's scratch file is out of the workers' reach: refused, before Ray
+    assert main(["eval", "--scenario", "paper_2v2_beam15", "--seeds", "1", *SHORT, "--address", "10.0.0.9:6379"]) == 2
+    assert "give --policy (a path every worker reads)" in capsys.readouterr().err
 
 
 # -- 3. used outside its training scenario: named, field by field ------------------------------
@@ -193,12 +196,16 @@ def test_eval_refuses_a_policy_the_strategy_would_mislabel_or_ignore(strategy, s
     ("paper_2v2/mappo_best", "mappo", "paper_2v2/mappo_best/seed0/policy.safetensors"),  # a root of seed*/ runs
     ("paper_2v2/mappo_best/seed1", "mappo", "paper_2v2/mappo_best/seed1/policy.safetensors"),  # a run dir
     ("paper_2v2/ippo", "ippo", "paper_2v2/ippo/seed0/policy_jammer_0.safetensors"),
+    # an IPPO run's policy.safetensors: the run's actor per jammer, not jammer 0's for all
+    ("paper_2v2/ippo/seed0/policy.safetensors", "ippo", "paper_2v2/ippo/seed0/policy_jammer_0.safetensors"),
 ])
 def test_eval_of_a_run_directory_without_strategy_acts_as_its_files_say(policy, strategy, first, capsys):
     """Before: "<dir>: no such checkpoint file"."""
     assert main(["eval", "--policy", str(RUNS / policy), "--seeds", "1", *SHORT, "--json"]) == 0
     result = json.loads(capsys.readouterr().out)
     assert result["strategy"] == strategy and result["policies"][0][0] == str(RUNS / first)
+    if strategy == "ippo":
+        assert result["policies"][0][1] == str(RUNS / first).replace("jammer_0", "jammer_1")
 
 
 def test_a_saved_policy_is_readable_by_everyone_the_umask_allows(tmp_path):

@@ -44,7 +44,7 @@ def test_the_summary_is_short_and_tells_what_was_trained_how_it_ended_and_what_n
     assert table["episode reward (last 3 updates, 6 episodes)"] == f"{mean['mean_episode_reward']:,.3f}"
     assert table["policy"] == str(tmp_path / "run" / "policy.safetensors")
     assert table["curve"] == str(tmp_path / "run" / "curve.csv")
-    assert f"jam eval --policy {tmp_path / 'run' / 'policy.safetensors'} --set world.episode_steps=40" in err
+    assert f"jam eval --policy {tmp_path / 'run'} --set world.episode_steps=40" in err
     assert _train(tmp_path / "run", 6, "--json") == 0
     result = json.loads(capsys.readouterr().out)
     assert result["episodes"] == 6 and result["final"]["all_jammed_pct"] == pytest.approx(mean["all_jammed_pct"],
@@ -145,9 +145,27 @@ def test_default_result_paths_are_in_the_checkout_from_any_directory(tmp_path, m
     assert (report.results, report.long_runs, report.docs) == (str(ROOT / "results/runs"),
                                                                str(ROOT / "results/runs_15k"), str(ROOT / "docs"))
     assert parser.parse_args(["sweep", "--results", "mine"]).results == "mine"
+    # jam eval's trained runs and jam report's ablation tables and page text, from here too
+    from jam_training.evaluation.policies import default_runs
+    from jam_training.experiments.report import shown
+
+    assert default_runs("mappo_det", "paper_2v2", "best") == ROOT / "results/runs/paper_2v2/mappo_best"
+    assert shown(ROOT / "results/runs_15k") == Path("results/runs_15k") and shown(tmp_path) == tmp_path
     monkeypatch.setenv("JAM_ROOT", str(tmp_path / "elsewhere"))
     assert build_parser().parse_args(["marl"]).results == str(tmp_path / "elsewhere" / "results/runs")
     monkeypatch.setenv("COLUMNS", "400")  # argparse wraps a long path anywhere
     with pytest.raises(SystemExit):
         main(["sweep", "--help"])
     assert f"(default: {tmp_path / 'elsewhere' / 'results/runs'})" in capsys.readouterr().out
+
+
+def test_a_trained_policy_records_its_whole_training_scenario_for_the_mismatch_warnings(tmp_path):
+    """--set included: evaluated with the same --set it warns of nothing; on the bare preset, of the
+    particle count it was trained with (rebuilt from the preset name alone, both were wrong)."""
+    from jam_agent.checkpoint import read_metadata, training_mismatches
+
+    assert _train(tmp_path / "run", 2) == 0
+    policy = tmp_path / "run" / "policy.safetensors"
+    meta = read_metadata(policy)
+    assert training_mismatches(meta, load_scenario("paper_2v2", TINY), policy) == []
+    assert [m.field for m in training_mismatches(meta, load_scenario("paper_2v2"), policy)] == ["filter.num_particles"]

@@ -181,7 +181,7 @@ class AgentNode(LifecycleNode):
         overrides = parse_overrides(self.p_overrides)
         if self.p_particles > 0:
             overrides["filter.num_particles"] = self.p_particles
-        cfg = load_scenario(self.p_scenario, overrides)
+        cfg = load_scenario(self.p_scenario, overrides, override_source="parameter 'overrides'")
         deterministic = True if self.p_deterministic else ACTION_MODES[self.p_mode]
         core = AgentCore(cfg, jammer, self.p_seed, deterministic)
         core.warm_up()

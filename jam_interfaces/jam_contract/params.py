@@ -20,7 +20,7 @@ def declare(node, name: str, default: Any, description: str, *, read_only: bool 
     """Declare ``name`` with the type of ``default`` and return its value. A value outside
     ``choices`` (strings) or the range raises ParameterError naming the parameter."""
     from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
-    from rclpy.exceptions import ParameterException
+    from rclpy.exceptions import InvalidParameterTypeException, ParameterException
 
     desc = ParameterDescriptor(description=description, read_only=read_only)
     if choices:
@@ -38,7 +38,8 @@ def declare(node, name: str, default: Any, description: str, *, read_only: bool 
     try:
         value = node.declare_parameter(name, default, desc).value
     except ParameterException as err:  # type or range: rclpy's message names the parameter
-        hint = " (a floating-point parameter: write e.g. 1.0, not 1)" if isinstance(default, float) else ""
+        wrong_type = isinstance(err, InvalidParameterTypeException)  # not a range error: rate:=0.0 is a float
+        hint = " (a floating-point parameter: write e.g. 1.0, not 1)" if wrong_type and isinstance(default, float) else ""
         raise ParameterError(f"parameter '{name}': {err}{hint}") from None
     if choices and value not in choices:
         raise ParameterError(f"parameter '{name}' must be {' or '.join(choices)}, got '{value}'")

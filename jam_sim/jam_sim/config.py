@@ -412,9 +412,10 @@ def apply_recipe(data: dict[str, Any], recipe: Optional[str], overrides: Optiona
 
 
 def load_scenario(name_or_path: str | Path = "paper_2v2", overrides: Optional[dict[str, Any]] = None,
-                  recipe: Optional[str] = None) -> ScenarioConfig:
+                  recipe: Optional[str] = None, override_source: str = "--set") -> ScenarioConfig:
     """A preset by name (``paper_2v2``) or a YAML file by path, then a training recipe (``recipe``, or
-    the one the file or the overrides name in training.recipe; default paper), then dotted overrides."""
+    the one the file or the overrides name in training.recipe; default paper), then dotted overrides
+    (``override_source``: where they came from, as an error about one names it)."""
     path = Path(name_or_path)
     if not path.suffix:
         path = PRESET_DIR / f"{name_or_path}.yaml"
@@ -431,10 +432,11 @@ def load_scenario(name_or_path: str | Path = "paper_2v2", overrides: Optional[di
     if data is None:  # an empty document: all defaults
         data = {}
     nested = _expand_dotted(overrides or {})
-    check_override_fields(nested)  # before the file: an override's error names it, not the preset
+    check_override_fields(nested, override_source)  # before the file: an override's error names it, not the preset
     if isinstance(data, dict):
         data.setdefault("name", path.stem)
         if isinstance(data.get("training", {}), dict):
             data = apply_recipe(data, recipe, overrides)
     # training.recipe is --recipe's field: the recipe's own values are not the override's
-    return from_dict(data, source=str(path), overridden=[k for k in _leaf_keys(nested) if k != "training.recipe"])
+    return from_dict(data, source=str(path), overridden=[k for k in _leaf_keys(nested) if k != "training.recipe"],
+                     override_source=override_source)

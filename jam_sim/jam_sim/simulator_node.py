@@ -54,7 +54,7 @@ class SimulatorNode(Node):
         try:
             self._declare_parameters()
             refuse_unknown_parameters(self)
-            self.cfg = load_scenario(self.scenario, parse_overrides(self.overrides))
+            self.cfg = load_scenario(self.scenario, parse_overrides(self.overrides), override_source="parameter 'overrides'")
         except (ConfigError, ParameterError) as err:
             self.error = str(err)
             self.get_logger().fatal(self.error)

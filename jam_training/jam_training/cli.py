@@ -208,7 +208,8 @@ def cmd_train(args) -> int:
     if finished_before:
         err(*finished_lines(result, cfg))
     emit(summary_table(result), False, f"training run: {args.strategy} seed {args.seed}")
-    err("evaluate it: " + shlex.join(["jam", "eval", "--policy", result["policy"], *_scenario_flags(args)]))
+    run = str(Path(result["policy"]).parent)  # the run, not its policy file: an IPPO run's actors are beside it
+    err("evaluate it: " + shlex.join(["jam", "eval", "--policy", run, *_scenario_flags(args)]))
     return 0
 
 
@@ -227,6 +228,9 @@ def cmd_eval(args) -> int:
         plan = eval_plan(cfg, args.strategy, args.policy, args.noise, load_scenario(args.scenario).sensing
                          .bearing_noise_std, 1 if args.live else args.seeds or 4, Path(scratch))
         err(*plan.warnings)
+        if plan.untrained and args.address:  # the actor's file is in this machine's scratch directory
+            raise ConfigError(f"no shipped default policy for '{cfg.name}' to evaluate on the cluster at "
+                              f"{args.address}: give --policy (a path every worker reads)")
         if args.live:
             result = evaluate_live(cfg, args.scenario, node_overrides(args), plan.live_policy, args.episodes,
                                    progress=None if args.json else note("jam eval --live"))
@@ -351,7 +355,7 @@ def cmd_report(args) -> int:
         return _report_reliability(args)
     from .experiments.report import ABLATION_TABLES, write_report
 
-    tables = ABLATION_TABLES if args.ablation is None else [Path(a) for a in args.ablation]
+    tables = [project_path(t) for t in ABLATION_TABLES] if args.ablation is None else [Path(a) for a in args.ablation]
     page = write_report(Path(args.results), Path(args.docs), tables, Path(args.long_runs))
     if args.json:
         print_json({"page": str(page)})

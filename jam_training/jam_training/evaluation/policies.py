@@ -12,11 +12,11 @@ from jam_agent.baselines import make_baseline
 from jam_agent.checkpoint import CheckpointError, load_policy, read_metadata, save_policy
 from jam_agent.policies import default_policy_path
 from jam_agent.team import JammerTeam, make_actor
-from jam_sim.config import ConfigError, ScenarioConfig
+from jam_sim.config import ConfigError, ScenarioConfig, project_path
 
 from ..strategies import STRATEGIES, get_strategy
 
-RUNS = Path("results/runs")
+RUNS = Path("results/runs")  # under the checkout (project_path), whatever the current directory
 
 
 def cell_key(scenario: str, noise: Optional[float] = None) -> str:
@@ -27,7 +27,7 @@ def cell_key(scenario: str, noise: Optional[float] = None) -> str:
 def default_runs(strategy: str, scenario: str, recipe: str = "paper", noise: Optional[float] = None) -> Path:
     """Where a sweep saves a trained strategy's runs: results/runs/<scenario>[_pm<noise>]/<strategy
     run>[_<recipe>]/ (absolute, so that a Ray worker started elsewhere finds the same files)."""
-    return (RUNS / cell_key(scenario, noise) / get_strategy(strategy).dir_name(recipe)).resolve()
+    return (project_path(RUNS) / cell_key(scenario, noise) / get_strategy(strategy).dir_name(recipe)).resolve()
 
 
 def policy_files(policy: Optional[str], strategy: str, scenario: str, seeds: Union[int, Sequence[int]],
@@ -43,6 +43,8 @@ def policy_files(policy: Optional[str], strategy: str, scenario: str, seeds: Uni
     count = seeds if isinstance(seeds, int) else len(seeds)
     if root.is_file():
         check_made_by([root], strategy)
+        if s.trainer == "ippo" and root.name == "policy.safetensors":  # a run's: jammer 0's actor alone
+            return [jammer_policy_files(root.parent)] * count  # would act for every jammer
         return [[root]] * count
     runs = run_dirs(root)
     if not runs:

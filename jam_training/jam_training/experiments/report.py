@@ -9,6 +9,8 @@ from typing import Sequence
 
 import numpy as np
 
+from jam_sim.config import project_root
+
 from ..strategies import BASELINES, STRATEGIES
 
 PAPER_TABLE_III = {"mappo": {"leader_jammed_pct": 70, "follower_jammed_pct": 38, "all_jammed_pct": 25},
@@ -141,6 +143,15 @@ HEADER = ["# Results", "",
 # runs to 15,000 training episodes (`jam sweep ... --episodes 15000 --results`): Fig. 4's 30° beam, as the
 # paper's, and any other cell trained longer; each beside its 5,000-episode evaluation
 LONG_RUNS = Path("results/runs_15k")
+
+
+def shown(path: Path) -> Path:
+    """``path`` as the page names it: relative to the checkout when inside it (the page must not
+    depend on the machine or the directory it was generated from)."""
+    try:
+        return Path(path).resolve().relative_to(project_root().resolve())
+    except ValueError:
+        return Path(path)
 # one table each: today's best recipe, then the tables of the best recipe before discount 0 joined it
 ABLATION_TABLES = (Path("results/ablation_5000"), Path("results/ablation"), Path("results/ablation_discount099_5000"),
                    Path("results/ablation_discount099_400"))
@@ -231,7 +242,7 @@ def _long_runs_table(long_root: Path, evals: dict) -> list[str]:
                     + (f"{_fmt(hand['all_jammed_pct'])} ({label(hand['strategy'])}) |" if hand else "- |"))
     if not rows:
         return []
-    return ["", f"All jammed % after the longer training (`{long_root}`; p_m = 0.1 and beam 30° unless the cell "
+    return ["", f"All jammed % after the longer training (`{shown(long_root)}`; p_m = 0.1 and beam 30° unless the cell "
             "says otherwise):", "",
             "| cell | strategy | at the 5,000-episode budget | after the longer training | per seed | best hand rule |",
             "|---|---|---|---|---|---|", *rows]
@@ -368,7 +379,7 @@ def _ablation(roots: list[Path]) -> list[str]:
              "the last column; one table per results directory, each at one scale)."]
     for root, table in tables:
         about = root / "about.txt"  # what the rows of an earlier recipe's table were trained with
-        lines += ["", f"From `{root}`" + (f" ({about.read_text().strip()})" if about.exists() else "") + ":", "", *table]
+        lines += ["", f"From `{shown(root)}`" + (f" ({about.read_text().strip()})" if about.exists() else "") + ":", "", *table]
     return lines + [""]
 
 

@@ -15,6 +15,7 @@ import contextlib
 import csv
 import fcntl
 import json
+import os
 import platform
 import signal
 import sys
@@ -122,7 +123,8 @@ def load_learner(path: Path, cfg: ScenarioConfig, strategy: str, seed: int) -> L
 
 
 def export_policies(paths: RunPaths, learner: Learner, cfg: ScenarioConfig, observation: str, strategy: str) -> str:
-    meta = {"strategy": strategy, "recipe": cfg.training.recipe}
+    # the whole training scenario (--set included): what jam eval and the agents compare the scenario they act in with
+    meta = {"strategy": strategy, "recipe": cfg.training.recipe, "scenario_config": cfg.model_dump_json()}
     version = save_policy(paths.policy, learner.actors[0], cfg, learner.episodes, observation, extra_metadata=meta)
     if len(learner.actors) > 1:
         for w, a in enumerate(learner.actors):
@@ -204,9 +206,13 @@ def _truncate_curve(path: Path, updates: int) -> float:
         return 0.0
     with path.open(newline="") as f:
         rows = list(csv.reader(f))
+    if not rows:  # an empty file (the header not yet written): nothing to keep
+        return 0.0
     kept = [rows[0]] + [r for r in rows[1:] if r and int(r[0]) <= updates]
-    with path.open("w", newline="") as f:
+    partial = path.with_name(path.name + ".partial")  # replaced at once: an interrupt leaves either curve whole
+    with partial.open("w", newline="") as f:
         csv.writer(f).writerows(kept)
+    os.replace(partial, path)
     return float(kept[-1][rows[0].index("seconds")]) if len(kept) > 1 else 0.0
 
 
