@@ -60,7 +60,8 @@ def test_a_missing_agent_means_no_agent_is_swapped(tmp_path, policies, capsys):
             code, results = _swap(capsys, "--policy", str(b))
             assert code == 1
             assert not any(r["success"] for r in results.values())
-            assert any("not found" in r["reason"] for r in results.values()), results
+            assert any("not found" in r["reason"] and f"on ROS_DOMAIN_ID {env['ROS_DOMAIN_ID']}: is the system running"
+                       in r["reason"] for r in results.values()), results
             assert _policy_path(probe, "/jammer_0/agent") == str(a)  # untouched
         finally:
             probe.close()
@@ -199,6 +200,16 @@ def test_every_expected_agent_accepting_is_a_swap(tmp_path, policies, capsys):
 
 
 @pytest.mark.slow
+def _took_over_at(results: dict) -> tuple[int, int]:
+    """(episode, step) of a successful swap, as every agent's reason names it."""
+    import re
+
+    points = {tuple(map(int, re.fullmatch(r"took over at episode (\d+) step (\d+) with every agent", r["reason"]).groups()))
+              for r in results.values()}
+    assert len(points) == 1, results
+    return points.pop()
+
+
 def test_twenty_swaps_under_load_each_switch_every_agent_at_one_step(tmp_path, capfd):
     """A running lockstep system (recorded) and a busy CPU: 20 `jam swap` calls alternate two
     policies. Each call that succeeds must switch both agents at the same step, and one that fails
@@ -231,13 +242,14 @@ def test_twenty_swaps_under_load_each_switch_every_agent_at_one_step(tmp_path, c
         with live_system(tmp_path, episodes=0, record=str(bag), policy=str(shipped)) as (system, env, plan):
             start_simulator(system, plan)
             wait_for(lambda: messages_recorded(bag) > 2000, 90, interval=0.2, what="episodes under way")
-            active, expected = shipped, 0
+            active, expected, told_at = shipped, 0, []
             for k in range(20):
                 wanted = other if k % 2 == 0 else shipped
                 code, results = _swap(capfd, "--policy", str(wanted))
                 codes.append((code, results))
                 if code == 0 and wanted != active:  # after a failed call the next may ask for what runs
                     active, expected = wanted, expected + 1
+                    told_at.append(_took_over_at(results))
     finally:
         burner.kill()
         burner.wait()
@@ -254,3 +266,5 @@ def test_twenty_swaps_under_load_each_switch_every_agent_at_one_step(tmp_path, c
     told = "\n".join(f"swap {k}: exit {c}, {r}" for k, (c, r) in enumerate(codes))  # a string: pytest shows it all
     assert changes[0] == changes[1], f"{changes}\n{told}"  # every switch at one step for both agents
     assert len(changes[0]) == expected, f"{changes}\n{told}"
+    # each success names the step it happened at, counted within its episode (it once said step 562 of 400)
+    assert told_at == changes[0], f"{changes}\n{told}"

@@ -115,25 +115,14 @@ def cmd_bench(args) -> int:
     cfg = _scenario(args)
     if args.envs is not None and args.target != "env":
         raise ConfigError(f"--envs is for jam bench env: jam bench {args.target} steps its own fixed set")
-    if args.target == "core":
-        result = bench.bench_core(cfg, quick=args.quick)
-    elif args.target == "sweep":
-        if args.set or args.recipe:
-            raise ConfigError("jam bench sweep times a fixed grid (best recipe, 4 seeds): --set and --recipe do not "
-                              "apply; --scenario does")
-        with contextlib.redirect_stdout(sys.stderr):
-            result = bench.bench_sweep(args.scenario, episodes=40 if args.quick else 200)
-    elif args.target == "env":
+    if args.target == "env":
         from .marl.bench import bench_env
         result = bench_env(cfg, num_envs=args.envs or 64, quick=args.quick)
-    elif args.target == "ros":
-        result = bench.bench_ros(cfg, args.scenario, node_overrides(args), episodes=1 if args.quick else 3,
-                                 runs=1 if args.quick else 3)
     else:
-        if args.recipe or "training.recipe" in parse_overrides(args.set):
-            raise ConfigError("jam bench train times both recipes, paper and best: --recipe does not apply")
-        result = bench.bench_train(cfg, args.scenario, node_overrides(args), loop_episodes=2 if args.quick else 10,
-                                   best_runs=1 if args.quick else 3)
+        with contextlib.redirect_stdout(sys.stderr):  # a sweep's Ray output: the JSON alone on stdout
+            result = bench.run_benchmark(args.target, cfg, args.scenario, node_overrides(args), args.quick,
+                                         set_given=bool(args.set), recipe_given=bool(args.recipe) or
+                                         "training.recipe" in parse_overrides(args.set))
     emit(result, args.json, f"jam bench {args.target}")
     return 0
 
@@ -170,8 +159,9 @@ def cmd_up(args) -> int:
 def cmd_swap(args) -> int:
     from .live.swap import all_swapped, swap_checked
 
-    expected = 0 if args.agent else (args.agents or load_scenario(args.scenario).num_jammers)
-    results = swap_checked(args.policy, args.agent, expected=expected)
+    cfg = load_scenario(args.scenario)
+    expected = 0 if args.agent else (args.agents or cfg.num_jammers)
+    results = swap_checked(args.policy, args.agent, expected=expected, episode_steps=cfg.world.episode_steps)
     if args.json:
         print_json(results)
     else:
@@ -192,6 +182,10 @@ def cmd_train(args) -> int:
 
     from .learning.train import TrainingInterrupted, finished_lines, finished_run, summary_table, train_run
 
+    if args.bags:
+        return _train_on_bags(args)
+    if args.policy is not None or args.updates is not None:
+        raise ConfigError("--policy and --updates are for training on recorded bags: give --bags too")
     cfg = _scenario(args)
     total = args.episodes if args.episodes is not None else cfg.training.episodes
     finished_before = Path(args.out).is_dir() and finished_run(args.out, cfg, args.strategy, args.seed, total) is not None
@@ -210,6 +204,20 @@ def cmd_train(args) -> int:
     emit(summary_table(result), False, f"training run: {args.strategy} seed {args.seed}")
     run = str(Path(result["policy"]).parent)  # the run, not its policy file: an IPPO run's actors are beside it
     err("evaluate it: " + shlex.join(["jam", "eval", "--policy", run, *_scenario_flags(args)]))
+    return 0
+
+
+def _train_on_bags(args) -> int:
+    """jam train --bags: PPO updates on recorded rollouts from --policy (default: the shipped default)."""
+    from .data.offline import starting_point, train_on_bags
+
+    if args.episodes is not None or args.tensorboard or args.strategy != "mappo":
+        raise ConfigError("--bags trains the shared MAPPO actor on the recorded episodes: --episodes, "
+                          "--tensorboard and --strategy do not apply")
+    policy, args.recipe = starting_point(args.policy, args.recipe, load_scenario(args.scenario).name)
+    result = train_on_bags(_scenario(args), args.bags, policy, args.seed, args.out, args.updates or 1)
+    err(*(f"jam train: warning: {w}" for w in result["warnings"]), f"swap it in: jam swap --policy {result['policy']}")
+    emit(result, args.json, f"training on {result['episodes']} recorded episode(s)")
     return 0
 
 
@@ -245,7 +253,8 @@ def cmd_eval(args) -> int:
 
 
 def cmd_loop(args) -> int:
-    from .live.loop import iteration_line, loop_table, run_loop, starting_point
+    from .data.offline import starting_point
+    from .live.loop import iteration_line, loop_table, run_loop
 
     policy, args.recipe = starting_point(args.policy, args.recipe, load_scenario(args.scenario).name)
     cfg = _scenario(args)  # with the recipe of the policy it goes on training
@@ -367,14 +376,9 @@ def cmd_report(args) -> int:
 def _report_reliability(args) -> int:
     from .experiments.reliability import reliability_page, run_checks
 
-    t0 = time.monotonic()
-    rows = run_checks(quick=args.quick, log=note("jam report reliability"))
-    target = Path(args.docs) / "reliability.md"
-    target.write_text(reliability_page(rows, time.monotonic() - t0, args.quick))
-    if args.json:
-        print_json([{"number": n, **r.as_json()} for n, r in rows])
-    else:
-        print(target)
+    t0, rows = time.monotonic(), run_checks(quick=args.quick, log=note("jam report reliability"))
+    (target := Path(args.docs) / "reliability.md").write_text(reliability_page(rows, time.monotonic() - t0, args.quick))
+    print_json([{"number": n, **r.as_json()} for n, r in rows]) if args.json else print(target)
     return 0 if all(r.ok for _, r in rows) else 1
 
 
@@ -439,10 +443,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", required=True, help="run directory; an unfinished or interrupted run there is resumed "
                                                 "from its last checkpoint (Ctrl-C and SIGTERM write one)")
     p.add_argument("--tensorboard", action="store_true", help="also write TensorBoard logs")
-    p.add_argument("--threads", type=int, default=1,
-                   help="CPU threads for the collector's particle filters (the same results with any "
-                        "number); keep 1 when runs share the machine. Measure first: the paper recipe "
-                        "ran 9 %% slower on 2 threads than on 1 on a 2-core host")
+    p.add_argument("--threads", type=int, default=1, help="CPU threads for the collector's particle filters (the "
+                   "same results with any number; keep 1 when runs share the machine: measure first)")
+    g = p.add_argument_group("on recorded bags, instead of the in-process collector")
+    g.add_argument("--bags", nargs="+", metavar="BAG", help="rosbag2 directories (jam up --record): their complete episodes")
+    g.add_argument("--policy", help="the policy to train on (default: the shipped default; '' an untrained actor)")
+    g.add_argument("--updates", type=int, help="PPO updates on the recorded batch (default 1)")
     p.add_argument("--no-progress", action="store_true")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_train)

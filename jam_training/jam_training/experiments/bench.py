@@ -315,3 +315,23 @@ def bench_sweep(scenario: str = "paper_2v2", episodes: int = 200) -> dict:
     return {"scenario": scenario, "cells": 4, "episodes_per_cell": episodes, "recipe": "best",
             "one_worker_s": t1 - t0, "two_workers_s": t2 - t1, "speedup": (t1 - t0) / (t2 - t1),
             "identical_results": bool(same and one.trained == two.trained == 4)}
+
+
+def run_benchmark(target: str, cfg: ScenarioConfig, scenario: str, overrides: Sequence[str], quick: bool,
+                  set_given: bool = False, recipe_given: bool = False) -> dict:
+    """`jam bench core | ros | train | sweep` (env: marl.bench); ConfigError for an option that the
+    target's fixed workload does not take."""
+    from jam_sim.config import ConfigError
+
+    if target == "core":
+        return bench_core(cfg, quick=quick)
+    if target == "sweep":
+        if set_given or recipe_given:
+            raise ConfigError("jam bench sweep times a fixed grid (best recipe, 4 seeds): --set and --recipe do not "
+                              "apply; --scenario does")
+        return bench_sweep(scenario, episodes=40 if quick else 200)
+    if target == "ros":
+        return bench_ros(cfg, scenario, overrides, episodes=1 if quick else 3, runs=1 if quick else 3)
+    if recipe_given:
+        raise ConfigError("jam bench train times both recipes, paper and best: --recipe does not apply")
+    return bench_train(cfg, scenario, overrides, loop_episodes=2 if quick else 10, best_runs=1 if quick else 3)

@@ -11,27 +11,13 @@ import time
 from pathlib import Path
 from typing import Callable, Optional
 
-from jam_agent.checkpoint import CheckpointError, load_policy, read_metadata
-from jam_agent.policies import default_policy_path
-from jam_sim.config import ConfigError, ScenarioConfig
+from jam_sim.config import ScenarioConfig
 
 from ..data.dataset import read_rollouts
-from ..learning.mappo import Learner
-from ..learning.train import load_learner, new_learner, save_learner, train_on_batch
+from ..data.offline import initial_learner
+from ..learning.train import save_learner, train_on_batch
 from .launcher import System, system_plan
 from .swap import swap_policy
-
-
-def starting_point(policy: Optional[str], recipe: Optional[str], scenario: str = "paper_2v2") -> tuple[str, Optional[str]]:
-    """The policy a loop starts from (None: the shipped default; "": an untrained actor) and its
-    recipe: without one given, go on training a policy with the recipe that made it."""
-    policy = policy if policy is not None else str(default_policy_path(scenario) or "")
-    if recipe is None and policy:
-        try:
-            recipe = read_metadata(policy).get("recipe")
-        except CheckpointError as err:
-            raise ConfigError(str(err)) from None
-    return policy, recipe
 
 
 def iteration_line(row: dict) -> str:
@@ -46,31 +32,6 @@ def loop_table(rows: list[dict]) -> dict:
     """Jamming per iteration, `jam loop`'s closing table."""
     return {f"iteration {r['iteration']}": f"all {r['all_jammed_pct']:.1f} %, reward {r['mean_episode_reward']:.1f}"
             for r in rows}
-
-
-def initial_learner(cfg: ScenarioConfig, policy: Optional[str], seed: int) -> Learner:
-    """From a training checkpoint (critic + optimizer too), a bare policy, or a fresh actor."""
-    learner = new_learner(cfg, "mappo", seed)
-    if policy:
-        ckpt = load_policy(policy, cfg)
-        if ckpt.extra and ckpt.metadata.get("strategy", "mappo") == "mappo":
-            return load_learner(Path(policy), cfg, "mappo", seed)
-        try:
-            learner.actors[0].load_state_dict(ckpt.actor.state_dict())
-        except RuntimeError:
-            raise CheckpointError(f"{policy} has another actor architecture than recipe '{cfg.training.recipe}' "
-                                  f"(it was trained with recipe '{ckpt.metadata.get('recipe', 'paper')}': pass "
-                                  "--recipe accordingly)") from None
-        if ckpt.actor.input_format != learner.actors[0].input_format:
-            raise CheckpointError(f"{policy} reads its input as {ckpt.actor.input_format}; recipe "
-                                  f"'{cfg.training.recipe}' trains {learner.actors[0].input_format}")
-        learner.episodes = int(ckpt.metadata.get("training_episodes", "0"))
-        stats, norm = learner.actor_input_stats, learner.actors[0].norm
-        if stats is not None:  # continue the policy's frozen input statistics, weighted by what made them
-            stats.mean = norm.mean.double().numpy().copy()
-            stats.var = norm.std.double().numpy().copy() ** 2
-            stats.count = float(learner.episodes * cfg.world.episode_steps * cfg.num_jammers)
-    return learner
 
 
 def run_loop(cfg: ScenarioConfig, scenario: str, overrides: list[str], seed: int, iterations: int,
@@ -113,7 +74,8 @@ def run_loop(cfg: ScenarioConfig, scenario: str, overrides: list[str], seed: int
             stats = train_on_batch(learner, batch, cfg, seed)
             new_policy = out / "policies" / f"iter_{k + 1:03d}.safetensors"
             version = save_learner(new_policy, learner, cfg, "mappo", "belief", seed)
-            swapped = swap_policy(str(new_policy), [f"/jammer_{w}/agent" for w in range(cfg.num_jammers)])
+            swapped = swap_policy(str(new_policy), [f"/jammer_{w}/agent" for w in range(cfg.num_jammers)],
+                                  episode_steps=cfg.world.episode_steps)
             if not all(r["success"] for r in swapped.values()):
                 raise RuntimeError(f"hot swap refused: {swapped}")
             m = batch.metrics()

@@ -1,0 +1,97 @@
+"""Training on recorded rollouts: the bags of `jam up --record` (or of `jam loop`) read back into one
+rollout batch, PPO updates with the centralized critic, and a policy file that the agents, `jam swap`
+and `jam eval` load. It starts from a policy (its training checkpoint: critic and optimizer too, or
+a bare policy file) or from a fresh actor."""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Optional
+
+from jam_agent.checkpoint import CheckpointError, load_policy, read_metadata
+from jam_agent.policies import default_policy_path
+from jam_bag import BagError
+from jam_sim.config import ConfigError, ScenarioConfig
+
+from ..learning.mappo import Learner
+from ..learning.train import load_learner, new_learner, save_learner, train_on_batch
+from .dataset import read_rollouts
+
+
+def starting_point(policy: Optional[str], recipe: Optional[str], scenario: str = "paper_2v2") -> tuple[str, Optional[str]]:
+    """The policy a loop starts from (None: the shipped default; "": an untrained actor) and its
+    recipe: without one given, go on training a policy with the recipe that made it."""
+    policy = policy if policy is not None else str(default_policy_path(scenario) or "")
+    if recipe is None and policy:
+        try:
+            recipe = read_metadata(policy).get("recipe")
+        except CheckpointError as err:
+            raise ConfigError(str(err)) from None
+    return policy, recipe
+
+
+def initial_learner(cfg: ScenarioConfig, policy: Optional[str], seed: int) -> Learner:
+    """From a training checkpoint (critic + optimizer too), a bare policy, or a fresh actor."""
+    learner = new_learner(cfg, "mappo", seed)
+    if policy:
+        ckpt = load_policy(policy, cfg)
+        if ckpt.extra and ckpt.metadata.get("strategy", "mappo") == "mappo":
+            return load_learner(Path(policy), cfg, "mappo", seed)
+        try:
+            learner.actors[0].load_state_dict(ckpt.actor.state_dict())
+        except RuntimeError:
+            raise CheckpointError(f"{policy} has another actor architecture than recipe '{cfg.training.recipe}' "
+                                  f"(it was trained with recipe '{ckpt.metadata.get('recipe', 'paper')}': pass "
+                                  "--recipe accordingly)") from None
+        if ckpt.actor.input_format != learner.actors[0].input_format:
+            raise CheckpointError(f"{policy} reads its input as {ckpt.actor.input_format}; recipe "
+                                  f"'{cfg.training.recipe}' trains {learner.actors[0].input_format}")
+        learner.episodes = int(ckpt.metadata.get("training_episodes", "0"))
+        stats, norm = learner.actor_input_stats, learner.actors[0].norm
+        if stats is not None:  # continue the policy's frozen input statistics, weighted by what made them
+            stats.mean = norm.mean.double().numpy().copy()
+            stats.var = norm.std.double().numpy().copy() ** 2
+            stats.count = float(learner.episodes * cfg.world.episode_steps * cfg.num_jammers)
+    return learner
+
+
+def train_on_bags(cfg: ScenarioConfig, bags: list, policy: Optional[str], seed: int, out_dir,
+                  updates: int = 1) -> dict:
+    """``updates`` PPO updates on every complete episode in ``bags``, starting from ``policy``
+    (initial_learner); writes <out>/policy.safetensors (a training checkpoint: agents load it, and
+    a next call goes on from it) and <out>/offline.json. ConfigError when no bag holds a complete
+    episode (the dataset report says why each was left out). ``warnings``: the episodes were acted
+    by another policy than the one training starts from (PPO's ratios are then against another
+    policy's log-probabilities, clipped as ever)."""
+    if updates < 1:
+        raise ConfigError("--updates must be at least 1")
+    missing = [str(b) for b in bags if not Path(b).is_dir()]
+    if missing:
+        raise ConfigError(f"no bag directory {', '.join(missing)}")
+    try:
+        learner = initial_learner(cfg, policy, seed)
+        start_version = load_policy(policy, cfg).version if policy else None
+    except CheckpointError as err:
+        raise ConfigError(str(err)) from None
+    try:
+        batch, report = read_rollouts([Path(b) for b in bags], cfg, learner.actors[0].input_dim,
+                                      states=learner.critic_kind != "beliefs")
+    except BagError as err:  # not a bag, an unreadable one: the user's argument
+        raise ConfigError(str(err)) from None
+    if batch.num_episodes == 0:
+        raise ConfigError(f"no complete episode to train on in {', '.join(map(str, bags))} ({report.line()})")
+    acted = sorted(set(batch.versions))
+    warnings = [] if acted == [start_version] else [
+        f"the episodes were acted by policy version(s) {', '.join(acted)}, training starts from "
+        f"{start_version or 'an untrained actor'}: PPO's ratios are against the recorded log-probabilities"]
+    stats = [train_on_batch(learner, batch, cfg, seed) for _ in range(updates)]
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    version = save_learner(out / "policy.safetensors", learner, cfg, "mappo", "belief", seed)
+    result = {"policy": str(out / "policy.safetensors"), "version": version, "started_from": policy or "",
+              "dataset": report.line(), "episodes": batch.num_episodes, "acted_with": acted, "updates": updates,
+              **{f"data_{k}": v for k, v in batch.metrics().items()},
+              **{k: stats[-1][k] for k in ("value_loss", "approx_kl", "explained_variance") if k in stats[-1]},
+              "warnings": warnings}
+    (out / "offline.json").write_text(json.dumps(result, indent=1))
+    return result
