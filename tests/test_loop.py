@@ -70,30 +70,40 @@ def test_jam_up_sigint_stops_everything_and_finalizes_the_bag(tmp_path):
 
 
 def test_jam_train_on_recorded_bags_goes_on_training_the_policy_the_agents_acted_with(tmp_path, capsys):
-    """jam up --record, then jam train --bags: one PPO update on the recorded episodes, from the
-    shipped default the agents acted with (its recipe, its critic-less file), written as a policy
-    the agents and jam swap load."""
-    from jam_agent.checkpoint import load_policy
+    """jam up --record (agents acting stochastically with the shipped default's weights), then jam
+    train --bags: one PPO update on the recorded episodes moves the actor itself, although the
+    policy it goes on from is at the end of the best recipe's LR annealing (the schedules count
+    afresh from it; they counted from zero, at learning rate 0, changing only the input statistics)."""
+    import torch
+
+    from jam_agent.checkpoint import load_policy, save_policy
     from jam_agent.policies import default_policy_path
     from jam_sim.config import load_scenario
     from jam_training.cli import main
 
     short = ["--set", "world.episode_steps=50"]
+    best = load_scenario("paper_2v2", {"world.episode_steps": 50}, recipe="best")
+    shipped = load_policy(str(default_policy_path()), best)
+    stochastic = tmp_path / "stochastic.safetensors"  # no acting_mode: agents on auto act stochastically
+    save_policy(stochastic, shipped.actor, best, int(shipped.metadata["training_episodes"]),
+                shipped.metadata["observation"], extra_metadata={"recipe": "best"})
     bag = tmp_path / "bag"
     up = subprocess.run([executable("jam_training", "jam"), "up", "--episodes", "2", "--record", str(bag), *short,
-                         "--log-dir", str(tmp_path / "run"), "--json"], env=ros_env(), capture_output=True, text=True,
-                        timeout=120)
+                         "--policy", str(stochastic), "--log-dir", str(tmp_path / "run"), "--json"], env=ros_env(),
+                        capture_output=True, text=True, timeout=120)
     assert up.returncode == 0, up.stderr[-3000:]
-    shipped = load_policy(str(default_policy_path()), load_scenario("paper_2v2", recipe="best"))
-    assert main(["train", "--bags", str(bag), "--out", str(tmp_path / "offline"), *short, "--json"]) == 0
+    assert main(["train", "--bags", str(bag), "--policy", str(stochastic), "--out", str(tmp_path / "offline"), *short,
+                 "--json"]) == 0
     result = json.loads(capsys.readouterr().out)
     assert (result["episodes"], result["acted_with"], result["warnings"]) == (2, [shipped.version], [])
-    trained = load_policy(result["policy"], load_scenario("paper_2v2", {"world.episode_steps": 50}, recipe="best"))
+    trained = load_policy(result["policy"], best)
     assert trained.version == result["version"] != shipped.version
-    # on from the new policy: the episodes were acted by another one, and it says so
-    assert main(["train", "--bags", str(bag), "--policy", result["policy"], "--out", str(tmp_path / "again"),
-                 *short, "--json"]) == 0
-    assert "acted by policy version(s) " + shipped.version in json.loads(capsys.readouterr().out)["warnings"][0]
+    before, after = shipped.actor.state_dict(), trained.actor.state_dict()
+    assert any(not torch.equal(before[k], after[k]) for k in before if k.startswith("body.")), "the actor did not move"
+    # from the shipped default (the default --policy): the same weights acted, sampled: nothing to warn of
+    assert main(["train", "--bags", str(bag), "--out", str(tmp_path / "again"), *short, "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["warnings"] == []
     (tmp_path / "empty").mkdir()
     assert main(["train", "--bags", str(tmp_path / "empty"), "--out", str(tmp_path / "none"), *short]) == 2
     assert "not a rosbag2 bag" in capsys.readouterr().err  # the bag library's message, not a traceback
+    assert main(["train", "--bags", str(bag), "--out", str(tmp_path / "offline"), "--updates", "0", *short]) == 2

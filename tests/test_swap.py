@@ -199,7 +199,6 @@ def test_every_expected_agent_accepting_is_a_swap(tmp_path, policies, capsys):
             probe.close()
 
 
-@pytest.mark.slow
 def _took_over_at(results: dict) -> tuple[int, int]:
     """(episode, step) of a successful swap, as every agent's reason names it."""
     import re
@@ -210,6 +209,7 @@ def _took_over_at(results: dict) -> tuple[int, int]:
     return points.pop()
 
 
+@pytest.mark.slow
 def test_twenty_swaps_under_load_each_switch_every_agent_at_one_step(tmp_path, capfd):
     """A running lockstep system (recorded) and a busy CPU: 20 `jam swap` calls alternate two
     policies. Each call that succeeds must switch both agents at the same step, and one that fails

@@ -44,7 +44,7 @@ def test_the_summary_is_short_and_tells_what_was_trained_how_it_ended_and_what_n
     assert table["episode reward (last 3 updates, 6 episodes)"] == f"{mean['mean_episode_reward']:,.3f}"
     assert table["policy"] == str(tmp_path / "run" / "policy.safetensors")
     assert table["curve"] == str(tmp_path / "run" / "curve.csv")
-    assert f"jam eval --policy {tmp_path / 'run'} --set world.episode_steps=40" in err
+    assert f"jam eval --policy {tmp_path / 'run' / 'policy.safetensors'} --set world.episode_steps=40" in err
     assert _train(tmp_path / "run", 6, "--json") == 0
     result = json.loads(capsys.readouterr().out)
     assert result["episodes"] == 6 and result["final"]["all_jammed_pct"] == pytest.approx(mean["all_jammed_pct"],
@@ -169,3 +169,30 @@ def test_a_trained_policy_records_its_whole_training_scenario_for_the_mismatch_w
     meta = read_metadata(policy)
     assert training_mismatches(meta, load_scenario("paper_2v2", TINY), policy) == []
     assert [m.field for m in training_mismatches(meta, load_scenario("paper_2v2"), policy)] == ["filter.num_particles"]
+
+
+def test_offline_training_tells_deterministically_acted_episodes_and_refuses_a_jam_train_run(tmp_path):
+    """Deterministic acting (the shipped defaults' mode) records the policy mean: PPO cannot move the
+    mean on such episodes, and --bags says so; a jam train run directory is not overwritten."""
+    import numpy as np
+    import torch
+
+    from jam_sim.config import ConfigError
+    from jam_training.data.offline import _acted_deterministically, train_on_bags
+    from jam_training.learning.rollouts import RolloutBatch
+    from jam_training.learning.train import new_learner
+
+    cfg = load_scenario("paper_2v2", TINY, recipe="best")
+    learner = new_learner(cfg, "mappo", 0)
+    D = learner.actors[0].input_dim
+    inputs = np.random.default_rng(0).normal(size=(1, 3, 2, D)).astype(np.float32)
+    with torch.no_grad():
+        mean = learner.actors[0](torch.from_numpy(inputs))[0].double().numpy()
+    batch = RolloutBatch(inputs=inputs, actions=mean, log_probs=np.zeros((1, 3, 2)), rewards=np.zeros((1, 3, 2)),
+                         jammed=np.zeros((1, 3, 2), bool), episodes=np.zeros(1, np.int64), versions=["v"])
+    assert _acted_deterministically(learner, batch)
+    batch.actions = mean + 0.05  # sampled: about the std (0.135) away from the mean
+    assert not _acted_deterministically(learner, batch)
+    assert _train(tmp_path / "run", 2) == 0
+    with pytest.raises(ConfigError, match="is a jam train run: give --bags training its own --out"):
+        train_on_bags(cfg, [tmp_path], None, 0, tmp_path / "run")

@@ -159,9 +159,8 @@ def cmd_up(args) -> int:
 def cmd_swap(args) -> int:
     from .live.swap import all_swapped, swap_checked
 
-    cfg = load_scenario(args.scenario)
-    expected = 0 if args.agent else (args.agents or cfg.num_jammers)
-    results = swap_checked(args.policy, args.agent, expected=expected, episode_steps=cfg.world.episode_steps)
+    expected = 0 if args.agent else (args.agents or load_scenario(args.scenario).num_jammers)
+    results = swap_checked(args.policy, args.agent, expected=expected)
     if args.json:
         print_json(results)
     else:
@@ -202,8 +201,7 @@ def cmd_train(args) -> int:
     if finished_before:
         err(*finished_lines(result, cfg))
     emit(summary_table(result), False, f"training run: {args.strategy} seed {args.seed}")
-    run = str(Path(result["policy"]).parent)  # the run, not its policy file: an IPPO run's actors are beside it
-    err("evaluate it: " + shlex.join(["jam", "eval", "--policy", run, *_scenario_flags(args)]))
+    err("evaluate it: " + shlex.join(["jam", "eval", "--policy", result["policy"], *_scenario_flags(args)]))
     return 0
 
 
@@ -215,7 +213,8 @@ def _train_on_bags(args) -> int:
         raise ConfigError("--bags trains the shared MAPPO actor on the recorded episodes: --episodes, "
                           "--tensorboard and --strategy do not apply")
     policy, args.recipe = starting_point(args.policy, args.recipe, load_scenario(args.scenario).name)
-    result = train_on_bags(_scenario(args), args.bags, policy, args.seed, args.out, args.updates or 1)
+    updates = 1 if args.updates is None else args.updates
+    result = train_on_bags(_scenario(args), args.bags, policy, args.seed, args.out, updates)
     err(*(f"jam train: warning: {w}" for w in result["warnings"]), f"swap it in: jam swap --policy {result['policy']}")
     emit(result, args.json, f"training on {result['episodes']} recorded episode(s)")
     return 0

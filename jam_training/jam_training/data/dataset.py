@@ -212,7 +212,8 @@ def _batch(rows: list, records: _Records, cfg: ScenarioConfig, input_dim: int, s
                 batch.inputs[n, t, w] = d.belief_input
                 batch.actions[n, t, w] = d.action
                 batch.log_probs[n, t, w] = d.log_prob
-        batch.versions.append(de[(0, 0)].policy_version)
+        # the versions that acted, in the order they took over ("a+b": a swap within the episode)
+        batch.versions.append("+".join(dict.fromkeys(de[k].policy_version for k in sorted(de))))
     return batch
 
 

@@ -5,6 +5,7 @@ a bare policy file) or from a fresh actor."""
 from __future__ import annotations
 
 import json
+import math
 from pathlib import Path
 from typing import Optional
 
@@ -58,25 +59,27 @@ def initial_learner(cfg: ScenarioConfig, policy: Optional[str], seed: int) -> Le
 def train_on_bags(cfg: ScenarioConfig, bags: list, policy: Optional[str], seed: int, out_dir,
                   updates: int = 1) -> dict:
     """``updates`` PPO updates on every complete episode in ``bags``, starting from ``policy``
-    (initial_learner); writes <out>/policy.safetensors (a training checkpoint: agents load it, and
-    a next call goes on from it) and <out>/offline.json. ConfigError when no bag holds a complete
-    episode (the dataset report says why each was left out). ``warnings``: the episodes were acted
-    by another policy than the one training starts from (PPO's ratios are then against another
-    policy's log-probabilities, clipped as ever)."""
+    (initial_learner; its schedules, e.g. the best recipe's LR annealing, count afresh from it);
+    writes <out>/policy.safetensors (a training checkpoint: agents load it, and a next call goes on
+    from it) and <out>/offline.json. ConfigError when no bag holds a complete episode (the dataset
+    report says why each was left out), or ``out`` is a `jam train` run. ``warnings``: the episodes
+    were acted by another policy than the one training starts from (PPO's ratios are then against
+    another policy's log-probabilities, clipped as ever), or deterministically (the policy mean:
+    PPO's gradient cannot move the mean on them, only the std)."""
+    out = Path(out_dir)
     if updates < 1:
         raise ConfigError("--updates must be at least 1")
+    if (out / "done.json").exists() or (out / "checkpoint.safetensors").exists():
+        raise ConfigError(f"{out} is a jam train run: give --bags training its own --out")
     missing = [str(b) for b in bags if not Path(b).is_dir()]
     if missing:
         raise ConfigError(f"no bag directory {', '.join(missing)}")
     try:
         learner = initial_learner(cfg, policy, seed)
         start_version = load_policy(policy, cfg).version if policy else None
-    except CheckpointError as err:
-        raise ConfigError(str(err)) from None
-    try:
         batch, report = read_rollouts([Path(b) for b in bags], cfg, learner.actors[0].input_dim,
                                       states=learner.critic_kind != "beliefs")
-    except BagError as err:  # not a bag, an unreadable one: the user's argument
+    except (CheckpointError, BagError) as err:  # a bad --policy, not a bag: the user's arguments
         raise ConfigError(str(err)) from None
     if batch.num_episodes == 0:
         raise ConfigError(f"no complete episode to train on in {', '.join(map(str, bags))} ({report.line()})")
@@ -84,8 +87,12 @@ def train_on_bags(cfg: ScenarioConfig, bags: list, policy: Optional[str], seed: 
     warnings = [] if acted == [start_version] else [
         f"the episodes were acted by policy version(s) {', '.join(acted)}, training starts from "
         f"{start_version or 'an untrained actor'}: PPO's ratios are against the recorded log-probabilities"]
-    stats = [train_on_batch(learner, batch, cfg, seed) for _ in range(updates)]
-    out = Path(out_dir)
+    if _acted_deterministically(learner, batch) and acted == [start_version]:
+        warnings.append("the episodes were acted deterministically (the policy mean): PPO cannot move the mean on "
+                        "them, only the std; record with stochastic agents (agent parameter action_mode:=stochastic)")
+    started_at = learner.episodes
+    stats = [train_on_batch(learner, batch, cfg, seed, started_at) for _ in range(updates)]
+    learner.episodes = started_at + batch.num_episodes  # the same episodes, however many updates
     out.mkdir(parents=True, exist_ok=True)
     version = save_learner(out / "policy.safetensors", learner, cfg, "mappo", "belief", seed)
     result = {"policy": str(out / "policy.safetensors"), "version": version, "started_from": policy or "",
@@ -93,5 +100,18 @@ def train_on_bags(cfg: ScenarioConfig, bags: list, policy: Optional[str], seed: 
               **{f"data_{k}": v for k, v in batch.metrics().items()},
               **{k: stats[-1][k] for k in ("value_loss", "approx_kl", "explained_variance") if k in stats[-1]},
               "warnings": warnings}
+    result = {k: None if isinstance(v, float) and not math.isfinite(v) else v for k, v in result.items()}  # JSON
     (out / "offline.json").write_text(json.dumps(result, indent=1))
     return result
+
+
+def _acted_deterministically(learner: Learner, batch) -> bool:
+    """Every recorded action is the starting actor's mean for its recorded input (to 1e-4 rad: the
+    agents' float64 actor and this float32 one differ by far less; a sampled action by about the std)."""
+    import numpy as np
+    import torch
+
+    x = torch.from_numpy(np.ascontiguousarray(batch.inputs.reshape(-1, batch.inputs.shape[-1])))
+    with torch.no_grad():
+        mean = learner.actors[0](x)[0].double().numpy().reshape(batch.actions.shape)
+    return bool(np.allclose(mean, batch.actions, rtol=0.0, atol=1e-4))

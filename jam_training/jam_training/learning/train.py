@@ -202,18 +202,13 @@ def finished_run(out_dir, cfg: ScenarioConfig, strategy: str, seed: int, episode
 def _truncate_curve(path: Path, updates: int) -> float:
     """Keep the curve rows of the first ``updates`` updates (a resumed run repeats the rest); the
     training seconds they took, which the resumed rows count on from."""
-    if not path.exists():
-        return 0.0
-    with path.open(newline="") as f:
-        rows = list(csv.reader(f))
-    if not rows:  # an empty file (the header not yet written): nothing to keep
-        return 0.0
-    kept = [rows[0]] + [r for r in rows[1:] if r and int(r[0]) <= updates]
+    rows = list(csv.reader(path.open(newline=""))) if path.exists() else []
+    kept = [rows[0] if rows else CURVE_FIELDS] + [r for r in rows[1:] if r and int(r[0]) <= updates]
     partial = path.with_name(path.name + ".partial")  # replaced at once: an interrupt leaves either curve whole
     with partial.open("w", newline="") as f:
         csv.writer(f).writerows(kept)
     os.replace(partial, path)
-    return float(kept[-1][rows[0].index("seconds")]) if len(kept) > 1 else 0.0
+    return float(kept[-1][kept[0].index("seconds")]) if len(kept) > 1 else 0.0
 
 
 class RunBusy(ConfigError):
@@ -527,7 +522,11 @@ def finished_lines(result: dict, cfg: ScenarioConfig, prefix: str = "jam train")
     return lines
 
 
-def train_on_batch(learner: Learner, batch: RolloutBatch, cfg: ScenarioConfig, seed: int = 0) -> dict:
-    """One PPO update on a given batch (e.g. read from a bag)."""
+def train_on_batch(learner: Learner, batch: RolloutBatch, cfg: ScenarioConfig, seed: int = 0,
+                   started_at: int = 0) -> dict:
+    """One PPO update on a given batch (e.g. read from a bag). Its schedules (LR annealing, entropy)
+    count from ``started_at``, the episodes of the policy this training goes on from: a finished
+    best-recipe policy would otherwise be at the end of its annealing, learning rate 0."""
     gen = torch.Generator().manual_seed(int(seed) * 100_003 + learner.updates)
-    return learner.update(batch, cfg.training, gen, progress=min(learner.episodes / cfg.training.episodes, 1.0))
+    progress = min(max(learner.episodes - started_at, 0) / cfg.training.episodes, 1.0)
+    return learner.update(batch, cfg.training, gen, progress=progress)

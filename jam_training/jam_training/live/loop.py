@@ -40,6 +40,7 @@ def run_loop(cfg: ScenarioConfig, scenario: str, overrides: list[str], seed: int
     out = Path(out_dir)
     (out / "policies").mkdir(parents=True, exist_ok=True)
     learner = initial_learner(cfg, policy, seed)
+    started_at = learner.episodes  # the schedules count from the policy the loop goes on from
     start_policy = out / "policies" / "iter_000.safetensors"
     save_learner(start_policy, learner, cfg, "mappo", "belief", seed)
     agents = [s for s in system_plan(cfg, scenario, overrides, seed, 0, str(start_policy.resolve()),
@@ -71,11 +72,10 @@ def run_loop(cfg: ScenarioConfig, scenario: str, overrides: list[str], seed: int
                                        states=learner.critic_kind != "beliefs")
             if batch.num_episodes == 0:
                 raise RuntimeError(f"iteration {k + 1}: no complete episode in {bag} ({rep.line()})")
-            stats = train_on_batch(learner, batch, cfg, seed)
+            stats = train_on_batch(learner, batch, cfg, seed, started_at)
             new_policy = out / "policies" / f"iter_{k + 1:03d}.safetensors"
             version = save_learner(new_policy, learner, cfg, "mappo", "belief", seed)
-            swapped = swap_policy(str(new_policy), [f"/jammer_{w}/agent" for w in range(cfg.num_jammers)],
-                                  episode_steps=cfg.world.episode_steps)
+            swapped = swap_policy(str(new_policy), [f"/jammer_{w}/agent" for w in range(cfg.num_jammers)])
             if not all(r["success"] for r in swapped.values()):
                 raise RuntimeError(f"hot swap refused: {swapped}")
             m = batch.metrics()

@@ -37,8 +37,7 @@ def find_agents(node, expected: int = 0, timeout: float = 3.0) -> list[str]:
     return found
 
 
-def swap_checked(policy: str, agents: Optional[list[str]] = None, expected: int = 0,
-                 episode_steps: Optional[int] = None) -> dict[str, dict]:
+def swap_checked(policy: str, agents: Optional[list[str]] = None, expected: int = 0) -> dict[str, dict]:
     """`jam swap`: ConfigError for an unreadable policy file before any agent is touched, else swap_policy."""
     from jam_agent.checkpoint import CheckpointError, read_metadata
     from jam_sim.config import ConfigError
@@ -47,7 +46,7 @@ def swap_checked(policy: str, agents: Optional[list[str]] = None, expected: int 
         read_metadata(policy)
     except CheckpointError as err:
         raise ConfigError(str(err)) from None
-    return swap_policy(policy, agents, expected=expected, episode_steps=episode_steps)
+    return swap_policy(policy, agents, expected=expected)
 
 
 def all_swapped(results: dict[str, dict]) -> bool:
@@ -55,12 +54,10 @@ def all_swapped(results: dict[str, dict]) -> bool:
 
 
 def swap_policy(policy: str, agents: Optional[list[str]] = None, timeout: float = 10.0,
-                expected: int = 0, episode_steps: Optional[int] = None) -> dict[str, dict]:
+                expected: int = 0) -> dict[str, dict]:
     """Stage the policy on every agent, then commit it for one step on all, or cancel it on all
     (no agent switches alone): {agent: {"success": bool, "reason": str}}. Named
-    ``agents`` are all expected; otherwise ``expected`` agents are waited for (0: whatever is found).
-    ``episode_steps`` (the scenario's): the step the reasons name is counted within its episode, as
-    the agents count it (the common step is set ahead without knowing where an episode ends)."""
+    ``agents`` are all expected; otherwise ``expected`` agents are waited for (0: whatever is found)."""
     from jam_contract.executors import private_node
 
     path = str(Path(policy).resolve())
@@ -75,7 +72,7 @@ def swap_policy(policy: str, agents: Optional[list[str]] = None, timeout: float 
                            f"not found (no node named 'agent' in /jammer_<w> on ROS_DOMAIN_ID "
                            f"{os.environ.get('ROS_DOMAIN_ID', '0')}: is the system running, e.g. jam up, on this domain?)"}
                            for k in range(len(targets), max(expected, 1))}}
-        return _swap_all_or_none(node, executor, targets, path, timeout, episode_steps)
+        return _swap_all_or_none(node, executor, targets, path, timeout)
 
 
 SWAP_MARGIN_STEPS = 25  # the least the common step is set ahead of the furthest agent
@@ -137,8 +134,7 @@ def _stage_all(call, targets: list[str], path: str) -> tuple[dict, int]:
     return answers, _margin(first, answers[targets[0]], elapsed)
 
 
-def _swap_all_or_none(node, executor, targets: list[str], path: str, timeout: float,
-                      episode_steps: Optional[int] = None) -> dict[str, dict]:
+def _swap_all_or_none(node, executor, targets: list[str], path: str, timeout: float) -> dict[str, dict]:
     """Stage the policy on every agent (loaded, validated, held), then commit it at one step ahead of
     them all: every agent takes it over at that same step (or at the first step of the next run). A
     refusal in either phase cancels the staged policy everywhere."""
@@ -170,8 +166,11 @@ def _swap_all_or_none(node, executor, targets: list[str], path: str, timeout: fl
     if not all(r["success"] for r in committed.values()):
         return _cancel_all(call, targets, f"not swapped: another agent could not commit at episode {episode} step "
                            f"{at['step']}", committed)
-    where = (f"episode {episode + at['step'] // episode_steps} step {at['step'] % episode_steps}" if episode_steps
-             else f"episode {episode} step {at['step']}")
+    # as the agents count it (the common step is set ahead without knowing where an episode ends):
+    # "takes over at episode E step S (run ...)", E and S within the agents' own episode length
+    said = committed[targets[0]]["reason"]
+    where = said.removeprefix("takes over at ").split(" (run")[0] if said.startswith("takes over at ") else \
+        f"episode {episode} step {at['step']}"
     return _until_taken_over(call, targets, answers[targets[0]].policy_version, where, timeout)
 
 
