@@ -267,9 +267,7 @@ class AgentNode(LifecycleNode):
         elif request.action == R.COMMIT:
             held = core.pending_at
             why = core.commit(request.run_id, request.episode, request.step)
-            # the step counted within its episode, as commit counts a step past the episode's end
-            response.success, response.message = why is None, why or (
-                "takes over at episode {1} step {2} (run {0:#x})".format(*core.last_commit))
+            response.success, response.message = why is None, why or codecs.takes_over_message(*core.last_commit)
             # the staged policy's version; once it has taken over (a resent commit), the running one's
             response.policy_version = core.pending[1] if why is None and core.pending else core.version
             if why is None and core.pending_at != held:  # not a resent commit, done already

@@ -232,18 +232,18 @@ class Mismatch(NamedTuple):
         return f"{self.field}: trained {self.trained}, now {self.now}"
 
 
-def _field(cfg: ScenarioConfig, dotted: str):
-    value = cfg.model_dump(mode="json")
+def _field(dump: dict, dotted: str):
     for part in dotted.split("."):
-        value = value[part]
-    return value
+        dump = dump[part]
+    return dump
 
 
 def scenario_differences(trained: ScenarioConfig, cfg: ScenarioConfig) -> list[Mismatch]:
     """The TRAINING_RELEVANT fields where ``cfg`` (the scenario a policy is used in) differs from
     ``trained`` (the one it was trained in), in that order; empty when it is used as trained."""
-    return [Mismatch(f, _field(trained, f), _field(cfg, f)) for f in TRAINING_RELEVANT
-            if _field(trained, f) != _field(cfg, f)]
+    was, now = trained.model_dump(mode="json"), cfg.model_dump(mode="json")  # once: an agent's load runs this
+    pairs = ((f, _field(was, f), _field(now, f)) for f in TRAINING_RELEVANT)
+    return [Mismatch(f, a, b) for f, a, b in pairs if a != b]
 
 
 _CELL = re.compile(r"_pm(\d+(?:\.\d*)?(?:e-?\d+)?)$")

@@ -9,6 +9,7 @@ third of the simulator's Python time per lockstep step.
 from __future__ import annotations
 
 import math
+from typing import Optional
 
 import numpy as np
 from builtin_interfaces.msg import Time
@@ -161,3 +162,17 @@ def msg_to_episode_event(m: jm.EpisodeEvent) -> r.EpisodeEvent:
         raise CodecError(f"unknown episode event {m.event}")
     return r.EpisodeEvent(int(m.episode), int(m.event), int(m.steps), int(m.seed), m.scenario,
                           stamp_to_ns(m.header.stamp), run_id=int(m.run_id))
+
+
+TAKES_OVER = "takes over at "
+
+
+def takes_over_message(run_id: int, episode: int, step: int) -> str:
+    """A Reload COMMIT's answer: where the staged policy takes over, the step counted within its
+    episode (a step past an episode's end counts on into the next ones)."""
+    return f"{TAKES_OVER}episode {episode} step {step} (run {run_id:#x})"
+
+
+def takes_over_at(message: str) -> Optional[str]:
+    """"episode E step S" of a takes_over_message, else None."""
+    return message[len(TAKES_OVER):].split(" (run")[0] if message.startswith(TAKES_OVER) else None

@@ -76,7 +76,7 @@ def train_on_bags(cfg: ScenarioConfig, bags: list, policy: Optional[str], seed: 
         raise ConfigError(f"no bag directory {', '.join(missing)}")
     try:
         learner = initial_learner(cfg, policy, seed)
-        start_version = load_policy(policy, cfg).version if policy else None
+        start_version = read_metadata(policy)["version"] if policy else None  # checked by initial_learner
         batch, report = read_rollouts([Path(b) for b in bags], cfg, learner.actors[0].input_dim,
                                       states=learner.critic_kind != "beliefs")
     except (CheckpointError, BagError) as err:  # a bad --policy, not a bag: the user's arguments
@@ -84,10 +84,11 @@ def train_on_bags(cfg: ScenarioConfig, bags: list, policy: Optional[str], seed: 
     if batch.num_episodes == 0:
         raise ConfigError(f"no complete episode to train on in {', '.join(map(str, bags))} ({report.line()})")
     acted = sorted(set(batch.versions))
-    warnings = [] if acted == [start_version] else [
-        f"the episodes were acted by policy version(s) {', '.join(acted)}, training starts from "
-        f"{start_version or 'an untrained actor'}: PPO's ratios are against the recorded log-probabilities"]
-    if _acted_deterministically(learner, batch) and acted == [start_version]:
+    warnings = []
+    if acted != [start_version]:
+        warnings.append(f"the episodes were acted by policy version(s) {', '.join(acted)}, training starts from "
+                        f"{start_version or 'an untrained actor'}: PPO's ratios are against the recorded log-probabilities")
+    elif _acted_deterministically(learner, batch):  # a forward pass over the batch: only where it can tell
         warnings.append("the episodes were acted deterministically (the policy mean): PPO cannot move the mean on "
                         "them, only the std; record with stochastic agents (agent parameter action_mode:=stochastic)")
     started_at = learner.episodes

@@ -62,8 +62,7 @@ class _LifecycleDriver:
         domain = os.environ.get("ROS_DOMAIN_ID", "0")
         advice = "another system runs on this domain; stop it, or start this one with another ROS_DOMAIN_ID"
         if get_state is not None:
-            while (state := self.state(get_state)) is None:
-                self.fail_if_late(f"{name}/get_state")
+            state = self.state_until_answered(name, get_state)
             if state.id != State.PRIMARY_STATE_UNCONFIGURED:
                 raise AnotherSystemError(f"{name} on ROS_DOMAIN_ID {domain} is {state.label} before this start-up "
                                          f"configured it: {advice}")
@@ -81,6 +80,12 @@ class _LifecycleDriver:
         answer = call_service(get_state, self.executor, GetState.Request(), LIFECYCLE_POLL_S,
                               resend_s=LIFECYCLE_POLL_S / 2)
         return None if answer is None else answer.current_state
+
+    def state_until_answered(self, name: str, get_state):
+        """The node's lifecycle State, asked again until it answers (RuntimeError when late or dead)."""
+        while (state := self.state(get_state)) is None:
+            self.fail_if_late(f"{name}/get_state")
+        return state
 
     def transition(self, change, get_state, transition_id: int, goal_id: int, label: str) -> bool:
         """Whether the node made the transition: as it answered, or - its answer lost - as get_state
@@ -132,8 +137,7 @@ class _LifecycleDriver:
                 if self.refuse_namesakes:
                     self.refuse_another_system(name)
                 raise RuntimeError(f"{name} refused to {label}; its log in {self.log_dir} says why")
-        while (state := self.state(get_state)) is None:
-            self.fail_if_late(f"{name}/get_state")
+        state = self.state_until_answered(name, get_state)
         if self.refuse_namesakes:
             self.refuse_another_system(name)
         if state.id != goals[transitions[-1]]:

@@ -138,6 +138,7 @@ def _swap_all_or_none(node, executor, targets: list[str], path: str, timeout: fl
     """Stage the policy on every agent (loaded, validated, held), then commit it at one step ahead of
     them all: every agent takes it over at that same step (or at the first step of the next run). A
     refusal in either phase cancels the staged policy everywhere."""
+    from jam_contract import codecs
     from jam_contract.executors import call_service
     from jam_interfaces.srv import Reload
 
@@ -166,11 +167,8 @@ def _swap_all_or_none(node, executor, targets: list[str], path: str, timeout: fl
     if not all(r["success"] for r in committed.values()):
         return _cancel_all(call, targets, f"not swapped: another agent could not commit at episode {episode} step "
                            f"{at['step']}", committed)
-    # as the agents count it (the common step is set ahead without knowing where an episode ends):
-    # "takes over at episode E step S (run ...)", E and S within the agents' own episode length
-    said = committed[targets[0]]["reason"]
-    where = said.removeprefix("takes over at ").split(" (run")[0] if said.startswith("takes over at ") else \
-        f"episode {episode} step {at['step']}"
+    # as the agents count it, within their own episode length (the common step is set ahead without knowing it)
+    where = codecs.takes_over_at(committed[targets[0]]["reason"]) or f"episode {episode} step {at['step']}"
     return _until_taken_over(call, targets, answers[targets[0]].policy_version, where, timeout)
 
 
