@@ -294,11 +294,18 @@ def test_cli_info_and_recover(tmp_path, capsys):
     assert run("bag", "info", str(out)) == 0
     text = capsys.readouterr().out
     assert "Status:            finalized" in text and BEARINGS_TOPIC in text
+    # a lone file: finalized when it has summary and footer (the walkthrough saw NOT finalized), read whole
+    lone = out / "live_0.mcap"
+    assert run("bag", "info", str(lone)) == 0
+    assert "Status:            finalized (a lone .mcap file" in capsys.readouterr().out
+    assert len(list(iter_messages(lone))) == bag_info(out)["message_count"]
+    (tmp_path / "cut.mcap").write_bytes(lone.read_bytes()[:-40])
+    assert not bag_info(tmp_path / "cut.mcap")["finalized"]
     assert run("bag", "info", str(tmp_path / "nope")) == 1
     assert "nope" in capsys.readouterr().err
 
 
-def test_cli_play_in_a_subprocess_without_the_installed_player_is_an_error(tmp_path, capsys, monkeypatch):
+def test_cli_play_refuses_absent_topics_and_a_missing_player_up_front(tmp_path, capsys, monkeypatch):
     """--subprocess asks for the player process: without the installed executable that is an error
     naming the fix, not a silent fall-back to playing in this process."""
     import argparse
@@ -308,6 +315,9 @@ def test_cli_play_in_a_subprocess_without_the_installed_player_is_an_error(tmp_p
     bag_cli.add_bag_commands(parser.add_subparsers(dest="command", required=True))
     with BagWriter(tmp_path / "bag") as w:
         w.write(BEARINGS_TOPIC, serialize_message(bearings(0)), T0, msg_type=BEARINGS)
+    # --topics that the bag does not hold: all of them is an error before anything is played
+    assert bag_cli.cmd_bag_play(parser.parse_args(["bag", "play", str(tmp_path / "bag"), "--topics", "/nosuch"])) == 1
+    assert "none of them is in the bag (/nosuch)" in capsys.readouterr().err
     monkeypatch.setattr(bag_cli, "_installed_player", lambda: None)  # as on a machine without the colcon install
     ns = parser.parse_args(["bag", "play", str(tmp_path / "bag"), "--subprocess"])
     assert ns.func(ns) == 1

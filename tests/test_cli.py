@@ -25,6 +25,21 @@ def test_sim_json_is_exactly_one_object(capsys):
     assert result["steps"] == 40 and result["episodes"] == 2
 
 
+def test_sim_acts_with_a_given_policy_and_refuses_one_of_another_scenario(capsys):
+    """jam sim --policy: the shipped default jams far more than the untrained actor on the same episodes."""
+    from jam_agent.policies import default_policy_path
+
+    short = ["--episodes", "4", "--envs", "4", "--json", "--deterministic", "--set", "world.episode_steps=60"]
+    assert main(["sim", *short]) == 0
+    untrained = json.loads(capsys.readouterr().out)
+    assert main(["sim", *short, "--policy", str(default_policy_path())]) == 0
+    trained = json.loads(capsys.readouterr().out)
+    assert trained["policy"].startswith(str(default_policy_path())) and "untrained" in untrained["policy"]
+    assert trained["all_jammed_pct"] > 80 > untrained["all_jammed_pct"] + 30
+    assert main(["sim", *short, "--policy", str(default_policy_path("paper_2v3"))]) == 2
+    assert "trained for 3 adversaries, scenario has 2" in capsys.readouterr().err
+
+
 def test_bad_override_names_the_field(capsys):
     assert main(["sim", "--set", "sensing.bearing_noise_std=-1", "--json"]) == 2
     err = capsys.readouterr().err
@@ -219,7 +234,8 @@ def test_report_json_is_one_object_naming_the_page(tmp_path, capsys):
     assert json.loads(capsys.readouterr().out) == {"page": str(tmp_path / "docs" / "results.md")}
 
 
-@pytest.mark.parametrize("command", [["eval", "--episodes", "1", "--policy"], ["ship", "--episodes", "1", "--policy"]])
+@pytest.mark.parametrize("command", [["eval", "--episodes", "1", "--policy"], ["ship", "--episodes", "1", "--policy"],
+                                     ["up", "--episodes", "1", "--policy"]])
 def test_a_policy_of_another_scenario_is_one_clear_error(command, capsys, tmp_path):
     """A 2v3 policy given for the default 2v2 scenario: the reason on one line, not a traceback."""
     from pathlib import Path
@@ -227,3 +243,38 @@ def test_a_policy_of_another_scenario_is_one_clear_error(command, capsys, tmp_pa
     policy = Path(__file__).resolve().parents[1] / "results/runs/paper_2v3/mappo_best/seed0/policy.safetensors"
     assert main([*command, str(policy), *(["--out", str(tmp_path / "x")] if command[0] == "ship" else [])]) == 2
     assert "trained for 3 adversaries, scenario has 2" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("flag, says", [("--policy", "no such checkpoint file"),
+                                        ("--record", "output directory already exists and is not empty")])
+def test_jam_up_refuses_what_a_node_would_refuse_before_starting_anything(flag, says, monkeypatch, capsys, tmp_path):
+    """A policy file that is not there, or a bag directory that is not empty: exit 2 at once, as jam
+    swap does (it started every process and failed seconds later with exit 1)."""
+    from jam_training.live import launcher
+
+    def started(*args, **kwargs):
+        raise AssertionError("jam up planned a system")
+
+    monkeypatch.setattr(launcher, "system_plan", started)
+    (tmp_path / "bag").mkdir()
+    (tmp_path / "bag" / "metadata.yaml").write_text("{}")
+    value = str(tmp_path / ("nope.safetensors" if flag == "--policy" else "bag"))
+    assert main(["up", "--episodes", "1", flag, value]) == 2
+    assert says in capsys.readouterr().err
+
+
+def test_every_flag_of_every_subcommand_says_what_it_is_for():
+    """`jam <command> --help` explains each flag (the walkthrough found --seed, --json and others bare)."""
+    import argparse
+
+    from jam_training.cli import build_parser
+
+    def bare(parser, path):
+        for action in parser._actions:
+            if isinstance(action, argparse._SubParsersAction):
+                for name, sub in action.choices.items():
+                    yield from bare(sub, f"{path} {name}")
+            elif not action.help and action.dest != "help":
+                yield f"{path} {'/'.join(action.option_strings) or action.dest}"
+
+    assert list(bare(build_parser(), "jam")) == []

@@ -103,6 +103,10 @@ def test_jam_train_on_recorded_bags_goes_on_training_the_policy_the_agents_acted
     # from the shipped default (the default --policy): the same weights acted, sampled: nothing to warn of
     assert main(["train", "--bags", str(bag), "--out", str(tmp_path / "again"), *short, "--json"]) == 0
     assert json.loads(capsys.readouterr().out)["warnings"] == []
+    # the bag's own .mcap file holds the same episodes (it was refused as no bag directory)
+    assert main(["train", "--bags", str(next(bag.glob("*.mcap"))), "--out", str(tmp_path / "lone"), *short,
+                 "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["episodes"] == 2
     (tmp_path / "empty").mkdir()
     assert main(["train", "--bags", str(tmp_path / "empty"), "--out", str(tmp_path / "none"), *short]) == 2
     assert "not a rosbag2 bag" in capsys.readouterr().err  # the bag library's message, not a traceback

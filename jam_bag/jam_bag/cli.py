@@ -35,7 +35,7 @@ def _time(ns: Optional[int]) -> str:
 
 def _status(info: dict) -> str:
     if info["finalized"]:
-        return "finalized"
+        return "finalized" if info["metadata_present"] else "finalized (a lone .mcap file, with summary and footer)"
     why = [] if info["metadata_present"] else ["no metadata.yaml"]
     if info["unlisted_files"]:
         why.append("files missing from metadata.yaml: " + ", ".join(info["unlisted_files"]))
@@ -100,9 +100,14 @@ def _installed_player() -> Optional[str]:
 
 def cmd_bag_play(args) -> int:
     try:
-        bag_info(args.bag)  # fail early, with a clear message
+        recorded = bag_info(args.bag)["topics"]  # fail early, with a clear message
     except BagError as err:
         return _error(err)
+    absent = [t for t in args.topics or [] if t not in recorded]
+    if absent and len(absent) == len(args.topics):
+        return _error(f"--topics: none of them is in the bag ({', '.join(absent)}); it holds {', '.join(recorded)}")
+    if absent:
+        print(f"jam bag: warning: --topics not in the bag, not played: {', '.join(absent)}", file=sys.stderr)
     if args.rate <= 0:
         return _error(f"--rate must be > 0, got {args.rate}")
     ros_args = player_arguments(args.bag, args.rate, args.topics, args.clock, args.loop, args.start_paused,

@@ -145,7 +145,7 @@ class _Bag:
     metadata: Optional[dict]
     files: list
     unlisted: list  # .mcap files metadata.yaml does not list (the recorder was killed)
-    finalized: bool = False  # metadata.yaml lists every file, each with summary and footer
+    finalized: bool = False  # metadata.yaml lists every file (a lone file: none), each with summary and footer
 
 
 def _file_number(name: str) -> tuple:
@@ -162,7 +162,8 @@ def _open_bag(path) -> _Bag:
     elif p.is_file():
         if p.suffix != ".mcap":
             raise BagError(p, "not a bag: expected a bag directory or an .mcap file")
-        return _Bag(p, None, [_File(p, p.name).index()], [])
+        lone = _File(p, p.name).index()  # complete when it ends with summary and footer (no metadata.yaml to list it)
+        return _Bag(p, None, [lone], [], lone.finalized)
     metadata = None
     if (p / METADATA_FILE).exists():
         try:

@@ -61,3 +61,32 @@ def note(prefix: str):
 def err(*lines: str) -> None:
     for line in lines:
         print(line, file=sys.stderr, flush=True)
+
+
+# The help of flags that many subcommands share, for those that give none of their own
+COMMON_HELP = {
+    "--json": "print exactly one JSON object on stdout instead of a table",
+    "--no-progress": "no progress bar",
+    "--seed": "run seed: episode k uses seed + k for every random stream (default: %(default)s)",
+    "--seeds": "comma-separated seeds, one run each (default: %(default)s)",
+    "--episodes": "episodes (default: %(default)s)",
+    "--eval-episodes": "evaluation episodes per seed (default: %(default)s)",
+    "--iterations": "record-train-swap iterations (default: %(default)s)",
+    "--deterministic": "act with the policy mean instead of sampling",
+    "--mode": "lockstep: every step waits for every agent's command; realtime: steps at --rate (default: %(default)s)",
+    "--strategy": "what is trained (default: %(default)s)",
+    "--scenario": "preset name or YAML file (default: %(default)s)",
+    "--policy": "policy checkpoint file (.safetensors)",
+}
+
+
+def fill_common_help(parser) -> None:
+    """Give every flag without a help text of its own the COMMON_HELP one, in every subcommand."""
+    import argparse
+
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction):
+            for sub in action.choices.values():
+                fill_common_help(sub)
+        elif action.help is None:
+            action.help = next((COMMON_HELP[o] for o in action.option_strings if o in COMMON_HELP), None)

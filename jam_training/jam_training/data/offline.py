@@ -71,9 +71,9 @@ def train_on_bags(cfg: ScenarioConfig, bags: list, policy: Optional[str], seed: 
         raise ConfigError("--updates must be at least 1")
     if (out / "done.json").exists() or (out / "checkpoint.safetensors").exists():
         raise ConfigError(f"{out} is a jam train run: give --bags training its own --out")
-    missing = [str(b) for b in bags if not Path(b).is_dir()]
-    if missing:
-        raise ConfigError(f"no bag directory {', '.join(missing)}")
+    missing = [str(b) for b in bags if not (Path(b).is_dir() or (Path(b).is_file() and Path(b).suffix == ".mcap"))]
+    if missing:  # a bag's own .mcap file is read as jam bag info reads it
+        raise ConfigError(f"no bag directory or .mcap file {', '.join(missing)}")
     try:
         learner = initial_learner(cfg, policy, seed)
         start_version = read_metadata(policy)["version"] if policy else None  # checked by initial_learner

@@ -174,14 +174,17 @@ def summary_table(result: dict, cfg: ScenarioConfig) -> dict:
 
 
 def run_in_process(cfg: ScenarioConfig, episodes: int, envs: int, seed: int, deterministic: bool,
-                   policy_seed: int = 0, progress: bool = True) -> dict:
-    """`jam sim`: an untrained actor's episodes in batches of ``envs`` on the fast in-process core;
-    episode k uses seed ``seed + k``."""
+                   policy_seed: int = 0, progress: bool = True, policy: Optional[str] = None) -> dict:
+    """`jam sim`: episodes in batches of ``envs`` on the fast in-process core, acted by the
+    ``policy`` file (CheckpointError when it does not fit ``cfg``) or an untrained actor; episode k
+    uses seed ``seed + k``."""
     from tqdm import tqdm
 
+    from jam_agent.checkpoint import load_policy
     from jam_agent.team import JammerTeam, make_actor
 
-    actor = make_actor(cfg, policy_seed)
+    loaded = load_policy(policy, cfg) if policy else None
+    actor = loaded.actor if loaded else make_actor(cfg, policy_seed)
     metrics = JamMetrics(cfg.num_adversaries)
     bar = tqdm(total=episodes, desc="episodes", unit="ep", disable=not progress, file=sys.stderr)
     done = 0
@@ -192,7 +195,8 @@ def run_in_process(cfg: ScenarioConfig, episodes: int, envs: int, seed: int, det
         done += n
         bar.update(n)
     bar.close()
-    return {"scenario": cfg.name, "policy": f"untrained actor (seed {policy_seed})",
+    return {"scenario": cfg.name, "policy": f"{policy} (version {loaded.version})" if loaded else
+            f"untrained actor (seed {policy_seed})",
             "deterministic": deterministic, **metrics.summary()}
 
 

@@ -404,6 +404,22 @@ class ScratchRunDir:
         return False
 
 
+def check_up_arguments(cfg: ScenarioConfig, policy: str, record: str) -> None:
+    """`jam up`'s refusals that need no process: ConfigError for a policy file that cannot be read or
+    does not fit ``cfg``, and for a --record directory the recorder would refuse (as `jam swap`
+    checks its file), instead of starting every node and failing seconds later."""
+    from jam_agent.checkpoint import CheckpointError, check_compatible, read_metadata
+    from jam_sim.config import ConfigError
+
+    if policy:
+        try:
+            check_compatible(read_metadata(policy), cfg, source=f"--policy {policy}")
+        except CheckpointError as err:
+            raise ConfigError(str(err)) from None
+    if record and (problem := output_dir_problem(Path(record))):
+        raise ConfigError(f"--record {problem}")
+
+
 def run_up(cfg: ScenarioConfig, scenario: str, overrides: list[str], seed: int, episodes: int, policy: str,
            record: str, mode: str, rate: float, deterministic: bool, log_dir: Optional[str] = None,
            progress=None, flush_interval: float = 1.0, restart_policy: Optional[RestartPolicy] = None,

@@ -148,8 +148,11 @@ def _swap_all_or_none(node, executor, targets: list[str], path: str, timeout: fl
     clients = {t: node.create_client(Reload, t.rsplit("/", 1)[0] + "/reload") for t in targets}
     missing = [t for t, c in clients.items() if not c.wait_for_service(timeout_sec=timeout)]
     if missing:  # nothing is touched
-        return {t: {"success": False, "reason": "reload service not available" if t in missing
-                    else "not swapped: another agent is unreachable"} for t in targets}
+        running = _agent_names(node)
+        absent = (f"reload service not available: no such agent on ROS_DOMAIN_ID {os.environ.get('ROS_DOMAIN_ID', '0')}"
+                  f" (agents found: {', '.join(running) or 'none'})")
+        return {t: {"success": False, "reason": ("reload service not available" if t in running else absent)
+                    if t in missing else "not swapped: another agent is unreachable"} for t in targets}
     answers, margin = _stage_all(call, targets, path)
     staged = {t: _outcome(a) for t, a in answers.items()}
     if not all(r["success"] for r in staged.values()):
