@@ -278,3 +278,22 @@ def test_every_flag_of_every_subcommand_says_what_it_is_for():
                 yield f"{path} {'/'.join(action.option_strings) or action.dest}"
 
     assert list(bare(build_parser(), "jam")) == []
+
+
+@pytest.mark.parametrize("flags, mode", [([], "auto"), (["--action-mode", "stochastic"], "stochastic"),
+                                         (["--deterministic"], "deterministic")])
+def test_jam_up_gives_its_agents_the_action_mode_asked_for(flags, mode, monkeypatch, tmp_path):
+    """jam up --action-mode stochastic: the agents sample, which recording episodes to train on needs
+    (the shipped defaults act deterministically on auto); --deterministic is its shorthand."""
+    from jam_training.live import launcher
+
+    planned, system_plan = [], launcher.system_plan
+
+    def plan_then_stop(*args, **kwargs):
+        planned.extend(system_plan(*args, **kwargs))
+        raise _Planned
+
+    monkeypatch.setattr(launcher, "system_plan", plan_then_stop)
+    with pytest.raises(_Planned):
+        main(["up", "--episodes", "1", "--log-dir", str(tmp_path), *flags])
+    assert [s.parameters["action_mode"] for s in planned if s.executable == "agent"] == [mode, mode]

@@ -49,7 +49,7 @@ def plan_nodes(**kw) -> list[tuple]:
     cfg = load_scenario(kw.get("scenario", "paper_2v2"))
     plan = system_plan(cfg, kw.get("scenario", "paper_2v2"), [], kw.get("seed", 0), kw.get("episodes", 0),
                        kw.get("policy", ""), kw.get("record", ""), kw.get("mode", "lockstep"), kw.get("rate", 10.0),
-                       kw.get("deterministic", False), kw.get("command_timeout", 1.0), run_dir="/tmp/x")
+                       kw.get("action_mode", "auto"), kw.get("command_timeout", 1.0), run_dir="/tmp/x")
     return [(s.package, s.executable, s.name, s.namespace,
              {k: v for k, v in s.parameters.items() if k not in RUN_LOCAL}) for s in plan]
 
@@ -61,7 +61,7 @@ def _norm(nodes):
 @pytest.mark.parametrize("args", [
     {},
     {"scenario": "paper_2v2_beam45", "seed": 7, "episodes": 3, "record": "/tmp/bag", "policy": "/tmp/p.safetensors",
-     "deterministic": True, "mode": "realtime", "rate": 20.0},
+     "action_mode": "stochastic", "mode": "realtime", "rate": 20.0},
 ])
 def test_launch_file_and_jam_up_agree(args):
     xml = launch_nodes({k: (str(v).lower() if isinstance(v, bool) else v) for k, v in args.items()})

@@ -39,7 +39,8 @@ PARTS = {
     "live": {"learning", "data", "strategies"},
     "experiments": {"learning", "data", "evaluation", "live", "strategies"},
     "marl": {"learning", "data", "evaluation", "experiments", "strategies"},
-    "cli": {"strategies", "console", "learning", "data", "evaluation", "live", "experiments", "marl"},
+    "arguments": {"strategies", "console"},  # the jam command's flags
+    "cli": {"arguments", "strategies", "console", "learning", "data", "evaluation", "live", "experiments", "marl"},
 }
 
 

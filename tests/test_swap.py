@@ -62,6 +62,13 @@ def test_a_missing_agent_means_no_agent_is_swapped(tmp_path, policies, capsys):
             assert not any(r["success"] for r in results.values())
             assert any("not found" in r["reason"] and f"on ROS_DOMAIN_ID {env['ROS_DOMAIN_ID']}: is the system running"
                        in r["reason"] for r in results.values()), results
+            # an agent named that is not there: said so, naming the ones that are, and nothing is touched
+            from jam_training.live.swap import swap_policy
+            named = swap_policy(str(b), ["jammer_0", "jammer_5"], timeout=2.0)
+            assert named["/jammer_5/agent"]["reason"].startswith("reload service not available: no such agent on "
+                                                                 f"ROS_DOMAIN_ID {env['ROS_DOMAIN_ID']}"), named
+            assert "(agents found: /jammer_0/agent)" in named["/jammer_5/agent"]["reason"], named
+            assert named["/jammer_0/agent"] == {"success": False, "reason": "not swapped: another agent is unreachable"}
             assert _policy_path(probe, "/jammer_0/agent") == str(a)  # untouched
         finally:
             probe.close()

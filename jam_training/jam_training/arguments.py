@@ -75,7 +75,11 @@ def build_parser(commands) -> argparse.ArgumentParser:
     p.add_argument("--policy", metavar="FILE", help="policy checkpoint (default: the shipped default policy)")
     p.add_argument("--mode", choices=["lockstep", "realtime"], default="lockstep")
     p.add_argument("--rate", type=float, default=10.0, help="steps per second of sim time (realtime: wall rate)")
-    p.add_argument("--deterministic", action="store_true")
+    p.add_argument("--action-mode", choices=["auto", "stochastic", "deterministic"], default="auto",
+                   help="how the agents act: auto = as the policy file recommends (a shipped default: the mode it "
+                        "jams more in; a trained run: stochastic); record stochastic episodes to train on them")
+    p.add_argument("--deterministic", dest="action_mode", action="store_const", const="deterministic",
+                   help="the same as --action-mode deterministic")
     p.add_argument("--log-dir", help="where node logs and summaries go (default: a temp dir)")
     p.add_argument("--flush-interval", type=float, default=1.0, metavar="S",
                    help="the recorder ends its bag chunk at least every S seconds: a killed recorder loses at "

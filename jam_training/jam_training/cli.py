@@ -122,7 +122,7 @@ def cmd_up(args) -> int:
             f"{', recording to ' + args.record if args.record else ''}")
     try:
         result = run_up(cfg, args.scenario, node_overrides(args), args.seed, episodes, args.policy or "",
-                        args.record or "", args.mode, args.rate, args.deterministic, args.log_dir,
+                        args.record or "", args.mode, args.rate, args.action_mode, args.log_dir,
                         progress=None if args.json else note("jam up"), flush_interval=args.flush_interval,
                         restart_policy=RestartPolicy(max_restarts=args.max_restarts), warn=note("jam up"),
                         first_episode=args.first_episode)

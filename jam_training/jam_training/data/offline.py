@@ -90,7 +90,7 @@ def train_on_bags(cfg: ScenarioConfig, bags: list, policy: Optional[str], seed: 
                         f"{start_version or 'an untrained actor'}: PPO's ratios are against the recorded log-probabilities")
     elif _acted_deterministically(learner, batch):  # a forward pass over the batch: only where it can tell
         warnings.append("the episodes were acted deterministically (the policy mean): PPO cannot move the mean on "
-                        "them, only the std; record with stochastic agents (agent parameter action_mode:=stochastic)")
+                        "them, only the std; record with stochastic agents (jam up --action-mode stochastic)")
     started_at = learner.episodes
     stats = [train_on_batch(learner, batch, cfg, seed, started_at) for _ in range(updates)]
     learner.episodes = started_at + batch.num_episodes  # the same episodes, however many updates

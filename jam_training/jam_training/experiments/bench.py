@@ -193,7 +193,7 @@ def _bench_ros_once(cfg: ScenarioConfig, scenario: str, overrides: list[str], ep
     with ScratchRunDir("jam_bench_ros_") as run_dir:
         bag = run_dir.path / "bag"
         with own_ros_domain(), NodeCpuSampler() as sampler:
-            r = run_up(cfg, scenario, overrides, seed, episodes, "", str(bag), "lockstep", 10.0, False,
+            r = run_up(cfg, scenario, overrides, seed, episodes, "", str(bag), "lockstep", 10.0, "auto",
                        str(run_dir.path))
         run_dir.keep = True  # until the bag is read: a bag that cannot be read is worth keeping
         steps = episodes * cfg.world.episode_steps

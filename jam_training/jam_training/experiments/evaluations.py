@@ -48,7 +48,7 @@ def evaluate_live(cfg: ScenarioConfig, scenario: str, overrides: list, policy: s
     kept only when the run fails (UpError names them)."""
     with ScratchRunDir("jam_eval_live_") as run_dir:
         result = run_up(cfg, scenario, overrides, evaluation_seed(0, 0), episodes, policy, "", "lockstep", 10.0,
-                        False, str(run_dir.path), progress=progress, scratch=True)
+                        "auto", str(run_dir.path), progress=progress, scratch=True)
     return {"policy": policy, "episodes": result.get("episodes"), "seed_set": 0,
             **{k: result.get(k) for k in METRICS}, "missed_commands": result.get("missed_commands"),
             "agents": [{k: a.get(k) for k in ("agent", "policy_version", "decisions")} for a in result.get("agents", [])]}

@@ -72,11 +72,12 @@ def write_params_file(plan: list[NodeSpec], path: Path) -> Path:
 
 def system_plan(cfg: ScenarioConfig, scenario: str, overrides: list[str], seed: int, episodes: int,
                 policy: str = "", record: str = "", mode: str = "lockstep", rate: float = 10.0,
-                deterministic: bool = False, command_timeout: float = 1.0,
+                action_mode: str = "auto", command_timeout: float = 1.0,
                 run_dir: Optional[str] = None, first_episode: int = 0,
                 flush_interval: float = 1.0) -> list[NodeSpec]:
     """Recorder (optional), one agent per jammer, and the simulator.  The recorder ends its MCAP
-    chunk every ``flush_interval`` s, so a SIGKILL loses at most that much (0 = only at chunk size)."""
+    chunk every ``flush_interval`` s, so a SIGKILL loses at most that much (0 = only at chunk size).
+    ``action_mode``: the agents' (auto: as the policy file recommends)."""
     ov = [o for o in overrides if o] or [""]
     plan: list[NodeSpec] = []
     if record:
@@ -86,7 +87,7 @@ def system_plan(cfg: ScenarioConfig, scenario: str, overrides: list[str], seed: 
     for w in range(cfg.num_jammers):
         # autostart false: jam up configures and activates the agents through their lifecycle services
         params = {"scenario": scenario, "overrides": ov, "seed": seed, "policy_path": policy,
-                  "deterministic": deterministic, "autostart": False}
+                  "action_mode": action_mode, "autostart": False}
         if run_dir:
             params["stats_path"] = f"{run_dir}/agent_{w}.json"
         plan.append(NodeSpec("jam_agent", "agent", "agent", topics.jammer_namespace(w), params))
@@ -421,7 +422,7 @@ def check_up_arguments(cfg: ScenarioConfig, policy: str, record: str) -> None:
 
 
 def run_up(cfg: ScenarioConfig, scenario: str, overrides: list[str], seed: int, episodes: int, policy: str,
-           record: str, mode: str, rate: float, deterministic: bool, log_dir: Optional[str] = None,
+           record: str, mode: str, rate: float, action_mode: str = "auto", log_dir: Optional[str] = None,
            progress=None, flush_interval: float = 1.0, restart_policy: Optional[RestartPolicy] = None,
            warn=None, first_episode: int = 0, scratch: bool = False) -> dict:
     """Run the live system, supervised (supervisor.Supervisor: a dead agent or recorder is restarted);
@@ -437,7 +438,7 @@ def run_up(cfg: ScenarioConfig, scenario: str, overrides: list[str], seed: int, 
         (run_dir / stale).unlink(missing_ok=True)  # a reused --log-dir: only this run's summaries count
     record = record and str(Path(record).resolve())
     try:
-        plan = system_plan(cfg, scenario, overrides, seed, episodes, policy, record, mode, rate, deterministic,
+        plan = system_plan(cfg, scenario, overrides, seed, episodes, policy, record, mode, rate, action_mode,
                            run_dir=str(run_dir), flush_interval=flush_interval, first_episode=first_episode)
     except BaseException:
         if not log_dir and not any(run_dir.iterdir()):  # ours, and nothing was started to log in it
