@@ -1,6 +1,7 @@
 """The `jam` command line, in-process and as the executable colcon installed."""
 import json
 import subprocess
+from pathlib import Path
 
 import pytest
 
@@ -294,6 +295,11 @@ def test_jam_up_gives_its_agents_the_action_mode_asked_for(flags, mode, monkeypa
         raise _Planned
 
     monkeypatch.setattr(launcher, "system_plan", plan_then_stop)
+    monkeypatch.setenv("ROS_LOG_DIR", str(tmp_path / "ros_log"))
     with pytest.raises(_Planned):
-        main(["up", "--episodes", "1", "--log-dir", str(tmp_path), *flags])
+        main(["up", "--episodes", "1", *flags])
     assert [s.parameters["action_mode"] for s in planned if s.executable == "agent"] == [mode, mode]
+    # no --log-dir: the run's logs go beside ROS 2's (they went to /tmp/jam_up_* and stayed there)
+    stats = Path(next(s for s in planned if s.executable == "agent").parameters["stats_path"])
+    assert stats.parent.parent == tmp_path / "ros_log" and stats.parent.name.startswith("jam_up_")
+    assert list((tmp_path / "ros_log").iterdir()) == []  # stopped before anything started: nothing left

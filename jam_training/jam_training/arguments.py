@@ -80,7 +80,8 @@ def build_parser(commands) -> argparse.ArgumentParser:
                         "jams more in; a trained run: stochastic); record stochastic episodes to train on them")
     p.add_argument("--deterministic", dest="action_mode", action="store_const", const="deterministic",
                    help="the same as --action-mode deterministic")
-    p.add_argument("--log-dir", help="where node logs and summaries go (default: a temp dir)")
+    p.add_argument("--log-dir", help="where node logs and summaries go (default: a new jam_up_<time>_* directory "
+                                     "beside ROS 2's logs: ROS_LOG_DIR, else ROS_HOME/log, else ~/.ros/log)")
     p.add_argument("--flush-interval", type=float, default=1.0, metavar="S",
                    help="the recorder ends its bag chunk at least every S seconds: a killed recorder loses at "
                         "most that much (default 1.0; 0 = at chunk size only)")

@@ -421,6 +421,14 @@ def check_up_arguments(cfg: ScenarioConfig, policy: str, record: str) -> None:
         raise ConfigError(f"--record {problem}")
 
 
+def default_log_dir() -> Path:
+    """A new directory for a run's node logs and summaries without --log-dir: beside ROS 2's own logs
+    (ROS_LOG_DIR, else ROS_HOME/log, else ~/.ros/log), where ros2 launch keeps a run's logs too."""
+    base = Path(os.environ.get("ROS_LOG_DIR") or Path(os.environ.get("ROS_HOME") or Path.home() / ".ros") / "log")
+    base.mkdir(parents=True, exist_ok=True)
+    return Path(tempfile.mkdtemp(prefix=f"jam_up_{time.strftime('%Y-%m-%d-%H-%M-%S')}_", dir=base))
+
+
 def run_up(cfg: ScenarioConfig, scenario: str, overrides: list[str], seed: int, episodes: int, policy: str,
            record: str, mode: str, rate: float, action_mode: str = "auto", log_dir: Optional[str] = None,
            progress=None, flush_interval: float = 1.0, restart_policy: Optional[RestartPolicy] = None,
@@ -432,7 +440,7 @@ def run_up(cfg: ScenarioConfig, scenario: str, overrides: list[str], seed: int, 
     UpError (its ``result`` the same summary, with ``error``) when the system does not come up, the
     simulator fails or stops early, or a node is out of restarts."""
     warn = warn or progress
-    run_dir = Path(log_dir) if log_dir else Path(tempfile.mkdtemp(prefix="jam_up_"))
+    run_dir = Path(log_dir) if log_dir else default_log_dir()
     run_dir.mkdir(parents=True, exist_ok=True)
     for stale in ["simulator.json"] + [f"agent_{w}.json" for w in range(cfg.num_jammers)]:
         (run_dir / stale).unlink(missing_ok=True)  # a reused --log-dir: only this run's summaries count
