@@ -65,6 +65,8 @@ def test_oracle_is_labelled_centralized():
 
 
 def test_sweep_resumes_and_report_is_generated(tmp_path):
+    from jam_training.experiments.cluster import Cluster
+
     root, docs = tmp_path / "runs", tmp_path / "docs"
     kw = dict(scenarios=["paper_2v2"], noises=[None], strategies=["mappo", "mappo_det", "fixed"], seeds=[0, 1],
               episodes=10, eval_episodes=3, workers=2, root=root, log=lambda s: None, progress=False)
@@ -74,28 +76,29 @@ def test_sweep_resumes_and_report_is_generated(tmp_path):
     assert plan["evaluate"] == ["paper_2v2/mappo/eval_mappo.json", "paper_2v2/mappo/eval_mappo_det.json",
                                 "paper_2v2/fixed/eval.json"]
     assert not root.exists()  # a dry run writes nothing
-    first = run_sweep(**kw).evaluations
-    assert plan_sweep(**plan_kw)["train"] == [] and plan_sweep(**plan_kw)["evaluate"] == []
-    again_longer = plan_sweep(**{**plan_kw, "episodes": 20, "eval_episodes": 4})
-    assert len(again_longer["train"]) == 2 and len(again_longer["evaluate"]) == 3
-    assert {r["strategy"] for r in first} == {"mappo", "mappo_det", "fixed"}
-    done = json.loads((root / "paper_2v2" / "mappo" / "seed1" / "done.json").read_text())
-    assert done["episodes"] == 10
-    assert done["policy"] == "policy.safetensors"  # from its own directory: the run can be copied elsewhere
-    stamp = (root / "paper_2v2" / "mappo" / "seed0" / "policy.safetensors").stat().st_mtime_ns
-    again = run_sweep(**kw).evaluations  # nothing to train or evaluate again
-    assert (root / "paper_2v2" / "mappo" / "seed0" / "policy.safetensors").stat().st_mtime_ns == stamp
-    assert [r["all_jammed_pct"] for r in again] == [r["all_jammed_pct"] for r in first]
-    # a sweep of seed 1 alone evaluates seed 1 (on its own evaluation set, as among all seeds), not
-    # the first run it finds, and does not take the saved two-seed evaluation for its own
-    only1 = {r["strategy"]: r for r in run_sweep(**{**kw, "seeds": [1]}).evaluations}
-    both = {r["strategy"]: r for r in first}
-    for strategy in ("mappo", "mappo_det", "fixed"):
-        assert only1[strategy]["seed_ids"] == [1] and both[strategy]["seed_ids"] == [0, 1]
-        assert only1[strategy]["per_seed"] == both[strategy]["per_seed"][1:]
-    # named from the evaluation's directory (<root>/paper_2v2/mappo/eval_mappo.json)
-    assert only1["mappo"]["policies"] == [["seed1/policy.safetensors"]]
-    run_sweep(**kw)  # seeds 0 and 1 again: evaluated again, as they were
+    with Cluster(num_cpus=2):  # one local Ray for the four sweeps (each would start and stop its own)
+        first = run_sweep(**kw).evaluations
+        assert plan_sweep(**plan_kw)["train"] == [] and plan_sweep(**plan_kw)["evaluate"] == []
+        again_longer = plan_sweep(**{**plan_kw, "episodes": 20, "eval_episodes": 4})
+        assert len(again_longer["train"]) == 2 and len(again_longer["evaluate"]) == 3
+        assert {r["strategy"] for r in first} == {"mappo", "mappo_det", "fixed"}
+        done = json.loads((root / "paper_2v2" / "mappo" / "seed1" / "done.json").read_text())
+        assert done["episodes"] == 10
+        assert done["policy"] == "policy.safetensors"  # from its own directory: the run can be copied elsewhere
+        stamp = (root / "paper_2v2" / "mappo" / "seed0" / "policy.safetensors").stat().st_mtime_ns
+        again = run_sweep(**kw).evaluations  # nothing to train or evaluate again
+        assert (root / "paper_2v2" / "mappo" / "seed0" / "policy.safetensors").stat().st_mtime_ns == stamp
+        assert [r["all_jammed_pct"] for r in again] == [r["all_jammed_pct"] for r in first]
+        # a sweep of seed 1 alone evaluates seed 1 (on its own evaluation set, as among all seeds), not
+        # the first run it finds, and does not take the saved two-seed evaluation for its own
+        only1 = {r["strategy"]: r for r in run_sweep(**{**kw, "seeds": [1]}).evaluations}
+        both = {r["strategy"]: r for r in first}
+        for strategy in ("mappo", "mappo_det", "fixed"):
+            assert only1[strategy]["seed_ids"] == [1] and both[strategy]["seed_ids"] == [0, 1]
+            assert only1[strategy]["per_seed"] == both[strategy]["per_seed"][1:]
+        # named from the evaluation's directory (<root>/paper_2v2/mappo/eval_mappo.json)
+        assert only1["mappo"]["policies"] == [["seed1/policy.safetensors"]]
+        run_sweep(**kw)  # seeds 0 and 1 again: evaluated again, as they were
     page = write_report(root, docs, [], root / "no_long_runs").read_text()  # nothing from the repository
     assert "Table III" in page and "MAPPO (stochastic)" in page and "70 / 38 / 25" in page
     assert "10 training episodes x 2 seeds" in page

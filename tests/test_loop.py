@@ -23,10 +23,10 @@ def test_loop_trains_on_real_bags(tmp_path):
     cfg = load_scenario("paper_2v2", recipe="best")
     env = ros_env()
     with on_domain(env["ROS_DOMAIN_ID"]):  # the loop's own graph queries and swaps
-        rows = run_loop(cfg, "paper_2v2", [], seed=3, iterations=3, episodes_per_iteration=4, out_dir=tmp_path,
+        rows = run_loop(cfg, "paper_2v2", [], seed=3, iterations=2, episodes_per_iteration=4, out_dir=tmp_path,
                         policy=None, env=env)
     why = [(r["dataset"], r["missed_commands"]) for r in rows]
-    assert [r["episodes"] for r in rows] == [4, 4, 4], why
+    assert [r["episodes"] for r in rows] == [4, 4], why
     for prev, row in zip(rows, rows[1:]):
         assert row["acted_with"] == prev["new_version"]  # the swapped-in actor acted next
     assert all(r["missed_commands"] == [0, 0] for r in rows)

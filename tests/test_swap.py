@@ -64,7 +64,7 @@ def test_a_missing_agent_means_no_agent_is_swapped(tmp_path, policies, capsys):
                        in r["reason"] for r in results.values()), results
             # an agent named that is not there: said so, naming the ones that are, and nothing is touched
             from jam_training.live.swap import swap_policy
-            named = swap_policy(str(b), ["jammer_0", "jammer_5"], timeout=2.0)
+            named = swap_policy(str(b), ["jammer_0", "jammer_5"], timeout=5.0)
             assert named["/jammer_5/agent"]["reason"].startswith("reload service not available: no such agent on "
                                                                  f"ROS_DOMAIN_ID {env['ROS_DOMAIN_ID']}"), named
             assert "(agents found: /jammer_0/agent)" in named["/jammer_5/agent"]["reason"], named

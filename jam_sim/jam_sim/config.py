@@ -341,16 +341,15 @@ def _blames(field: str, overridden) -> bool:
 
 
 def _format_error(err: ValidationError, source: str, overridden=(), override_source: str = "--set") -> str:
-    lines, blamed = [], []
+    problems = []  # (blamed on the overrides, field, what is wrong)
     for e in err.errors():
         field = ".".join(str(p) for p in e["loc"]) or "<root>"
-        blamed.append(_blames(field, overridden))
         got = f" (got {e['input']!r})" if "input" in e and not isinstance(e["input"], dict) else ""
-        lines.append(f"field '{field}'{f' (from {override_source})' if blamed[-1] else ''}: {e['msg']}{got}")
-    if all(blamed):
-        return f"invalid {override_source} value: " + "; ".join(line.replace(f" (from {override_source})", "", 1)
-                                                                for line in lines)
-    return f"invalid scenario configuration ({source}): " + "; ".join(lines)
+        problems.append((_blames(field, overridden), field, f"{e['msg']}{got}"))
+    if all(blamed for blamed, _, _ in problems):  # the overrides' fault alone: the preset is not named
+        return f"invalid {override_source} value: " + "; ".join(f"field '{f}': {why}" for _, f, why in problems)
+    return f"invalid scenario configuration ({source}): " + "; ".join(
+        f"field '{f}'{f' (from {override_source})' if blamed else ''}: {why}" for blamed, f, why in problems)
 
 
 def from_dict(data: dict[str, Any], source: str = "dict", overridden=(), override_source: str = "--set") -> ScenarioConfig:

@@ -351,13 +351,14 @@ class _Run:
     observation: str
     parallel_filters: bool
     learner: Optional[Learner] = None
-    saved_updates: Optional[int] = None  # the resume state on disk: its updates, and when it was written
+    saved_updates: Optional[int] = None  # the resume state on disk: its updates, episodes, and when written
+    saved_episodes: int = 0
     saved_at: float = 0.0
 
     def save(self) -> None:
         save_learner(self.paths.checkpoint, self.learner, self.cfg, self.strategy, self.observation, self.seed,
                      self.total)
-        self.saved_updates, self.saved_at = self.learner.updates, time.time()
+        self.saved_updates, self.saved_episodes, self.saved_at = self.learner.updates, self.learner.episodes, time.time()
 
     def start(self) -> float:
         """Load the resume state, or start the run; the training seconds already done."""
@@ -365,7 +366,8 @@ class _Run:
         if paths.checkpoint.exists():
             _check_same_run(paths.checkpoint, cfg, self.seed, self.total)
             self.learner = load_learner(paths.checkpoint, cfg, self.strategy, self.seed)
-            self.saved_updates, self.saved_at = self.learner.updates, paths.checkpoint.stat().st_mtime
+            self.saved_updates, self.saved_episodes = self.learner.updates, self.learner.episodes
+            self.saved_at = paths.checkpoint.stat().st_mtime
             return _truncate_curve(paths.curve, self.learner.updates)  # rows past the checkpoint are redone
         self.learner = new_learner(cfg, self.strategy, self.seed)
         if cfg.training.imitation_teacher is not None:  # redone identically if the run stops before its first checkpoint
@@ -382,10 +384,10 @@ class _Run:
             stop.busy = True  # a second signal stops the write: the temp file is dropped, the last checkpoint stays
             self.save()
         episodes = self.learner.episodes if self.learner is not None else 0
-        saved = None if self.saved_updates is None else read_metadata(self.paths.checkpoint)["training_episodes"]
+        saved = self.saved_updates is not None
         return TrainingInterrupted(stop.signum or signal.SIGINT, self.paths.root, episodes, self.total,
-                                   None if saved is None else int(saved),
-                                   None if saved is None else max(0.0, time.time() - self.saved_at))
+                                   self.saved_episodes if saved else None,
+                                   max(0.0, time.time() - self.saved_at) if saved else None)
 
 
 def _train_run(cfg: ScenarioConfig, strategy: str, seed: int, out_dir, episodes: Optional[int],

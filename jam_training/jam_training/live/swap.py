@@ -146,7 +146,8 @@ def _swap_all_or_none(node, executor, targets: list[str], path: str, timeout: fl
         return call_service(clients[t], executor, Reload.Request(**fields), timeout, resend_s=SWAP_RESEND_S)
 
     clients = {t: node.create_client(Reload, t.rsplit("/", 1)[0] + "/reload") for t in targets}
-    missing = [t for t, c in clients.items() if not c.wait_for_service(timeout_sec=timeout)]
+    deadline = time.monotonic() + timeout  # one wait for all: an absent agent costs it once, not per agent
+    missing = [t for t, c in clients.items() if not c.wait_for_service(timeout_sec=max(0.0, deadline - time.monotonic()))]
     if missing:  # nothing is touched
         running = _agent_names(node)
         absent = (f"reload service not available: no such agent on ROS_DOMAIN_ID {os.environ.get('ROS_DOMAIN_ID', '0')}"
