@@ -145,8 +145,9 @@ def test_an_ablation_row_is_evaluated_as_soon_as_its_seeds_are_trained(local_ray
 def test_jam_sweep_on_local_ray_then_nothing_to_do(tmp_path):
     """The issue's own command: two cells on a local Ray; the second run finds them finished and,
     with nothing to run, reaches no cluster (its address is a port nothing listens on)."""
+    sets = [a for k, v in TINY.items() for a in ("--set", f"{k}={v}")]  # small episodes: the Ray part is tested
     cmd = _jam("sweep", "--strategies", "mappo", "--seeds", "0,1", "--episodes", "20", "--workers", "2",
-               "--results", str(tmp_path), "--eval-episodes", "2", "--json")
+               "--results", str(tmp_path), "--eval-episodes", "2", "--json", *sets)
     first = subprocess.run(cmd, env=_env(), capture_output=True, text=True, timeout=600)
     assert first.returncode == 0, first.stderr[-2000:]
     assert json.loads(first.stdout)["trained"] == 2
@@ -189,7 +190,7 @@ def test_a_killed_worker_is_retried_and_resumes_from_its_checkpoint(tmp_path):
 @pytest.mark.slow
 def test_ctrl_c_stops_the_sweep_and_keeps_finished_cells(tmp_path):
     sets = [a for k, v in TINY.items() for a in ("--set", f"{k}={v}")]
-    cmd = _jam("sweep", "--strategies", "mappo", "--seeds", "0,1", "--episodes", "400", "--workers", "1",
+    cmd = _jam("sweep", "--strategies", "mappo", "--seeds", "0,1", "--episodes", "240", "--workers", "1",
                "--results", str(tmp_path), "--eval-episodes", "2", *sets)
     # as from a terminal: SIGINT at its default even if this test runs with it ignored (a background job)
     p = subprocess.Popen(cmd, env=_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
@@ -209,7 +210,7 @@ def test_ctrl_c_stops_the_sweep_and_keeps_finished_cells(tmp_path):
             os.killpg(p.pid, signal.SIGKILL)
     assert p.returncode == 130, err[-2000:]
     assert "interrupted" in err
-    assert json.loads(first.read_text())["episodes"] == 400  # the finished cell is intact
+    assert json.loads(first.read_text())["episodes"] == 240  # the finished cell is intact
     assert not (tmp_path / "paper_2v2" / "mappo" / "seed1" / "done.json").exists()
     def alive(q: psutil.Process) -> bool:
         try:

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import contextlib
 import json
+from pathlib import Path
 
 import pytest
 
@@ -14,6 +15,7 @@ from jam_training.live.hosts import HostRun, HostsUnavailable, host_env, hosts, 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
 STEPS = 80
+DDS_PROFILE = Path(__file__).resolve().parents[1] / "jam_interfaces" / "dds" / "fastdds_profiles.xml"
 
 
 @pytest.fixture
@@ -103,27 +105,40 @@ def test_a_three_second_link_cut_holds_the_beam_and_loses_nothing(tmp_path, net_
     assert GAPS_KEY not in (bag_info(tmp_path / "bag")["custom_data"] or {})  # within the lease: no gap
 
 
+def _short_lease_profile(path: Path, lease_s: int) -> Path:
+    """The project's Fast DDS profile plus a default participant whose lease is ``lease_s`` (Fast
+    DDS's default is 20 s; announced every second): a cut past it takes seconds, not half a minute."""
+    participant = (f'<participant profile_name="jam_test_short_lease" is_default_profile="true"><rtps><builtin>'
+                   f'<discovery_config><leaseDuration><sec>{lease_s}</sec></leaseDuration><leaseAnnouncement>'
+                   f'<sec>1</sec></leaseAnnouncement></discovery_config></builtin></rtps></participant>')
+    path.write_text(DDS_PROFILE.read_text().replace("</profiles>", participant + "\n  </profiles>"))
+    return path
+
+
 def test_a_cut_longer_than_the_lease_is_a_gap_in_the_bag_and_its_episode_is_left_out(tmp_path, net_hosts):
-    """Agent 0's host is cut off for 26 s, past the DDS lease: every participant drops it, and on
-    its return it must be discovered and matched anew; what it publishes until the recorder's
+    """Agent 0's host is cut off for twice the DDS lease (4 s here): every participant drops it, and
+    on its return it must be discovered and matched anew; what it publishes until the recorder's
     subscription has matched it again is lost (volatile samples). The recorder says so: a gap marker
     in the bag and in metadata.yaml, a warning; the dataset leaves the episode out for that reason.
-    The run itself goes on (the beam held meanwhile) and the other agent misses nothing."""
+    The run itself goes on (the beam held meanwhile) and the other agent misses nothing.
+    (`jam report reliability` makes the same cut, 26 s, at Fast DDS's default lease of 20 s.)"""
     from jam_bag import GAPS_KEY, bag_info
     from jam_agent.checkpoint import load_policy
     from jam_agent.policies import default_policy_path
     from jam_training.data.dataset import read_rollouts
 
-    steps, cut_s = 1000, 26.0
+    steps, lease_s, cut_s = 1000, 4, 8.0
+    env = host_env({"ROS_AUTOMATIC_DISCOVERY_RANGE": "SUBNET",
+                    "FASTRTPS_DEFAULT_PROFILES_FILE": str(_short_lease_profile(tmp_path / "dds.xml", lease_s))})
     with net_hosts(["sim", "a0", "a1"], 205) as net:
-        run = Run(tmp_path, host_env({"ROS_AUTOMATIC_DISCOVERY_RANGE": "SUBNET"}), one_host_each(net), steps=steps)
+        run = Run(tmp_path, env, one_host_each(net), steps=steps)
         summary = run.with_cut(net["a0"], cut_s)
     missed = summary["missed_commands"]
-    assert missed[0] >= 20 and missed[1] == 0, summary
+    assert missed[0] >= 5 and missed[1] == 0, summary  # a step waits its 1 s timeout while agent 0 is away
     gaps = json.loads(bag_info(tmp_path / "bag")["custom_data"][GAPS_KEY])
     assert {g["topic"] for g in gaps} >= {"/jammer_0/decision", "/jammer_0/beam_command"}, gaps
     assert all(g["node"].endswith("/jammer_0/agent") or "UNKNOWN" in g["node"] for g in gaps), gaps
-    assert all(g["to_ns"] - g["from_ns"] > 20e9 for g in gaps), gaps  # from the cut to the new match
+    assert all(g["to_ns"] - g["from_ns"] > (cut_s - 2) * 1e9 for g in gaps), gaps  # from the cut to the new match
     assert "lost and found again" in run.log("root.recorder")
     _, report = read_rollouts([tmp_path / "bag"], run.cfg, load_policy(str(default_policy_path()), run.cfg).actor.input_dim)
     assert report.left_out == {"with a recording gap (a publisher lost and found again)": 1}, report.line()
