@@ -303,3 +303,15 @@ def test_jam_up_gives_its_agents_the_action_mode_asked_for(flags, mode, monkeypa
     stats = Path(next(s for s in planned if s.executable == "agent").parameters["stats_path"])
     assert stats.parent.parent == tmp_path / "ros_log" and stats.parent.name.startswith("jam_up_")
     assert list((tmp_path / "ros_log").iterdir()) == []  # stopped before anything started: nothing left
+
+
+def test_eval_seeds_are_a_count_or_a_list_as_in_sweep(capsys):
+    """jam eval --seeds 2 evaluates seeds 0 and 1; --seeds 1,3 those two (jam sweep's form, which eval refused)."""
+    short = ["eval", "--strategy", "fixed", "--episodes", "1", "--set", "world.episode_steps=20", "--json"]
+    assert main([*short, "--seeds", "2"]) == 0
+    assert json.loads(capsys.readouterr().out)["seed_ids"] == [0, 1]
+    assert main([*short, "--seeds", "1,3"]) == 0
+    assert json.loads(capsys.readouterr().out)["seed_ids"] == [1, 3]
+    with pytest.raises(SystemExit):
+        main([*short, "--seeds", "one"])
+    assert "a count or comma-separated seeds" in capsys.readouterr().err

@@ -34,6 +34,14 @@ def _add_ray_args(p: argparse.ArgumentParser, in_process_default: bool = False) 
                         + ("with --workers, " if in_process_default else "") + "a local Ray sized to this machine)")
 
 
+def count_or_seeds(text: str):
+    """`jam eval --seeds`: a count (N: seeds 0..N-1), or which seeds (a comma-separated list)."""
+    try:
+        return [int(v) for v in text.split(",") if v.strip()] if "," in text else int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"a count or comma-separated seeds, e.g. 4 or 1,3; got {text!r}") from None
+
+
 def build_parser(commands) -> argparse.ArgumentParser:
     """The parser of every `jam` subcommand; ``commands`` holds their handlers (cmd_<name>)."""
     parser = argparse.ArgumentParser(prog="jam", description="Distributed RF-jammer simulation, agents and training.")
@@ -125,8 +133,9 @@ def build_parser(commands) -> argparse.ArgumentParser:
     _add_ray_args(p, in_process_default=True)
     p.add_argument("--noise", type=float, help="bearing noise p_m (rad); shorthand for --set sensing.bearing_noise_std")
     p.add_argument("--episodes", type=int, default=100, help="evaluation episodes per seed")
-    p.add_argument("--seeds", type=int, default=None, help="seeds (training runs and evaluation sets) to "
-                                                           "evaluate (default: 4; --live: evaluation set 0 only)")
+    p.add_argument("--seeds", type=count_or_seeds, default=None,
+                   help="seeds (training runs and evaluation sets) to evaluate: a count N (seeds 0..N-1; default 4; "
+                        "--live: evaluation set 0 only) or a comma-separated list, e.g. 1,3, as jam sweep takes")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=commands.cmd_eval)
 
