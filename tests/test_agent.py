@@ -5,10 +5,12 @@ import numpy as np
 import pytest
 import torch
 
-from jam_agent.actor import Actor, PolicyRunner, apply_action
+from jam_agent.acting import PolicyRunner, apply_action
+from jam_agent.actor import Actor
 from jam_agent.team import JammerTeam, make_actor
 from jam_sim.world import BatchedWorld
 from jam_agent.episodes import run_episode_batch
+from jam_sim.config import load_scenario
 
 
 def test_actor_gaussian_head(cfg):
@@ -170,3 +172,55 @@ def test_frozen_forward_matches_torch_and_is_batch_independent(cfg):
     for b in (0, 17, 299):
         m1, s1 = PolicyRunner(actor, 1).forward(x[b:b + 1])
         assert m1[0] == mean[b] and s1[0] == std[b]
+
+
+@pytest.mark.parametrize("recipe", ["paper", "best"])  # a state-dependent log-std; a parameter one with input normalization
+def test_an_agent_acts_from_the_file_exactly_as_the_trainers_actor(tmp_path, recipe):
+    """load_acting_policy (the agents', no torch) and load_policy (the trainer's torch Actor) read one
+    file into the same actor: the same version, and bit-identical actions of one team each. A file
+    whose weights do not fit its metadata is refused by both."""
+    import torch
+    from safetensors.torch import load_file, save_file
+
+    from jam_agent.checkpoint import CheckpointError, load_acting_policy, load_policy, read_metadata, save_policy
+    from jam_agent.team import JammerTeam, make_actor
+
+    cfg = load_scenario("paper_2v2", recipe=recipe)
+    actor = make_actor(cfg, 3)
+    if actor.norm is not None:  # statistics other than the identity
+        actor.norm.mean.copy_(torch.linspace(-1, 1, actor.input_dim))
+        actor.norm.std.copy_(torch.linspace(0.5, 2, actor.input_dim))
+    path = tmp_path / "p.safetensors"
+    save_policy(path, actor, cfg)
+    acting, trained = load_acting_policy(path, cfg), load_policy(path, cfg)
+    assert acting.version == trained.version and acting.actor.input_format == trained.actor.input_format
+    teams = [JammerTeam(cfg, a, 3) for a in (acting.actor, trained.actor)]
+    rng = np.random.default_rng(0)
+    for team in teams:
+        team.reset([5, 6, 7])
+    for _ in range(20):
+        bearings, beams = rng.uniform(-3, 3, (3, 2, 2)), rng.uniform(-1.5, 1.5, (3, 2))
+        a, b = (team.decide(bearings, beams) for team in teams)
+        np.testing.assert_array_equal(a.actions, b.actions)
+        np.testing.assert_array_equal(a.log_probs, b.log_probs)
+    tensors = load_file(str(path))
+    tensors["actor.body.0.weight"] = tensors["actor.body.0.weight"][:, :-1].contiguous()  # one input short
+    save_file(tensors, str(tmp_path / "short.safetensors"), metadata=read_metadata(path))
+    for load in (load_acting_policy, load_policy):
+        with pytest.raises(CheckpointError, match="do not match the metadata"):
+            load(tmp_path / "short.safetensors", cfg)
+
+
+def test_an_agent_with_a_policy_file_never_imports_torch():
+    """The agent node and its core acting with a policy file import no torch (about 1.6 s of every
+    agent's start-up and 300 MB of its memory); only the untrained fallback actor needs it."""
+    import subprocess
+    import sys
+
+    code = ("import sys; import jam_agent.agent_node; from jam_agent.agent_core import AgentCore; "
+            "from jam_agent.policies import default_policy_path; from jam_sim.config import load_scenario; "
+            "import numpy as np; from jam_contract import records; cfg = load_scenario('paper_2v2'); "
+            "core = AgentCore(cfg, 0, 0); core.load(str(default_policy_path(cfg)), immediate=True); core.warm_up(); "
+            "core.decide(records.Observation(0, 0, 0, 0.0, np.zeros(2), 0.1, 1)); "
+            "sys.exit(3 if 'torch' in sys.modules else 0)")
+    assert subprocess.run([sys.executable, "-c", code]).returncode == 0

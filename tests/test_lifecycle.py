@@ -210,3 +210,29 @@ def test_a_second_system_on_the_same_domain_stops_at_start_up_and_leaves_the_run
             probe.close()
         assert not first.dead(), [first.failure(k) for k in first.dead()]
         assert not any("change_state refused" in log.read_text() for log in first.logs.values())
+
+
+def test_a_signal_while_an_agent_configures_itself_is_a_shutdown_not_a_traceback(monkeypatch):
+    """Ctrl-C during autostart's configure (seconds, with a fresh numba cache) shut the context down
+    under the transition, whose publish then raised RCLError out of the constructor: a traceback. It
+    is the signal's shutdown, as a spin raises it."""
+    import rclpy
+    from rclpy.executors import ExternalShutdownException
+
+    from jam_agent import agent_node
+
+    configure = agent_node.AgentNode.on_configure
+
+    def configure_then_signal(self, state):
+        result = configure(self, state)
+        rclpy.shutdown(context=self.context)  # what rclpy's SIGINT handler does
+        return result
+
+    monkeypatch.setattr(agent_node.AgentNode, "on_configure", configure_then_signal)
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=int(ros_env()["ROS_DOMAIN_ID"]))
+    try:
+        with pytest.raises(ExternalShutdownException):
+            agent_node.AgentNode(context=context, namespace="/jammer_0")
+    finally:
+        rclpy.try_shutdown(context=context)

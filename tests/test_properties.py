@@ -142,6 +142,6 @@ def test_a_step_beyond_the_episode_is_rejected_not_adopted(agent, step):
 @given(beam=st.floats(-4.0, 4.0), action=st.one_of(st.floats(-10.0, 10.0), st.just(math.nan)),
        max_slew=st.sampled_from([math.inf, 0.05, 0.5, 3.0]))
 def test_apply_action_on_scalars_equals_the_batched_rule(beam, action, max_slew):
-    from jam_agent.actor import apply_action
+    from jam_agent.acting import apply_action
 
     assert apply_action(beam, action, max_slew) == apply_action(np.array([beam]), np.array([action]), max_slew)[0]

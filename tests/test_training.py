@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import torch
 
-from jam_agent.checkpoint import CheckpointError, load_policy, read_metadata, save_policy
+from jam_agent.checkpoint import CheckpointError, load_acting_policy, load_policy, read_metadata, save_policy
 from jam_agent.team import JammerTeam, make_actor
 from jam_sim.config import load_scenario
 from jam_training.learning.mappo import Learner, gae
@@ -118,7 +118,8 @@ def test_policy_round_trip_and_metadata(tmp_path):
         assert torch.equal(pa, pb)
 
 
-def test_mismatched_checkpoints_are_refused(tmp_path):
+@pytest.mark.parametrize("load_policy", [load_policy, load_acting_policy])  # the trainer's, and the agents' (no torch)
+def test_mismatched_checkpoints_are_refused(tmp_path, load_policy):
     cfg3 = load_scenario("paper_2v3")
     save_policy(tmp_path / "m3.safetensors", make_actor(cfg3, 0), cfg3)
     with pytest.raises(CheckpointError, match="3 adversaries"):
@@ -156,7 +157,8 @@ class _Evil:
         return (os.system, (f"touch {self.marker}",))
 
 
-def test_code_carrying_and_corrupt_files_are_refused_without_running_code(tmp_path):
+@pytest.mark.parametrize("load_policy", [load_policy, load_acting_policy])
+def test_code_carrying_and_corrupt_files_are_refused_without_running_code(tmp_path, load_policy):
     marker = tmp_path / "pwned"
     evil = _Evil()
     evil.marker = marker

@@ -10,8 +10,8 @@ import numpy as np
 
 from jam_sim.config import ConfigError, ScenarioConfig
 
-from .actor import apply_action
-from .checkpoint import CheckpointError, load_policy, training_mismatches, untrained_version
+from .acting import apply_action
+from .checkpoint import CheckpointError, load_acting_policy, training_mismatches, untrained_version
 from .team import JammerTeam, make_actor
 
 LATENCY_WINDOW = 10_000  # decisions kept for the latency percentiles: memory stays bounded in long runs
@@ -35,10 +35,13 @@ class AgentCore:
         self.jammer = int(jammer)
         self.name = f"jammer_{jammer}"
         self.seed = int(seed)
-        self.actor = make_actor(cfg, policy_seed)
+        # acting with a policy file needs no torch: the untrained actor (torch's initialisation, as
+        # in-process) is made only if the agent acts before any policy is loaded
+        self.actor = None
+        self.policy_seed = int(policy_seed)
         self.version = untrained_version(policy_seed)
         self.fixed_mode = deterministic
-        self.team = JammerTeam(cfg, self.actor, 1, jammer_ids=[jammer], deterministic=bool(deterministic))
+        self._team: Optional[JammerTeam] = None
         self.pending = None  # (actor, version, acting mode) to take over at a step boundary
         self.pending_at = None  # None: the next step; HOLD: a commit will say; (run, episode, step): then
         self.committed_took_over = False  # the last committed policy acts already: too late to cancel it
@@ -63,7 +66,7 @@ class AgentCore:
         if isinstance(self.pending_at, tuple):  # committed for a step not reached yet: it stays
             raise CheckpointError(f"a committed swap is pending for episode {self.pending_at[1]} step "
                                   f"{self.pending_at[2]}; load again once it has taken over")
-        ckpt = load_policy(path, self.cfg)
+        ckpt = load_acting_policy(path, self.cfg)
         self.training_mismatches = [str(m) for m in training_mismatches(ckpt.metadata, self.cfg, path)]
         self.committed_took_over = False
         if immediate:
@@ -111,13 +114,25 @@ class AgentCore:
         return obs.run_id != at[0] or (obs.episode, obs.step) >= (at[1], at[2])
 
     @property
+    def team(self) -> JammerTeam:
+        if self._team is None:  # no policy loaded yet: the untrained seeded actor
+            self.actor = make_actor(self.cfg, self.policy_seed)
+            self._team = JammerTeam(self.cfg, self.actor, 1, jammer_ids=[self.jammer],
+                                    deterministic=bool(self.fixed_mode))
+        return self._team
+
+    @property
     def deterministic(self) -> bool:
         return self.team.deterministic
 
     def _activate(self, actor, version: str, acting_mode: str = "stochastic") -> None:
         self.actor, self.version = actor, version
-        self.team.deterministic = acting_mode == "deterministic" if self.fixed_mode is None else self.fixed_mode
-        self.team.set_actor(actor)
+        deterministic = acting_mode == "deterministic" if self.fixed_mode is None else self.fixed_mode
+        if self._team is None:
+            self._team = JammerTeam(self.cfg, actor, 1, jammer_ids=[self.jammer], deterministic=deterministic)
+        else:
+            self._team.deterministic = deterministic
+            self._team.set_actor(actor)
 
     def reject(self, reason: str) -> None:
         self.rejected[reason] = self.rejected.get(reason, 0) + 1
@@ -166,8 +181,10 @@ class AgentCore:
 
     def warm_up(self) -> None:
         """Compile the numba kernels before the first real bearings arrive (a fresh cache takes
-        seconds, longer than a lockstep command timeout); leaves no trace in the streams."""
-        scratch = JammerTeam(self.cfg, self.actor, 1, jammer_ids=[self.jammer])
+        seconds, longer than a lockstep command timeout); leaves no trace in the streams. Call it
+        once the policy is loaded: before, it makes the untrained actor (and imports torch)."""
+        acting = self.team.runners[0].actor  # frozen, as the team acts with it
+        scratch = JammerTeam(self.cfg, acting, 1, jammer_ids=[self.jammer])
         scratch.reset([0])
         scratch.decide(np.zeros((1, 1, self.cfg.num_adversaries)), np.zeros((1, 1)))
 

@@ -32,7 +32,7 @@ from rclpy.lifecycle import LifecycleNode, TransitionCallbackReturn
 from rclpy.parameter import Parameter
 
 from jam_contract import codecs, records, topics
-from jam_contract.executors import freeze_startup_heap, init_node_process, make_executor, spin
+from jam_contract.executors import freeze_startup_heap, init_node_process, make_executor, raise_as_shutdown, spin
 from jam_contract.params import ParameterError, declare, refuse_unknown_parameters
 from jam_interfaces import msg as jm
 from jam_interfaces import srv as js
@@ -66,8 +66,11 @@ class AgentNode(LifecycleNode):
             return
         self.add_on_set_parameters_callback(self._on_params)
         if self.autostart:
-            if self.trigger_configure() == SUCCESS:
-                self.trigger_activate()
+            try:
+                if self.trigger_configure() == SUCCESS:
+                    self.trigger_activate()
+            except RuntimeError as err:  # a signal during configure: the transition's publish fails
+                raise_as_shutdown(err, self.context.ok)  # ExternalShutdownException, as from a spin
 
     def _declare_parameters(self) -> None:
         d = self
@@ -184,7 +187,6 @@ class AgentNode(LifecycleNode):
         cfg = load_scenario(self.p_scenario, overrides, override_source="parameter 'overrides'")
         deterministic = True if self.p_deterministic else ACTION_MODES[self.p_mode]
         core = AgentCore(cfg, jammer, self.p_seed, deterministic)
-        core.warm_up()
         from .policies import default_policy_path, no_default_warning
 
         shipped = default_policy_path(cfg)
@@ -195,6 +197,7 @@ class AgentNode(LifecycleNode):
             self.get_logger().info(f"no policy_path: using the shipped default policy {shipped.name}")
         else:
             self.get_logger().warn(no_default_warning(cfg))
+        core.warm_up()  # with the policy it acts with (the untrained actor, made now, only without one)
         self._warn_training_mismatches(core)
         return core
 
@@ -307,7 +310,11 @@ class AgentNode(LifecycleNode):
 
 def main(argv=None) -> int:
     init_node_process(argv if argv is not None else sys.argv)
-    node = AgentNode()
+    try:
+        node = AgentNode()
+    except ExternalShutdownException:  # SIGINT / SIGTERM while it configured itself (autostart)
+        rclpy.try_shutdown()
+        return 0
     if node.failed is not None:  # autostart could not configure: the reason is logged
         node.destroy_node()
         rclpy.try_shutdown()

@@ -4,6 +4,8 @@ Layout: tensors "actor.<param>" (and, in a trainer's resume state only, "critic<
 for IPPO's other actors, "optim<j>.<idx>.<name>", "valuenorm.*", "actorstats.*", "criticstats.*");
 metadata: format, scenario, encoding, observation, dimensions, training episodes and a
 version hash of the actor weights. A file that does not fit the scenario is refused with a reason.
+load_policy gives the trainer's torch Actor; load_acting_policy the FrozenActor an agent acts with,
+from the same file and checks, without importing torch.
 """
 from __future__ import annotations
 
@@ -12,15 +14,20 @@ import json
 import re
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, NamedTuple, Optional
+from typing import TYPE_CHECKING, Any, NamedTuple, Optional
 
-import torch
+import numpy as np
 from safetensors import SafetensorError, safe_open
-from safetensors.torch import save_file
 
 from jam_sim.config import ConfigError, PolicyConfig, ScenarioConfig, from_dict, load_scenario, preset_names
 
-from .actor import Actor
+from .acting import FrozenActor
+from .observation import InputFormat
+
+if TYPE_CHECKING:  # torch for the trainer's side only (load_policy, save_policy)
+    import torch
+
+    from .actor import Actor
 
 FORMAT = "jam-policy"
 FORMAT_VERSION = "1"
@@ -33,11 +40,8 @@ class CheckpointError(ConfigError):
     (a policy file, with a scenario) does not fit, and the command line reports it as one."""
 
 
-@dataclass
-class PolicyCheckpoint:
-    actor: Actor
+class _PolicyFile:
     metadata: dict[str, str]
-    extra: dict[str, torch.Tensor]  # critic / optimizer tensors, if any
 
     @property
     def version(self) -> str:
@@ -49,14 +53,31 @@ class PolicyCheckpoint:
         return "deterministic" if self.metadata.get("acting_mode") == "deterministic" else "stochastic"
 
 
-def weights_version(state: dict[str, torch.Tensor]) -> str:
-    """A short hash of the actor weights: names, shapes and bytes."""
+@dataclass
+class PolicyCheckpoint(_PolicyFile):
+    """A policy file for training and evaluation: the torch Actor (load_policy)."""
+    actor: Actor
+    metadata: dict[str, str]
+    extra: dict[str, torch.Tensor]  # critic / optimizer tensors, if any
+
+
+@dataclass
+class ActingPolicy(_PolicyFile):
+    """A policy file for acting: the FrozenActor (load_acting_policy, no torch)."""
+    actor: FrozenActor
+    metadata: dict[str, str]
+
+
+def weights_version(state: dict) -> str:
+    """A short hash of the actor weights (torch tensors or numpy arrays, the same hash): names, shapes
+    and float32 bytes."""
     h = hashlib.sha256()
     for k in sorted(state):
-        t = state[k].detach().to(torch.float32).contiguous().cpu()
+        v = state[k]
+        t = np.ascontiguousarray(v.detach().cpu().numpy() if hasattr(v, "detach") else v, dtype=np.float32)
         h.update(k.encode())
         h.update(str(tuple(t.shape)).encode())
-        h.update(t.numpy().tobytes())
+        h.update(t.tobytes())
     return h.hexdigest()[:12]
 
 
@@ -64,6 +85,8 @@ def save_policy(path, actor: Actor, cfg: ScenarioConfig, training_episodes: int 
                 observation: str = "belief", extra: Optional[dict[str, torch.Tensor]] = None,
                 extra_metadata: Optional[dict[str, str]] = None) -> str:
     """Write a checkpoint atomically (temp file + rename); returns its version."""
+    from safetensors.torch import save_file
+
     actor_state = {k: v.detach().contiguous().cpu() for k, v in actor.state_dict().items()}
     version = weights_version(actor_state)
     meta = {
@@ -109,7 +132,7 @@ def read_metadata(path) -> dict[str, str]:
     if not path.is_file():
         raise CheckpointError(f"{path}: no such checkpoint file")
     try:
-        with safe_open(str(path), framework="pt") as f:
+        with safe_open(str(path), framework="np") as f:  # the metadata alone: no torch
             meta = f.metadata() or {}
     except (SafetensorError, OSError, ValueError) as err:
         raise CheckpointError(f"{path}: not a safetensors checkpoint ({err})") from None
@@ -167,11 +190,8 @@ def check_compatible(meta: dict[str, str], cfg: ScenarioConfig, observation: str
         raise CheckpointError(f"{source or 'checkpoint'} does not fit scenario '{cfg.name}': " + "; ".join(problems))
 
 
-def load_policy(path, cfg: Optional[ScenarioConfig] = None, observation: str = "belief") -> PolicyCheckpoint:
-    """Load and validate; with ``cfg``, also refuse a policy that does not fit the scenario."""
-    meta = read_metadata(path)
-    if cfg is not None:
-        check_compatible(meta, cfg, observation, source=str(path))
+def _policy_format(path, meta: dict[str, str]) -> tuple[PolicyConfig, int, InputFormat]:
+    """The actor's architecture, input size and input format as the metadata records them."""
     try:
         hidden = tuple(int(h) for h in json.loads(meta["actor_hidden"]))
         index_size = int(meta.get("jammer_index_size", "0"))
@@ -183,24 +203,58 @@ def load_policy(path, cfg: Optional[ScenarioConfig] = None, observation: str = "
                             jammer_index=index_size > 0, adversary_order=meta.get("adversary_order", "fixed"),
                             belief_velocity=_flag(meta, "belief_velocity"))
         pp = meta.get("filter_process_noise_std")
-        actor = Actor(int(meta["input_dim"]), pcfg, meta["encoding"], index_size, None if pp is None else float(pp))
+        fmt = InputFormat(meta["encoding"], index_size, pcfg.adversary_order, pcfg.belief_velocity,
+                          None if pp is None else float(pp))
+        return pcfg, int(meta["input_dim"]), fmt
     except (ValueError, TypeError) as err:  # pydantic's ValidationError is a ValueError
         raise CheckpointError(f"{path}: bad policy metadata ({err})") from None
-    tensors: dict[str, torch.Tensor] = {}
-    with safe_open(str(path), framework="pt") as f:
-        for k in f.keys():
-            tensors[k] = f.get_tensor(k)
+
+
+def _read_tensors(path, framework: str) -> dict:
+    with safe_open(str(path), framework=framework) as f:
+        return {k: f.get_tensor(k) for k in f.keys()}
+
+
+def _check_weights(path, meta: dict[str, str], actor_state: dict) -> None:
+    if not all(np.isfinite(v.detach().cpu().numpy() if hasattr(v, "detach") else v).all() for v in actor_state.values()):
+        raise CheckpointError(f"{path}: actor weights contain NaN or inf")
+    if weights_version(actor_state) != meta["version"]:
+        raise CheckpointError(f"{path}: weights do not match the recorded version {meta['version']} (corrupt?)")
+
+
+def load_policy(path, cfg: Optional[ScenarioConfig] = None, observation: str = "belief") -> PolicyCheckpoint:
+    """Load and validate; with ``cfg``, also refuse a policy that does not fit the scenario."""
+    from .actor import Actor
+
+    meta = read_metadata(path)
+    if cfg is not None:
+        check_compatible(meta, cfg, observation, source=str(path))
+    pcfg, input_dim, fmt = _policy_format(path, meta)
+    actor = Actor(input_dim, pcfg, fmt.encoding, fmt.index_size, fmt.process_noise_std)
+    tensors = _read_tensors(path, "pt")
     actor_state = {k[len("actor."):]: v for k, v in tensors.items() if k.startswith("actor.")}
     try:
         actor.load_state_dict(actor_state, strict=True)
     except RuntimeError as err:
         raise CheckpointError(f"{path}: actor weights do not match the metadata ({err})") from None
-    if not all(torch.isfinite(v).all() for v in actor_state.values()):
-        raise CheckpointError(f"{path}: actor weights contain NaN or inf")
-    if weights_version(actor_state) != meta["version"]:
-        raise CheckpointError(f"{path}: weights do not match the recorded version {meta['version']} (corrupt?)")
+    _check_weights(path, meta, actor_state)
     extra = {k: v for k, v in tensors.items() if not k.startswith("actor.")}
     return PolicyCheckpoint(actor.eval(), meta, extra)
+
+
+def load_acting_policy(path, cfg: Optional[ScenarioConfig] = None, observation: str = "belief") -> ActingPolicy:
+    """load_policy's file and checks, for acting: the FrozenActor, read as numpy arrays (no torch)."""
+    meta = read_metadata(path)
+    if cfg is not None:
+        check_compatible(meta, cfg, observation, source=str(path))
+    pcfg, input_dim, fmt = _policy_format(path, meta)
+    actor_state = {k[len("actor."):]: v for k, v in _read_tensors(path, "np").items() if k.startswith("actor.")}
+    try:
+        frozen = FrozenActor.from_state(actor_state, pcfg, input_dim, fmt)
+    except ValueError as err:
+        raise CheckpointError(f"{path}: actor weights do not match the metadata ({err})") from None
+    _check_weights(path, meta, actor_state)
+    return ActingPolicy(frozen, meta)
 
 
 def untrained_version(seed: int) -> str:

@@ -7,15 +7,17 @@ between jammers. A live agent process runs this same class with E = 1 and its ow
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Optional, Sequence, Union
+from typing import TYPE_CHECKING, Optional, Sequence, Union
 
 import numpy as np
-import torch
 
 from jam_sim.config import ScenarioConfig
 
-from .actor import Actor, PolicyRunner
+from .acting import FrozenActor, PolicyRunner
 from .observation import InputFormat, Observation, ObservationBuilder, observation_dim
+
+if TYPE_CHECKING:  # torch only where an actor is made (training, the untrained fallback): agents act without it
+    from .actor import Actor
 
 __all__ = ["Decision", "JammerTeam", "actor_input_dim", "make_actor", "new_actor", "observation_dim"]
 
@@ -37,12 +39,16 @@ def actor_input_dim(cfg: ScenarioConfig, observation: Observation = "belief") ->
 
 def new_actor(cfg: ScenarioConfig, observation: Observation = "belief") -> Actor:
     """An actor for ``cfg`` (draws from torch's global generator: seed it, or use make_actor)."""
+    from .actor import Actor
+
     return Actor(actor_input_dim(cfg, observation), cfg.policy, cfg.filter.encoding, cfg.num_jammers,
                  cfg.filter.process_noise_std)
 
 
 def make_actor(cfg: ScenarioConfig, seed: int = 0, observation: Observation = "belief") -> Actor:
     """A freshly initialised actor; the same seed gives the same weights (torch's global RNG untouched)."""
+    import torch
+
     with torch.random.fork_rng(devices=[]):
         torch.manual_seed(int(seed))
         return new_actor(cfg, observation)
@@ -51,10 +57,11 @@ def make_actor(cfg: ScenarioConfig, seed: int = 0, observation: Observation = "b
 class JammerTeam:
     """Particle filters (or raw bearings) + frozen actor(s) for jammers ``jammer_ids`` in E environments.
 
-    ``actor`` is one shared actor (MAPPO, the paper's design) or one actor per jammer (IPPO).
+    ``actor`` is one shared actor (MAPPO, the paper's design) or one actor per jammer (IPPO): torch
+    Actors (frozen at set_actor) or FrozenActors.
     """
 
-    def __init__(self, cfg: ScenarioConfig, actor: Union[Actor, Sequence[Actor]], num_envs: int = 1,
+    def __init__(self, cfg: ScenarioConfig, actor: Union[Actor, FrozenActor, Sequence], num_envs: int = 1,
                  jammer_ids=None, deterministic: bool = False, parallel_filters: bool = False,
                  observation: Observation = "belief"):
         self.cfg = cfg
@@ -72,7 +79,7 @@ class JammerTeam:
     def filters(self):
         return self.builder.filters
 
-    def set_actor(self, actor: Union[Actor, Sequence[Actor]]) -> None:
+    def set_actor(self, actor: Union[Actor, FrozenActor, Sequence]) -> None:
         actors = list(actor) if isinstance(actor, (list, tuple)) else [actor]
         if len(actors) not in (1, self.W):
             raise ValueError(f"give one shared actor or one per jammer ({self.W}), got {len(actors)}")

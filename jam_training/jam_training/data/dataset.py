@@ -15,7 +15,7 @@ from typing import Iterable, Optional
 
 import numpy as np
 
-from jam_agent.actor import apply_action
+from jam_agent.acting import apply_action
 from jam_contract import records as rec
 from jam_contract import topics
 from jam_sim.config import ScenarioConfig

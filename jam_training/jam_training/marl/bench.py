@@ -6,7 +6,7 @@ import time
 import numpy as np
 import torch
 
-from jam_agent.actor import PolicyRunner
+from jam_agent.acting import PolicyRunner
 from jam_agent.team import make_actor
 from jam_sim.config import ScenarioConfig
 
