@@ -127,12 +127,11 @@ def test_record_into_a_non_empty_directory_fails_at_once_naming_the_reason(tmp_p
     p = _jam_up(["--episodes", "1", "--record", str(bag), "--log-dir", str(tmp_path / "run"), "--json"], ros_env())
     out, err = _finish(p, 30)
     assert time.monotonic() - t0 < 10
-    assert p.returncode == 1, err
-    assert "Traceback" not in err
-    assert "output directory already exists and is not empty" in err
-    result = json.loads(out)
-    assert "output directory already exists" in result["error"] and result["episodes_completed"] == 0
-    assert "bags" not in result  # nothing was recorded
+    # refused as the arguments' fault before any node starts (exit 2, as jam swap refuses a bad file)
+    assert p.returncode == 2, err
+    assert "Traceback" not in err and out == ""
+    assert "--record " + str(bag) + ": output directory already exists and is not empty" in err
+    assert not (tmp_path / "run").exists()  # nothing was started to log in it
     assert (bag / "keep.txt").read_text() == "not a bag"
 
 
