@@ -7,7 +7,7 @@ import time
 import pytest
 
 from livesystem import Probe
-from rosutil import executable, processes, ros_env, start, stop, wait_for
+from rosutil import executable, policy_of_another_version, processes, ros_env, start, stop, wait_for
 
 pytestmark = pytest.mark.ros
 
@@ -78,6 +78,24 @@ def test_agent_without_autostart_waits_unconfigured_and_follows_the_transitions(
             wait_for(lambda: probe.node.count_subscribers("/jammer_1/bearings") == 0, 20, what="unsubscribed")
             time.sleep(0.2)
             assert agent.poll() is None, log.read_text()
+            # a policy set while inactive, then cleanup and configure: it acts with the policy_path set
+            # now (it went back to the one it was started with, while policy_path said the new one)
+            from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
+            from rcl_interfaces.srv import SetParameters
+
+            from jam_agent.checkpoint import read_metadata
+            other = policy_of_another_version(tmp_path / "other.safetensors")
+            set_policy = SetParameters.Request(parameters=[Parameter(name="policy_path", value=ParameterValue(
+                type=ParameterType.PARAMETER_STRING, string_value=str(other)))])
+            assert _call(probe, SetParameters, "/jammer_1/agent/set_parameters", set_policy).results[0].successful
+            for transition, label in ((Transition.TRANSITION_CLEANUP, "unconfigured"),
+                                      (Transition.TRANSITION_CONFIGURE, "inactive")):
+                req = ChangeState.Request()
+                req.transition.id = transition
+                assert _call(probe, ChangeState, "/jammer_1/agent/change_state", req).success
+                assert _state(probe, "/jammer_1") == label
+            configured = [line for line in log.read_text().splitlines() if "jammer_1 configured" in line]
+            assert len(configured) == 2 and configured[-1].endswith(f"policy {read_metadata(other)['version']}"), configured
         finally:
             probe.close()
         assert stop(agent) == 0, log.read_text()

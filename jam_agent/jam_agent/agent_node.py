@@ -76,7 +76,7 @@ class AgentNode(LifecycleNode):
         d = self
         self.p_scenario = declare(d, "scenario", "paper_2v2", "scenario preset name or YAML file")
         self.p_overrides = list(declare(d, "overrides", [""], "dotted FIELD=VALUE overrides of the scenario"))
-        self.p_policy = declare(d, "policy_path", "", "policy file; set it to hot-swap (empty: the shipped default)",
+        declare(d, "policy_path", "", "policy file; set it to hot-swap (empty: the shipped default)",
                                 read_only=False)
         self.p_mode = declare(d, "action_mode", "auto", "auto: the mode the policy file recommends",
                               choices=tuple(ACTION_MODES))
@@ -190,8 +190,9 @@ class AgentNode(LifecycleNode):
         from .policies import default_policy_path, no_default_warning
 
         shipped = default_policy_path(cfg)
-        if self.p_policy:
-            core.load(self.p_policy, immediate=True)
+        policy = self.get_parameter("policy_path").value  # as set now: a swap since start-up, on a re-configure
+        if policy:
+            core.load(policy, immediate=True)
         elif shipped is not None:
             core.load(str(shipped), immediate=True)
             self.get_logger().info(f"no policy_path: using the shipped default policy {shipped.name}")
