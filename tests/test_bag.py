@@ -301,6 +301,8 @@ def test_cli_info_and_recover(tmp_path, capsys):
     assert len(list(iter_messages(lone))) == bag_info(out)["message_count"]
     (tmp_path / "cut.mcap").write_bytes(lone.read_bytes()[:-40])
     assert not bag_info(tmp_path / "cut.mcap")["finalized"]
+    assert run("bag", "info", str(tmp_path / "cut.mcap")) == 0  # recover takes the bag's directory, not a file
+    assert "`jam bag recover` on its bag directory finalizes it" in capsys.readouterr().out
     assert run("bag", "info", str(tmp_path / "nope")) == 1
     assert "nope" in capsys.readouterr().err
 

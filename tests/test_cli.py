@@ -230,6 +230,7 @@ def test_bench_train_refuses_a_recipe_as_it_times_both(capsys):
 
 
 def test_report_json_is_one_object_naming_the_page(tmp_path, capsys):
+    (tmp_path / "runs").mkdir()
     assert main(["report", "--results", str(tmp_path / "runs"), "--docs", str(tmp_path / "docs"), "--long-runs",
                  str(tmp_path / "long"), "--ablation", str(tmp_path / "abl"), "--json"]) == 0
     assert json.loads(capsys.readouterr().out) == {"page": str(tmp_path / "docs" / "results.md")}
@@ -315,3 +316,27 @@ def test_eval_seeds_are_a_count_or_a_list_as_in_sweep(capsys):
     with pytest.raises(SystemExit):
         main([*short, "--seeds", "one"])
     assert "a count or comma-separated seeds" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("argv, says", [
+    (["sim", "--seed", "-1"], "--seed must be in [0, "),
+    (["sim", "--seed", "99999999999"], "--seed must be in [0, "),
+    (["up", "--episodes", "1", "--rate", "0"], "--rate must be > 0"),
+    (["train", "--out", "{file}"], "is a file, not a directory"),
+    (["train", "--out", "{bag}"], "holds what no training run writes (metadata.yaml"),
+    (["loop", "--out", "{bag}"], "is not empty: each loop writes its own bags and policies"),
+    (["report", "--results", "{nothing}"], "no such directory of runs"),
+    (["swap", "--policy", "{file}", "--agents", "-1"], "--agents must be >= 0"),
+])
+def test_arguments_that_cannot_work_are_refused_before_anything_runs(argv, says, tmp_path, monkeypatch, capsys):
+    """The second walkthrough's tracebacks and late refusals (numpy on a negative seed, FileExistsError,
+    a traceback after the nodes started, a run trained into a bag): exit 2 with the reason, at once."""
+    from jam_training.live import launcher
+
+    monkeypatch.setattr(launcher, "system_plan", lambda *a, **k: pytest.fail("a system was planned"))
+    (tmp_path / "file").write_text("x")
+    (tmp_path / "bag").mkdir()
+    (tmp_path / "bag" / "metadata.yaml").write_text("{}")
+    paths = {"file": tmp_path / "file", "bag": tmp_path / "bag", "nothing": tmp_path / "nothing"}
+    assert main([a.format(**paths) for a in argv]) == 2
+    assert says in capsys.readouterr().err

@@ -102,6 +102,7 @@ def test_sweep_resumes_and_report_is_generated(tmp_path):
     page = write_report(root, docs, [], root / "no_long_runs").read_text()  # nothing from the repository
     assert "Table III" in page and "MAPPO (stochastic)" in page and "70 / 38 / 25" in page
     assert "10 training episodes x 2 seeds" in page
+    assert f"from the runs saved under `{root.resolve()}/`" in page  # not the checkout's results/runs/
     assert (docs / "figures" / "fig4_learning_curves.png").stat().st_size > 1000
 
 

@@ -142,8 +142,8 @@ def test_default_result_paths_are_in_the_checkout_from_any_directory(tmp_path, m
     assert parser.parse_args(["sweep"]).results == str(ROOT / "results/runs")
     assert parser.parse_args(["ablate"]).results == str(ROOT / "results/ablation")
     report = parser.parse_args(["report"])
-    assert (report.results, report.long_runs, report.docs) == (str(ROOT / "results/runs"),
-                                                               str(ROOT / "results/runs_15k"), str(ROOT / "docs"))
+    assert (report.results, report.docs) == (str(ROOT / "results/runs"), str(ROOT / "docs"))
+    assert report.long_runs is None  # the checkout's results/runs_15k, with the checkout's results only
     assert parser.parse_args(["sweep", "--results", "mine"]).results == "mine"
     # jam eval's trained runs and jam report's ablation tables and page text, from here too
     from jam_training.evaluation.policies import default_runs

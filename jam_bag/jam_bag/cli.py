@@ -8,6 +8,7 @@ import os
 import subprocess
 import sys
 import time
+from pathlib import Path
 from typing import Optional
 
 from jam_bag import BagError, bag_info, recover
@@ -44,7 +45,8 @@ def _status(info: dict) -> str:
         why.append("no summary/footer: " + ", ".join(unfinished))
     if info["truncated"]:
         why.append(f"{info['dropped_bytes']} bytes of an incomplete last record dropped")
-    return f"NOT finalized ({'; '.join(why)}) - `jam bag recover` finalizes it"
+    fix = "`jam bag recover` on its bag directory" if Path(info["path"]).is_file() else "`jam bag recover`"
+    return f"NOT finalized ({'; '.join(why)}) - {fix} finalizes it"
 
 
 def format_info(info: dict) -> str:

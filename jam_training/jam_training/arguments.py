@@ -212,11 +212,13 @@ def build_parser(commands) -> argparse.ArgumentParser:
     p.add_argument("--quick", action="store_true", help="reliability: only the checks that take seconds")
     p.add_argument("--json", action="store_true")
     _project_dir_arg(p, "--results", "results/runs", "the sweep's runs")
-    p.add_argument("--ablation", nargs="+", default=None,
-                   help="ablation results directories: one table each")
-    _project_dir_arg(p, "--long-runs", "results/runs_15k",
-                     "runs trained to 15,000 episodes (jam sweep --results): Fig. 4 takes its 30° curves from "
-                     "there; a table sets each beside its 5,000-episode evaluation")
+    p.add_argument("--ablation", nargs="*", default=None,
+                   help="ablation results directories: one table each (default: the checkout's, with the "
+                        "checkout's --results only; the flag alone: none)")
+    p.add_argument("--long-runs", default=None,
+                   help="runs trained to 15,000 episodes (jam sweep --results): Fig. 4 takes its 30° curves from "
+                        "there; a table sets each beside its 5,000-episode evaluation (default: the checkout's "
+                        "results/runs_15k, with the checkout's --results only)")
     _project_dir_arg(p, "--docs", "docs", "where the page and its figures are written")
     p.set_defaults(func=commands.cmd_report)
 

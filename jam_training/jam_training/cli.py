@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import os
 import sys
 import time
 import tempfile
@@ -160,13 +161,16 @@ def _scenario_flags(args) -> list[str]:
 def cmd_train(args) -> int:
     import shlex
 
-    from .learning.train import TrainingInterrupted, finished_lines, finished_run, summary_table, train_run
+    from .learning.train import RunPaths, TrainingInterrupted, finished_lines, finished_run, summary_table, train_run
 
     if args.bags:
         return _train_on_bags(args)
     if args.policy is not None or args.updates is not None:
         raise ConfigError("--policy and --updates are for training on recorded bags: give --bags too")
     cfg = _scenario(args)
+    if foreign := RunPaths(Path(args.out)).foreign():
+        raise ConfigError(f"--out {args.out} holds what no training run writes ({', '.join(foreign[:5])}): give a "
+                          "new directory, or a run's own to resume it")
     total = args.episodes if args.episodes is not None else cfg.training.episodes
     finished_before = Path(args.out).is_dir() and finished_run(args.out, cfg, args.strategy, args.seed, total) is not None
     try:
@@ -236,14 +240,24 @@ def cmd_loop(args) -> int:
     from .data.offline import starting_point
     from .live.loop import iteration_line, loop_table, run_loop
 
+    if args.out and Path(args.out).is_dir() and any(Path(args.out).iterdir()):
+        raise ConfigError(f"--out {args.out} is not empty: each loop writes its own bags and policies; give a new "
+                          "directory (go on from a policy there with --policy DIR/policies/iter_<k>.safetensors)")
     policy, args.recipe = starting_point(args.policy, args.recipe, load_scenario(args.scenario).name)
     cfg = _scenario(args)  # with the recipe of the policy it goes on training
     out = args.out or tempfile.mkdtemp(prefix="jam_loop_")
     if not args.json:
         err(f"jam loop: {args.iterations} iteration(s) x {args.episodes} lockstep episode(s) of '{cfg.name}', "
             f"starting from {policy or 'an untrained actor'}; output in {out}")
-    rows = run_loop(cfg, args.scenario, node_overrides(args), args.seed, args.iterations, args.episodes, out, policy,
-                    (lambda row: None) if args.json else (lambda row: err(iteration_line(row))))
+    try:
+        rows = run_loop(cfg, args.scenario, node_overrides(args), args.seed, args.iterations, args.episodes, out,
+                        policy, (lambda row: None) if args.json else (lambda row: err(iteration_line(row))))
+    except RuntimeError as failure:  # a node that did not come up (StartupError) or died: its logs are kept
+        err(f"jam loop: error: {failure}", f"jam loop: logs and what was done so far are in {out}")
+        return 1
+    except KeyboardInterrupt:
+        err(f"jam loop: interrupted; the bags and policies of the iterations done are in {out}")
+        return 130
     emit({"iterations": rows, "out": out} if args.json else loop_table(rows), args.json,
          "jam loop: jamming per iteration")
     return 0
@@ -342,10 +356,16 @@ def cmd_marl(args) -> int:
 def cmd_report(args) -> int:
     if args.what == "reliability":
         return _report_reliability(args)
-    from .experiments.report import ABLATION_TABLES, write_report
+    from .experiments.report import ABLATION_TABLES, LONG_RUNS, write_report
 
-    tables = [project_path(t) for t in ABLATION_TABLES] if args.ablation is None else [Path(a) for a in args.ablation]
-    page = write_report(Path(args.results), Path(args.docs), tables, Path(args.long_runs))
+    if not Path(args.results).is_dir():
+        raise ConfigError(f"--results {args.results}: no such directory of runs (jam sweep --results writes one)")
+    # the checkout's ablation tables and long runs go with the checkout's runs only, unless named
+    checkout = Path(args.results).resolve() == project_path("results/runs").resolve()
+    tables = ([project_path(t) for t in ABLATION_TABLES] if checkout else []) if args.ablation is None \
+        else [Path(a) for a in args.ablation]
+    long_runs = Path(args.long_runs) if args.long_runs else project_path(LONG_RUNS) if checkout else None
+    page = write_report(Path(args.results), Path(args.docs), tables, long_runs)
     if args.json:
         print_json({"page": str(page)})
     else:
@@ -356,6 +376,7 @@ def cmd_report(args) -> int:
 def _report_reliability(args) -> int:
     from .experiments.reliability import reliability_page, run_checks
 
+    Path(args.docs).mkdir(parents=True, exist_ok=True)  # before the checks, not after minutes of them
     t0, rows = time.monotonic(), run_checks(quick=args.quick, log=note("jam report reliability"))
     (target := Path(args.docs) / "reliability.md").write_text(reliability_page(rows, time.monotonic() - t0, args.quick))
     print_json([{"number": n, **r.as_json()} for n, r in rows]) if args.json else print(target)
@@ -366,24 +387,41 @@ def build_parser() -> argparse.ArgumentParser:
     return arguments.build_parser(sys.modules[__name__])
 
 
-def _positive(args) -> None:
+def _check_ranges(args) -> None:
+    """The numbers every command takes, checked before anything runs (the nodes refused a bad seed or
+    rate only once every process had started; numpy raised on a negative seed)."""
+    from jam_contract.params import INT_MAX
+
     for name in ("episodes", "envs", "seeds", "iterations", "workers"):
         v = getattr(args, name, None)
         if isinstance(v, int) and v < (0 if args.command == "up" else 1):
             raise ConfigError(f"--{name} must be >= 1, got {v}")
+    seed = getattr(args, "seed", None)
+    if seed is not None and not 0 <= seed <= INT_MAX - 100_000:  # episode k of a run uses seed + k
+        raise ConfigError(f"--seed must be in [0, {INT_MAX - 100_000}] (the nodes' integer parameters), got {seed}")
+    if getattr(args, "agents", None) is not None and args.agents < 0:
+        raise ConfigError(f"--agents must be >= 0 (0: the scenario's jammer count), got {args.agents}")
+    if getattr(args, "rate", None) is not None and not args.rate > 0:
+        raise ConfigError(f"--rate must be > 0, got {args.rate}")
+    out = getattr(args, "out", None) if args.command in ("train", "loop", "demo") else None  # ship's is a file
+    if out and Path(out).exists() and not Path(out).is_dir():
+        raise ConfigError(f"--out {out} is a file, not a directory")
 
 
 def main(argv: Optional[Sequence[str]] = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
-        _positive(args)
+        _check_ranges(args)
         return int(args.func(args) or 0)
     except ConfigError as err:
         print(f"jam: error: {err}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         return 130
+    except BrokenPipeError:  # the output's reader went away (jam bag info ... | head): no traceback
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 1
 
 
 if __name__ == "__main__":

@@ -17,6 +17,7 @@ import fcntl
 import json
 import os
 import platform
+import re
 import signal
 import sys
 import threading
@@ -78,6 +79,14 @@ class RunPaths:
     @property
     def imitation(self) -> Path:
         return self.root / "imitation.json"
+
+    def foreign(self) -> list[str]:
+        """What the directory holds that no training run writes (a bag, a user's files): a run is not
+        trained into it."""
+        own = {".lock", "checkpoint.safetensors", "checkpoint.safetensors.tmp", "policy.safetensors",
+               "policy.safetensors.tmp", "curve.csv", "curve.csv.partial", "done.json", "imitation.json", "tensorboard"}
+        return sorted(p.name for p in self.root.iterdir() if p.name not in own
+                      and not re.fullmatch(r"policy_jammer_\d+\.safetensors(\.tmp)?", p.name)) if self.root.is_dir() else []
 
 
 def new_learner(cfg: ScenarioConfig, strategy: str, seed: int) -> Learner:
