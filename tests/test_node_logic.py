@@ -214,3 +214,16 @@ def test_a_resent_commit_is_accepted_again_pending_or_taken_over_but_not_after_a
     assert "already passed" in core.commit(RUN, 0, 3)  # staged anew: a new swap, not a resend
     assert core.commit(RUN, 0, 8) is None and core.cancel()
     assert core.commit(RUN, 0, 8) == "no policy staged"  # cancelled: a late copy does not revive it
+
+
+def test_a_summary_with_no_step_is_strict_json(cfg):
+    """A simulator stopped before its first step: its summary's means are NaN, which json.dumps writes
+    as NaN (no JSON reader but Python's takes it); json_safe writes null."""
+    import json
+
+    from jam_contract.records import json_safe
+
+    summary = SimulatorCore(cfg, 0, 100_000_000, RUN).summary()
+    assert any(isinstance(v, float) and v != v for v in summary.values())  # NaN before the fix
+    text = json.dumps(json_safe(summary), default=float, allow_nan=False)  # raises on NaN
+    assert json.loads(text)["mean_episode_reward"] is None

@@ -70,7 +70,7 @@ class Recorder(Node):
         self.declare_parameter("topics", Parameter.Type.STRING_ARRAY, ParameterDescriptor(
             type=ParameterType.PARAMETER_STRING_ARRAY, read_only=True,
             description="topics to record ('name' or 'name:pkg/msg/Type'); unset = all"))
-        max_bag_size = declare(self, "max_bag_size", 0, "bytes per .mcap file before splitting; 0 = never",
+        max_bag_size = declare(self, "max_bag_size", 0, "split at the first chunk end past this many bytes; 0 = never",
                                low=0, high=2**62)
         chunk_size = declare(self, "chunk_size", DEFAULT_CHUNK_SIZE, "MCAP chunk size in bytes", low=1)
         flush_interval = declare(self, "flush_interval", 0.0, "seconds between forced chunk ends; 0 = never",

@@ -5,11 +5,24 @@ in-process collector. Angles in radians; body frame unless the name says world.
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
 
 EPISODE_START, EPISODE_END, EPISODE_ABORT = 0, 1, 2
+
+
+def json_safe(obj):
+    """``obj`` with every non-finite float as None (JSON has no NaN or infinity: the summaries and
+    --json outputs stay readable by any JSON reader)."""
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return None
+    if isinstance(obj, dict):
+        return {k: json_safe(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [json_safe(v) for v in obj]
+    return obj
 
 
 @dataclass(frozen=True)

@@ -302,9 +302,9 @@ class SimulatorNode(Node):
         summary = self.summary()
         if self.summary_path:
             Path(self.summary_path).parent.mkdir(parents=True, exist_ok=True)
-            Path(self.summary_path).write_text(json.dumps(summary, default=float))
+            Path(self.summary_path).write_text(json.dumps(records.json_safe(summary), default=float))
         self.summary_written = True  # only once written: a write cut short is done again on the way out
-        line = "summary: " + json.dumps(summary, default=float)
+        line = "summary: " + json.dumps(records.json_safe(summary), default=float)
         if rclpy.ok():
             self.get_logger().info(line)
         else:  # stopped by a signal: rclpy's logging has shut down with the context

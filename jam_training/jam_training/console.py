@@ -2,19 +2,9 @@
 from __future__ import annotations
 
 import json
-import math
 import sys
 
-
-def json_safe(obj):
-    """``obj`` with every non-finite float as None (JSON has no NaN or infinity)."""
-    if isinstance(obj, float) and not math.isfinite(obj):
-        return None
-    if isinstance(obj, dict):
-        return {k: json_safe(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [json_safe(v) for v in obj]
-    return obj
+from jam_contract.records import json_safe
 
 
 def print_json(result) -> None:
