@@ -26,6 +26,17 @@ def _state(probe, ns):
     return _call(probe, GetState, f"{ns}/agent/get_state", GetState.Request()).current_state.label
 
 
+def _go(probe, ns: str, *steps) -> None:
+    """Each (transition id, state label it leads to) through the agent's change_state, checked by get_state."""
+    from lifecycle_msgs.srv import ChangeState
+
+    for transition, label in steps:
+        req = ChangeState.Request()
+        req.transition.id = transition
+        assert _call(probe, ChangeState, f"{ns}/agent/change_state", req).success
+        assert _state(probe, ns) == label
+
+
 def test_agent_started_by_hand_configures_and_activates_itself_and_refuses_what_active_does_not_offer(tmp_path):
     """A transition its state does not offer (configure by id, as a second jam up on the domain
     sends to a running agent; cleanup by label) is answered success=false: rclpy's own handler
@@ -65,12 +76,7 @@ def test_agent_without_autostart_waits_unconfigured_and_follows_the_transitions(
         try:
             assert _state(probe, "/jammer_1") == "unconfigured"
             assert probe.node.count_subscribers("/jammer_1/bearings") == 0
-            for transition, label in ((Transition.TRANSITION_CONFIGURE, "inactive"),
-                                      (Transition.TRANSITION_ACTIVATE, "active")):
-                req = ChangeState.Request()
-                req.transition.id = transition
-                assert _call(probe, ChangeState, "/jammer_1/agent/change_state", req).success
-                assert _state(probe, "/jammer_1") == label
+            _go(probe, "/jammer_1", (Transition.TRANSITION_CONFIGURE, "inactive"), (Transition.TRANSITION_ACTIVATE, "active"))
             wait_for(lambda: probe.node.count_subscribers("/jammer_1/bearings") > 0, 20, what="subscribed once active")
             req = ChangeState.Request()
             req.transition.id = Transition.TRANSITION_DEACTIVATE
@@ -88,12 +94,8 @@ def test_agent_without_autostart_waits_unconfigured_and_follows_the_transitions(
             set_policy = SetParameters.Request(parameters=[Parameter(name="policy_path", value=ParameterValue(
                 type=ParameterType.PARAMETER_STRING, string_value=str(other)))])
             assert _call(probe, SetParameters, "/jammer_1/agent/set_parameters", set_policy).results[0].successful
-            for transition, label in ((Transition.TRANSITION_CLEANUP, "unconfigured"),
-                                      (Transition.TRANSITION_CONFIGURE, "inactive")):
-                req = ChangeState.Request()
-                req.transition.id = transition
-                assert _call(probe, ChangeState, "/jammer_1/agent/change_state", req).success
-                assert _state(probe, "/jammer_1") == label
+            _go(probe, "/jammer_1", (Transition.TRANSITION_CLEANUP, "unconfigured"),
+                (Transition.TRANSITION_CONFIGURE, "inactive"))
             configured = [line for line in log.read_text().splitlines() if "jammer_1 configured" in line]
             assert len(configured) == 2 and configured[-1].endswith(f"policy {read_metadata(other)['version']}"), configured
         finally:
