@@ -320,6 +320,9 @@ def test_cli_play_refuses_absent_topics_and_a_missing_player_up_front(tmp_path, 
     # --topics that the bag does not hold: all of them is an error before anything is played
     assert bag_cli.cmd_bag_play(parser.parse_args(["bag", "play", str(tmp_path / "bag"), "--topics", "/nosuch"])) == 1
     assert "none of them is in the bag (/nosuch)" in capsys.readouterr().err
+    monkeypatch.setattr(bag_cli, "_installed_player", lambda: None)
+    ns = parser.parse_args(["bag", "play", str(tmp_path / "bag"), "--topics", BEARINGS_TOPIC.lstrip("/"), "--subprocess"])
+    assert ns.func(ns) == 1 and "--subprocess needs" in capsys.readouterr().err  # a name without its slash is found
     monkeypatch.setattr(bag_cli, "_installed_player", lambda: None)  # as on a machine without the colcon install
     ns = parser.parse_args(["bag", "play", str(tmp_path / "bag"), "--subprocess"])
     assert ns.func(ns) == 1

@@ -327,6 +327,9 @@ def test_eval_seeds_are_a_count_or_a_list_as_in_sweep(capsys):
     (["loop", "--out", "{bag}"], "is not empty: each loop writes its own bags and policies"),
     (["report", "--results", "{nothing}"], "no such directory of runs"),
     (["swap", "--policy", "{file}", "--agents", "-1"], "--agents must be >= 0"),
+    (["eval", "--strategy", "fixed", "--seeds", "1,-2"], "--seeds must be seeds >= 0"),
+    (["eval", "--strategy", "fixed", "--seeds", ","], "--seeds must be seeds >= 0"),
+    (["sweep", "--seeds", "-1", "--dry-run"], "--seeds must be seeds >= 0"),
 ])
 def test_arguments_that_cannot_work_are_refused_before_anything_runs(argv, says, tmp_path, monkeypatch, capsys):
     """The second walkthrough's tracebacks and late refusals (numpy on a negative seed, FileExistsError,

@@ -256,3 +256,30 @@ def test_a_signal_while_an_agent_configures_itself_is_a_shutdown_not_a_traceback
             agent_node.AgentNode(context=context, namespace="/jammer_0")
     finally:
         rclpy.try_shutdown(context=context)
+
+
+def test_policy_path_follows_reloads_and_a_cancelled_commit_restores_it(tmp_path):
+    """A re-configure loads policy_path, so it must say what runs: a NEXT_STEP reload sets it, a
+    commit sets it to the staged file, and a cancel of that commit (jam swap's roll-back) restores
+    the one before (it kept the rolled-back file, which a re-configure would then load)."""
+    import rclpy
+
+    from jam_agent.agent_node import AgentNode
+    from jam_interfaces.srv import Reload
+
+    other = str(policy_of_another_version(tmp_path / "other.safetensors"))
+    third = str(policy_of_another_version(tmp_path / "third.safetensors"))
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=int(ros_env()["ROS_DOMAIN_ID"]))
+    try:
+        node = AgentNode(context=context, namespace="/jammer_0")
+        reload = lambda **f: node._on_reload(Reload.Request(**f), Reload.Response())  # noqa: E731
+        path = lambda: node.get_parameter("policy_path").value  # noqa: E731
+        assert path() == "" and reload(action=Reload.Request.NEXT_STEP, policy_path=other).success
+        assert path() == other
+        assert reload(action=Reload.Request.STAGE, policy_path=third).success and path() == other
+        assert reload(action=Reload.Request.COMMIT, run_id=7, episode=3, step=0).success and path() == third
+        assert reload(action=Reload.Request.CANCEL).success and path() == other
+        node.destroy_node()
+    finally:
+        rclpy.try_shutdown(context=context)

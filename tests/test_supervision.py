@@ -110,7 +110,8 @@ def _ended(bag) -> list[int]:
 
 @pytest.mark.ros
 def test_failing_simulator_exits_non_zero_with_its_own_message(tmp_path):
-    p = _jam_up(["--episodes", "1", "--rate", "0", "--log-dir", str(tmp_path / "run")], ros_env())
+    # below the simulator's own range (1e-6) but positive: past jam up's check (--rate 0 is refused there)
+    p = _jam_up(["--episodes", "1", "--rate", "1e-7", "--log-dir", str(tmp_path / "run")], ros_env())
     out, err = _finish(p, 120)
     assert p.returncode == 1, (out, err)
     assert "Traceback" not in err

@@ -24,7 +24,7 @@ from .observation import InputFormat
 LOG_SQRT_2PI = 0.5 * math.log(2.0 * math.pi)
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)  # arrays: compared and hashed by identity
 class FrozenActor:
     """An actor's weights for acting: each layer's W^T (in, out) and bias as float64, tanh between
     layers; the log-std (a fixed value, or the last layer's second output), its bounds; the input
@@ -68,7 +68,8 @@ class FrozenActor:
                      if k in state and tuple(np.shape(state[k])) != shape]
         if problems:
             raise ValueError("; ".join(problems))
-        f64 = {k: np.asarray(v, dtype=np.float64) for k, v in state.items()}
+        # through float32, as the torch Actor's parameters hold them: the same weights from any file
+        f64 = {k: np.asarray(v, dtype=np.float32).astype(np.float64) for k, v in state.items()}
         layers = range(len(sizes) - 1)
         return cls(int(input_dim), input_format,
                    tuple(np.ascontiguousarray(f64[f"body.{2 * k}.weight"].T) for k in layers),

@@ -57,6 +57,7 @@ class AgentNode(LifecycleNode):
         self._mismatches_warned = 0
         self._staged_path = ""  # the file of the policy staged by jam swap
         self._recording_path = False  # set while a committed swap records its file in policy_path
+        self._path_before_commit = None  # policy_path before the last commit: a cancel restores it
         try:
             self._declare_parameters()
             refuse_unknown_parameters(self)
@@ -266,8 +267,10 @@ class AgentNode(LifecycleNode):
             response.success, response.policy_version = ok, why if ok else core.version
             response.message = ("staged" if request.action == R.STAGE else "validated; active from the next step") \
                 if ok else why
-            if ok:
+            if ok and request.action == R.STAGE:
                 self._staged_path = request.policy_path
+            elif ok:  # it acts from the next step: the parameter says so (a re-configure loads it)
+                self._record_policy_path(request.policy_path)
         elif request.action == R.COMMIT:
             held = core.pending_at
             why = core.commit(request.run_id, request.episode, request.step)
@@ -276,13 +279,13 @@ class AgentNode(LifecycleNode):
             response.policy_version = core.pending[1] if why is None and core.pending else core.version
             if why is None and core.pending_at != held:  # not a resent commit, done already
                 self.get_logger().info(f"staged policy {response.message}")
-                self._recording_path = True  # the parameter shows the policy that will run, without a reload
-                try:
-                    self.set_parameters([Parameter("policy_path", value=self._staged_path)])
-                finally:
-                    self._recording_path = False
+                self._path_before_commit = self.get_parameter("policy_path").value
+                self._record_policy_path(self._staged_path)
         elif request.action == R.CANCEL:
             response.success = core.cancel()
+            if response.success and self._path_before_commit is not None:  # a committed swap rolled back
+                self._record_policy_path(self._path_before_commit)
+            self._path_before_commit = None
             response.message = "cancelled" if response.success else "too late: the committed policy acts already"
             response.policy_version = core.version
         elif request.action == R.STATUS:
@@ -294,6 +297,15 @@ class AgentNode(LifecycleNode):
             response.policy_version = core.version
         response.run_id, response.episode, response.step = core.position()
         return response
+
+    def _record_policy_path(self, path: str) -> None:
+        """policy_path shows the policy that runs (or will, once committed), without loading it again:
+        a re-configure loads what it says."""
+        self._recording_path = True
+        try:
+            self.set_parameters([Parameter("policy_path", value=path)])
+        finally:
+            self._recording_path = False
 
     def write_stats(self) -> None:
         if self.core is None:

@@ -210,9 +210,14 @@ def _policy_format(path, meta: dict[str, str]) -> tuple[PolicyConfig, int, Input
         raise CheckpointError(f"{path}: bad policy metadata ({err})") from None
 
 
-def _read_tensors(path, framework: str) -> dict:
-    with safe_open(str(path), framework=framework) as f:
-        return {k: f.get_tensor(k) for k in f.keys()}
+def _read_tensors(path, framework: str, prefix: str = "") -> dict:
+    """The tensors whose names start with ``prefix``; CheckpointError for what safetensors cannot read
+    (a dtype numpy lacks, such as bfloat16, or a cut file)."""
+    try:
+        with safe_open(str(path), framework=framework) as f:
+            return {k: f.get_tensor(k) for k in f.keys() if k.startswith(prefix)}
+    except (SafetensorError, OSError, ValueError, TypeError) as err:
+        raise CheckpointError(f"{path}: unreadable tensors ({type(err).__name__}: {err})") from None
 
 
 def _check_weights(path, meta: dict[str, str], actor_state: dict) -> None:
@@ -248,7 +253,7 @@ def load_acting_policy(path, cfg: Optional[ScenarioConfig] = None, observation: 
     if cfg is not None:
         check_compatible(meta, cfg, observation, source=str(path))
     pcfg, input_dim, fmt = _policy_format(path, meta)
-    actor_state = {k[len("actor."):]: v for k, v in _read_tensors(path, "np").items() if k.startswith("actor.")}
+    actor_state = {k[len("actor."):]: v for k, v in _read_tensors(path, "np", "actor.").items()}  # not a critic's
     try:
         frozen = FrozenActor.from_state(actor_state, pcfg, input_dim, fmt)
     except ValueError as err:

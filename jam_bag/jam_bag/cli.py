@@ -105,7 +105,7 @@ def cmd_bag_play(args) -> int:
         recorded = bag_info(args.bag)["topics"]  # fail early, with a clear message
     except BagError as err:
         return _error(err)
-    absent = [t for t in args.topics or [] if t not in recorded]
+    absent = [t for t in args.topics or [] if "/" + t.lstrip("/") not in recorded]  # the player adds the slash
     if absent and len(absent) == len(args.topics):
         return _error(f"--topics: none of them is in the bag ({', '.join(absent)}); it holds {', '.join(recorded)}")
     if absent:

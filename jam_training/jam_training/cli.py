@@ -238,7 +238,8 @@ def cmd_eval(args) -> int:
 
 def cmd_loop(args) -> int:
     from .data.offline import starting_point
-    from .live.loop import iteration_line, loop_table, run_loop
+    from .live.loop import LoopError, iteration_line, loop_table, run_loop
+    from .live.supervisor import StartupError
 
     if args.out and Path(args.out).is_dir() and any(Path(args.out).iterdir()):
         raise ConfigError(f"--out {args.out} is not empty: each loop writes its own bags and policies; give a new "
@@ -252,7 +253,7 @@ def cmd_loop(args) -> int:
     try:
         rows = run_loop(cfg, args.scenario, node_overrides(args), args.seed, args.iterations, args.episodes, out,
                         policy, (lambda row: None) if args.json else (lambda row: err(iteration_line(row))))
-    except RuntimeError as failure:  # a node that did not come up (StartupError) or died: its logs are kept
+    except (StartupError, LoopError) as failure:  # a node that did not come up, or died: its logs are kept
         err(f"jam loop: error: {failure}", f"jam loop: logs and what was done so far are in {out}")
         return 1
     except KeyboardInterrupt:
@@ -396,6 +397,11 @@ def _check_ranges(args) -> None:
         v = getattr(args, name, None)
         if isinstance(v, int) and v < (0 if args.command == "up" else 1):
             raise ConfigError(f"--{name} must be >= 1, got {v}")
+    seeds = getattr(args, "seeds", None)
+    if isinstance(seeds, str):  # sweep, ablate, marl: a comma-separated list
+        seeds = _ints(seeds, "--seeds")
+    if isinstance(seeds, list) and (not seeds or min(seeds) < 0):
+        raise ConfigError(f"--seeds must be seeds >= 0, got {args.seeds!r}")
     seed = getattr(args, "seed", None)
     if seed is not None and not 0 <= seed <= INT_MAX - 100_000:  # episode k of a run uses seed + k
         raise ConfigError(f"--seed must be in [0, {INT_MAX - 100_000}] (the nodes' integer parameters), got {seed}")

@@ -218,10 +218,11 @@ def recorder_killed(out: Path) -> Row:
 
 def simulator_fails(out: Path) -> Row:
     t0 = time.monotonic()
-    code, _, err = _finish(_jam(["up", "--episodes", "2", "--rate", "0", "--log-dir", str(out)], _env()), 120)
+    # positive, so past jam up's own check, but below the simulator's range (1e-6)
+    code, _, err = _finish(_jam(["up", "--episodes", "2", "--rate", "1e-7", "--log-dir", str(out)], _env()), 120)
     said = next((line for line in err.splitlines() if "rate" in line), "")
     why = said or next((line for line in reversed(err.splitlines()) if "error" in line), "")  # when it failed else
-    return Row("`jam up --rate 0` (a simulator that cannot run)", "exit non-zero at once with the node's own error",
+    return Row("`jam up --rate 1e-7` (a simulator that cannot run)", "exit non-zero at once with the node's own error",
                f"exit {code} after {time.monotonic() - t0:.1f} s: {why[:140]}", code != 0 and bool(said), None, None)
 
 

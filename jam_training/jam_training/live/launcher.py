@@ -424,9 +424,13 @@ def check_up_arguments(cfg: ScenarioConfig, policy: str, record: str) -> None:
 def default_log_dir() -> Path:
     """A new directory for a run's node logs and summaries without --log-dir: beside ROS 2's own logs
     (ROS_LOG_DIR, else ROS_HOME/log, else ~/.ros/log), where ros2 launch keeps a run's logs too."""
-    base = Path(os.environ.get("ROS_LOG_DIR") or Path(os.environ.get("ROS_HOME") or Path.home() / ".ros") / "log")
-    base.mkdir(parents=True, exist_ok=True)
-    return Path(tempfile.mkdtemp(prefix=f"jam_up_{time.strftime('%Y-%m-%d-%H-%M-%S')}_", dir=base))
+    base = Path(os.environ.get("ROS_LOG_DIR") or Path(os.environ.get("ROS_HOME") or "~/.ros") / "log").expanduser()
+    prefix = f"jam_up_{time.strftime('%Y-%m-%d-%H-%M-%S')}_"
+    try:
+        base.mkdir(parents=True, exist_ok=True)
+        return Path(tempfile.mkdtemp(prefix=prefix, dir=base))
+    except OSError:  # not writable here: the temporary directory, as before
+        return Path(tempfile.mkdtemp(prefix=prefix))
 
 
 def run_up(cfg: ScenarioConfig, scenario: str, overrides: list[str], seed: int, episodes: int, policy: str,

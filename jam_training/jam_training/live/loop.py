@@ -20,6 +20,10 @@ from .launcher import System, system_plan
 from .swap import swap_policy
 
 
+class LoopError(RuntimeError):
+    """The loop cannot go on: a node exited, no complete episode was recorded, or a swap was refused."""
+
+
 def iteration_line(row: dict) -> str:
     """One iteration of the loop in a line (the progress of `jam loop`)."""
     return (f"iteration {row['iteration']}: leader {row['leader_jammed_pct']:.1f} %  follower "
@@ -62,7 +66,7 @@ def run_loop(cfg: ScenarioConfig, scenario: str, overrides: list[str], seed: int
                 while sim.poll() is None:
                     dead = [key for key, p in system.procs.items() if p.poll() is not None]
                     if dead:
-                        raise RuntimeError(f"{', '.join(dead)} exited; see {out / 'logs'}")
+                        raise LoopError(f"{', '.join(dead)} exited; see {out / 'logs'}")
                     time.sleep(0.05)
             finally:
                 run.stop_all()  # simulator (done), then the recorder finalizes the bag
@@ -71,13 +75,13 @@ def run_loop(cfg: ScenarioConfig, scenario: str, overrides: list[str], seed: int
             batch, rep = read_rollouts([bag], cfg, learner.actors[0].input_dim,
                                        states=learner.critic_kind != "beliefs")
             if batch.num_episodes == 0:
-                raise RuntimeError(f"iteration {k + 1}: no complete episode in {bag} ({rep.line()})")
+                raise LoopError(f"iteration {k + 1}: no complete episode in {bag} ({rep.line()})")
             stats = train_on_batch(learner, batch, cfg, seed, started_at)
             new_policy = out / "policies" / f"iter_{k + 1:03d}.safetensors"
             version = save_learner(new_policy, learner, cfg, "mappo", "belief", seed)
             swapped = swap_policy(str(new_policy), [f"/jammer_{w}/agent" for w in range(cfg.num_jammers)])
             if not all(r["success"] for r in swapped.values()):
-                raise RuntimeError(f"hot swap refused: {swapped}")
+                raise LoopError(f"hot swap refused: {swapped}")
             m = batch.metrics()
             row = {"iteration": k + 1, "episodes": batch.num_episodes, "dataset": rep.line(),
                    "leader_jammed_pct": m["leader_jammed_pct"], "follower_jammed_pct": m["follower_jammed_pct"],
