@@ -138,8 +138,8 @@ def test_resume_with_another_configuration_is_refused(tmp_path):
     other = cfg.with_overrides({"training.clip": 0.3})
     with pytest.raises(ConfigError, match="another configuration .*training.clip"):  # finished
         train_run(other, "mappo", 0, tmp_path / "run", episodes=2, progress=False)
-    (tmp_path / "run" / "done.json").unlink()  # as if interrupted: the checkpoint says the same
-    with pytest.raises(CheckpointError, match="another configuration"):
+    (tmp_path / "run" / "done.json").unlink()  # as if interrupted: the checkpoint says the same, naming the field
+    with pytest.raises(CheckpointError, match=r"another configuration \(training.clip is 0.2 there, 0.3 here\)"):
         train_run(other, "mappo", 0, tmp_path / "run", episodes=2, progress=False)
 
 

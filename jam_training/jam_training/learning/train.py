@@ -117,8 +117,10 @@ def load_learner(path: Path, cfg: ScenarioConfig, strategy: str, seed: int) -> L
         raise CheckpointError(f"{path} is a '{ckpt.metadata['strategy']}' run, not '{strategy}'")
     saved = ckpt.metadata.get("config")
     if saved is not None and saved != cfg.model_dump_json():
-        raise CheckpointError(f"{path} was trained with another configuration (recipe "
-                              f"'{ckpt.metadata.get('recipe', 'paper')}'); resume it with that one, or {_ELSEWHERE}")
+        # the field that differs, as a finished run's refusal names it (it named the recipe, even one given)
+        what = _config_difference(json.loads(saved), cfg) or f"recipe '{ckpt.metadata.get('recipe', 'paper')}'"
+        raise CheckpointError(f"{path} was trained with another configuration ({what}); resume it with that one, "
+                              f"or {_ELSEWHERE}")
     learner = new_learner(cfg, strategy, seed)
     learner.actors[0].load_state_dict(ckpt.actor.state_dict())
     if ckpt.extra:
