@@ -34,6 +34,16 @@ def _add_ray_args(p: argparse.ArgumentParser, in_process_default: bool = False) 
                         + ("with --workers, " if in_process_default else "") + "a local Ray sized to this machine)")
 
 
+def _add_loop_args(p: argparse.ArgumentParser, iterations: int, episodes: int) -> None:
+    """jam loop's arguments, which jam demo (a short loop) shares."""
+    _add_scenario_args(p)
+    p.add_argument("--iterations", type=int, default=iterations)
+    p.add_argument("--episodes", type=int, default=episodes, help="lockstep episodes per iteration")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--out", help="bags, policies and logs, a new or empty directory (default: a temp dir)")
+    p.add_argument("--json", action="store_true")
+
+
 def count_or_seeds(text: str):
     """`jam eval --seeds`: a count (N: seeds 0..N-1), or which seeds (a comma-separated list)."""
     try:
@@ -68,12 +78,7 @@ def build_parser(commands) -> argparse.ArgumentParser:
     p.set_defaults(func=commands.cmd_sim)
 
     p = sub.add_parser("demo", help="the main job: a short live loop (2 x 3 episodes: record, train, hot-swap)")
-    _add_scenario_args(p)
-    p.add_argument("--iterations", type=int, default=2)
-    p.add_argument("--episodes", type=int, default=3, help="lockstep episodes per iteration")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--out", help="bags, policies and logs (default: a temp dir)")
-    p.add_argument("--json", action="store_true")
+    _add_loop_args(p, iterations=2, episodes=3)
     p.set_defaults(func=commands.cmd_demo)
 
     p = sub.add_parser("up", help="run the live ROS 2 system: simulator, one agent process per jammer, recorder")
@@ -152,13 +157,8 @@ def build_parser(commands) -> argparse.ArgumentParser:
     p.set_defaults(func=commands.cmd_ship)
 
     p = sub.add_parser("loop", help="the live loop: record K episodes, train on the bag, hot-swap, repeat")
-    _add_scenario_args(p)
-    p.add_argument("--iterations", type=int, default=3)
-    p.add_argument("--episodes", type=int, default=10, help="lockstep episodes per iteration")
-    p.add_argument("--seed", type=int, default=0)
+    _add_loop_args(p, iterations=3, episodes=10)
     p.add_argument("--policy", help="start from this checkpoint (default: the shipped default policy)")
-    p.add_argument("--out", help="bags, policies and logs (default: a temp dir)")
-    p.add_argument("--json", action="store_true")
     p.set_defaults(func=commands.cmd_loop)
 
     p = sub.add_parser("sweep", help="train + evaluate a grid of runs (resumable), saved under results/runs")
