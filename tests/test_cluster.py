@@ -189,7 +189,12 @@ def test_a_killed_worker_is_retried_and_resumes_from_its_checkpoint(tmp_path):
 
 @pytest.mark.slow
 def test_ctrl_c_stops_the_sweep_and_keeps_finished_cells(tmp_path):
-    sets = [a for k, v in TINY.items() for a in ("--set", f"{k}={v}")]
+    """Ctrl-C keeps the finished cell, and the cell in training stops at a checkpoint of its last
+    whole update (no periodic checkpoint here: only the stop writes one), which the same command
+    resumes from."""
+    from jam_agent.checkpoint import read_metadata
+
+    sets = [a for k, v in {**TINY, "training.checkpoint_every": 10_000}.items() for a in ("--set", f"{k}={v}")]
     cmd = _jam("sweep", "--strategies", "mappo", "--seeds", "0,1", "--episodes", "240", "--workers", "1",
                "--results", str(tmp_path), "--eval-episodes", "2", *sets)
     # as from a terminal: SIGINT at its default even if this test runs with it ignored (a background job)
@@ -211,7 +216,11 @@ def test_ctrl_c_stops_the_sweep_and_keeps_finished_cells(tmp_path):
     assert p.returncode == 130, err[-2000:]
     assert "interrupted" in err
     assert json.loads(first.read_text())["episodes"] == 240  # the finished cell is intact
-    assert not (tmp_path / "paper_2v2" / "mappo" / "seed1" / "done.json").exists()
+    second = tmp_path / "paper_2v2" / "mappo" / "seed1"
+    assert not (second / "done.json").exists()
+    assert "1 running job(s) stopped" in err and "paper_2v2/mappo/seed1" in err, err[-2000:]
+    stopped_at = int(read_metadata(second / "checkpoint.safetensors")["training_episodes"])
+    assert 0 < stopped_at < 240, stopped_at
     def alive(q: psutil.Process) -> bool:
         try:
             return q.is_running() and q.status() != psutil.STATUS_ZOMBIE

@@ -303,7 +303,7 @@ def cmd_sweep(args) -> int:
                                root=Path(args.results), recipe=args.recipe or "paper", address=args.address,
                                overrides=overrides, place=args.place, progress=not args.json)
     except SweepInterrupted as stop:
-        err(f"jam sweep: interrupted; {sum(r.ok for r in stop.results)} job(s) had finished and are kept")
+        err(*stop.lines("jam sweep"))
         return 130
     if args.json:
         print_json(result.as_json())
@@ -328,7 +328,7 @@ def cmd_ablate(args) -> int:
             results, failures = run_ablation(args.scenario, seeds, args.episodes, args.eval_episodes, args.workers,
                                              Path(args.results), only, address=args.address, progress=not args.json)
     except SweepInterrupted as stop:
-        err(f"jam ablate: interrupted; {sum(r.ok for r in stop.results)} job(s) had finished and are kept")
+        err(*stop.lines("jam ablate"))
         return 130
     if args.json:
         print_json(results)

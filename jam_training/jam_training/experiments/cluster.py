@@ -12,12 +12,13 @@ Ray is imported here only, and lazily: the nodes and `jam up` never pay for it.
 """
 from __future__ import annotations
 
+import contextlib
 import fnmatch
 import os
 import sys
 import time
 from dataclasses import dataclass, field
-from typing import Any, Callable, Optional
+from typing import Any, Callable, Optional, Sequence
 
 
 @dataclass
@@ -37,12 +38,54 @@ class JobResult:
     seconds: float = 0.0
 
 
-class SweepInterrupted(KeyboardInterrupt):
-    """Ctrl-C during a run of jobs; ``results`` holds what had finished."""
+STOP_GRACE_S = 30.0  # for the running jobs to write their checkpoints after Ctrl-C (an update and a save take ~1 s)
 
-    def __init__(self, results: list[JobResult]):
+
+class SweepInterrupted(KeyboardInterrupt):
+    """Ctrl-C during a run of jobs: ``results`` holds what had finished; ``stopped`` names the jobs
+    that were running and stopped cleanly (a training run writes its checkpoint then, as jam train
+    does), ``killed`` those that did not stop within STOP_GRACE_S or were killed by a second Ctrl-C
+    (a training run resumes from its last periodic checkpoint)."""
+
+    def __init__(self, results: list[JobResult], stopped: Sequence[str] = (), killed: Sequence[str] = ()):
         super().__init__("interrupted")
-        self.results = results
+        self.results, self.stopped, self.killed = results, list(stopped), list(killed)
+
+    def lines(self, prefix: str) -> list[str]:
+        lines = [f"{prefix}: interrupted; {sum(r.ok for r in self.results)} job(s) had finished and are kept"]
+        if self.stopped:
+            lines.append(f"{prefix}: {len(self.stopped)} running job(s) stopped, each training run at a checkpoint of "
+                         f"its last whole update ({', '.join(self.stopped)}): the same command resumes them")
+        if self.killed:
+            lines.append(f"{prefix}: {len(self.killed)} job(s) killed before they stopped ({', '.join(self.killed)}): "
+                         "the same command resumes them from their last periodic checkpoint")
+        return lines
+
+
+def _stop_jobs(ray, pending: dict) -> tuple[list[JobResult], list[str], list[str]]:
+    """After Ctrl-C: ask every running job to stop (Ray's non-forced cancel is a SIGINT in the task,
+    which train_run turns into a checkpoint of its last whole update) and wait up to STOP_GRACE_S;
+    what is still running then, or at a second Ctrl-C, is killed. Returns the jobs that finished
+    meanwhile, and the names of those stopped and of those killed."""
+    for ref in pending:
+        ray.cancel(ref, force=False)
+    print(f"stopping: {len(pending)} running job(s) write their checkpoints (Ctrl-C again to kill them now)",
+          file=sys.stderr, flush=True)
+    finished, stopped = [], []
+    with contextlib.suppress(KeyboardInterrupt):
+        ray.wait(list(pending), num_returns=len(pending), timeout=STOP_GRACE_S)
+    for ref in list(pending):
+        ready, _ = ray.wait([ref], timeout=0)
+        if not ready:
+            continue
+        _, job, t0 = pending.pop(ref)
+        try:
+            finished.append(JobResult(job.name, True, ray.get(ref), seconds=time.monotonic() - t0))
+        except Exception:  # noqa: BLE001 - cancelled (TaskCancelledError): it stopped
+            stopped.append(job.name)
+    for ref in pending:
+        ray.cancel(ref, force=True)
+    return finished, stopped, [job.name for _, job, _ in pending.values()]
 
 
 def placement(patterns: Optional[list[str]]) -> Callable[[str], dict]:
@@ -176,10 +219,10 @@ class Cluster:
                         bar.total += len(follow)
                         bar.refresh()
         except KeyboardInterrupt:
-            for ref in pending:
-                ray.cancel(ref, force=True)
             bar.close()
-            raise SweepInterrupted([r for r in results if r is not None]) from None
+            finished, stopped, killed = _stop_jobs(ray, pending)
+            results += finished
+            raise SweepInterrupted([r for r in results if r is not None], stopped, killed) from None
         bar.close()
         return [r for r in results if r is not None]
 
