@@ -3,7 +3,10 @@
 Joins every jammer's decision records (/jammer_<w>/decision) with the jam status (rewards, jam
 flags: /world/jam_status) and the episode events (/world/episode) by episode and step. An episode
 is used only when it is complete: START and END events, and for every step one jam status and one
-decision per jammer. Anything else is left out and counted, never silently used.
+decision per jammer. Anything else is left out and counted, never silently used. An episode recorded
+with another configuration than the trainer's (another scenario, jammer or adversary count, number
+of steps per episode, or actor input size) is left out for that, the cause, rather than for what it
+makes look missing or malformed.
 """
 from __future__ import annotations
 
@@ -33,18 +36,29 @@ class DatasetReport:
     episodes_used: int = 0
     runs: int = 0  # simulator runs (run ids) the episodes came from
     left_out: dict = field(default_factory=dict)  # reason -> count
+    left_out_episodes: dict = field(default_factory=dict)  # reason -> [episode names], in the order read
     malformed_messages: int = 0
     truncated_bags: int = 0
 
-    def leave_out(self, reason: str) -> None:
+    def leave_out(self, reason: str, episode: Optional[str] = None) -> None:
         self.left_out[reason] = self.left_out.get(reason, 0) + 1
+        if episode is not None:
+            self.left_out_episodes.setdefault(reason, []).append(episode)
+
+    def _which(self, reason: str, shown: int = 3) -> str:
+        names = self.left_out_episodes.get(reason, [])
+        if not names:
+            return ""
+        more = f" and {len(names) - shown} more" if len(names) > shown else ""
+        return f" [episode{'s' if len(names) > 1 else ''} {', '.join(names[:shown])}{more}]"
 
     def line(self) -> str:
         out = f"{self.episodes_used} of {self.episodes_seen} episodes complete and used"
         if self.runs > 1:
             out += f" (from {self.runs} runs)"
         if self.left_out:
-            out += "; left out: " + ", ".join(f"{n} {r}" for r, n in sorted(self.left_out.items()))
+            # "; " between reasons: a reason may hold a comma
+            out += "; left out: " + "; ".join(f"{n} {r}{self._which(r)}" for r, n in sorted(self.left_out.items()))
         if self.malformed_messages:
             out += f"; {self.malformed_messages} malformed messages skipped"
         if self.truncated_bags:
@@ -100,28 +114,32 @@ class _Records:
         return sorted(set(self.decisions) | set(self.status) | set(self.events))
 
 
-def _message_readers(cfg: ScenarioConfig, input_dim: int, states: bool) -> dict:
-    """topic -> (add(records, bag index, raw message)): decode one message and file it."""
+def _message_readers(cfg: ScenarioConfig, states: bool) -> dict:
+    """topic -> (add(records, bag index, raw message)): decode one message and file it. The sizes that
+    depend on the configuration (actor input, jammer and adversary counts) are checked per episode
+    (_misfit): a message of another configuration is filed, and its episode left out for that; a
+    message inconsistent in itself is malformed."""
     from rclpy.serialization import deserialize_message
 
     from jam_contract import codecs
     from jam_interfaces.msg import DecisionRecord, EpisodeEvent, GroundTruth, JamStatus
     from std_msgs.msg import String
 
-    W, M = cfg.num_jammers, cfg.num_adversaries
+    W = cfg.num_jammers
 
     def decision(w: int):
         def add(r: _Records, b: int, data: bytes, t: int) -> None:
-            d = codecs.msg_to_decision(deserialize_message(data, DecisionRecord), input_dim)
+            d = codecs.msg_to_decision(deserialize_message(data, DecisionRecord))
             r.decisions[r.key(b, d.run_id, d.episode)][(d.step, w)] = d
         return add
 
     def jam_status(r: _Records, b: int, data: bytes, t: int) -> None:
-        s = codecs.msg_to_jam_status(deserialize_message(data, JamStatus), W, M)
+        m = deserialize_message(data, JamStatus)
+        s = codecs.msg_to_jam_status(m, len(m.rewards), len(m.jammed))  # beams must match rewards, counts flags
         r.status[r.key(b, s.run_id, s.episode)][s.step] = s
 
     def ground_truth(r: _Records, b: int, data: bytes, t: int) -> None:
-        g = codecs.msg_to_ground_truth(deserialize_message(data, GroundTruth), M)
+        g = codecs.msg_to_ground_truth(deserialize_message(data, GroundTruth))  # headings as positions
         r.truth[r.key(b, g.run_id, g.episode)][g.step] = g
 
     def episode_event(r: _Records, b: int, data: bytes, t: int) -> None:
@@ -161,11 +179,45 @@ def _read_bags(bags: Iterable, readers: dict, report: DatasetReport) -> _Records
     return records
 
 
-def _incomplete(key, records: _Records, cfg: ScenarioConfig, states: bool) -> Optional[str]:
-    """Why the episode ``key`` cannot be used (the report's reason), or None when it is complete. An
-    incomplete episode that a recording gap overlaps is counted under the gap: it is why. (A complete
-    one is used: a gap can also be a node that ended and a new one of the same name, e.g. the next
-    simulator run.)"""
+def _misfit(key, records: _Records, cfg: ScenarioConfig, input_dim: int) -> Optional[str]:
+    """How the episode ``key`` was recorded with another configuration than ``cfg`` and an actor input
+    of ``input_dim`` (the report's reason), or None. Its events name the scenario (END: the number of
+    steps), its jam status and ground truth the jammer and adversary counts, its decision records the
+    actor input size."""
+    W, M, T = cfg.num_jammers, cfg.num_adversaries, cfg.world.episode_steps
+    ev, st, de = records.events.get(key, {}), records.status.get(key, {}), records.decisions.get(key, {})
+    names = sorted({e.scenario for e in ev.values()} - {cfg.name, ""})
+    if names:
+        return f"recorded in scenario '{names[0]}', this configuration is '{cfg.name}' (--scenario)"
+    shapes = {(s.rewards.size, s.jammed.size) for s in st.values()}
+    shapes |= {(W, g.positions.shape[0]) for g in records.truth.get(key, {}).values()}
+    if shapes - {(W, M)}:
+        w, m = min(shapes - {(W, M)})
+        return (f"recorded with {w} jammers and {m} adversaries, this configuration has {W} and {M} "
+                "(world.num_jammers, world.num_adversaries)")
+    end = ev.get(rec.EPISODE_END)
+    if end is not None:
+        if end.steps != T:
+            return f"recorded with {end.steps} steps per episode, this configuration has {T} (world.episode_steps)"
+    elif max([s + 1 for s in st] + [t + 1 for t, _ in de] + [e.steps for e in ev.values()], default=0) > T:
+        # cut before its END (or aborted) past this configuration's last step
+        return f"recorded with more than {T} steps per episode, this configuration has {T} (world.episode_steps)"
+    sizes = sorted({d.belief_input.size for d in de.values()} - {input_dim})
+    if sizes:
+        return (f"decision records hold {' or '.join(map(str, sizes))} actor inputs, this recipe's actor takes "
+                f"{input_dim} (a policy trained with another recipe or encoding?)")
+    return None
+
+
+def _incomplete(key, records: _Records, cfg: ScenarioConfig, input_dim: int, states: bool) -> Optional[str]:
+    """Why the episode ``key`` cannot be used (the report's reason), or None when it is complete. One
+    recorded with another configuration is counted under that (_misfit): it is why, whatever else it
+    lacks. An incomplete episode that a recording gap overlaps is counted under the gap: it is why. (A
+    complete one is used: a gap can also be a node that ended and a new one of the same name, e.g. the
+    next simulator run.)"""
+    reason = _misfit(key, records, cfg, input_dim)
+    if reason is not None:
+        return reason
     reason = _missing(key, records, cfg, states)
     if reason is not None and key in records.spans:
         start, end = records.spans[key]
@@ -225,14 +277,15 @@ def read_rollouts(bags: Iterable, cfg: ScenarioConfig, input_dim: int,
     centralized critic on the true state; an episode without every ground-truth step is left out.
     """
     report = DatasetReport()
-    records = _read_bags(bags, _message_readers(cfg, input_dim, states), report)
+    records = _read_bags(bags, _message_readers(cfg, states), report)
     keys = records.episodes()
     report.episodes_seen, report.runs = len(keys), len(records.runs)
     rows = []
     for key in keys:
-        reason = _incomplete(key, records, cfg, states)
+        reason = _incomplete(key, records, cfg, input_dim, states)
         if reason is not None:
-            report.leave_out(reason)
+            run, episode = key
+            report.leave_out(reason, str(episode) if report.runs == 1 else f"{episode} (run {run + 1})")
             continue
         rows.append((key, records.status[key], records.decisions[key]))
     report.episodes_used = len(rows)
