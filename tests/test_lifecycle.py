@@ -62,6 +62,38 @@ def test_agent_started_by_hand_configures_and_activates_itself_and_refuses_what_
             probe.close()
 
 
+@pytest.mark.parametrize("active", [True, False], ids=["from-active", "from-unconfigured"])
+def test_a_shutdown_transition_finalizes_the_agent_and_its_process_exits(tmp_path, active):
+    """`ros2 lifecycle set /jammer_0/agent shutdown`: the answer is success, the counters are written
+    (from active: after unsubscribing), and the process exits with status 0 instead of spinning on
+    as a finalized node that can do nothing more."""
+    import json
+
+    from lifecycle_msgs.msg import Transition
+    from lifecycle_msgs.srv import ChangeState
+
+    log, stats = tmp_path / "agent.log", tmp_path / "stats.json"
+    env = ros_env()
+    with processes() as procs:
+        agent = start([executable("jam_agent", "agent"), "--ros-args", "-r", "__ns:=/jammer_0", "-p",
+                       f"autostart:={str(active).lower()}", "-p", f"stats_path:={stats}"], env, log)
+        procs.append(agent)
+        probe = Probe(env)
+        try:
+            assert _state(probe, "/jammer_0") == ("active" if active else "unconfigured"), log.read_text()
+            answer = _call(probe, ChangeState, "/jammer_0/agent/change_state",  # by label, as ros2 lifecycle set
+                           ChangeState.Request(transition=Transition(label="shutdown")))
+            assert answer.success, log.read_text()
+            wait_for(lambda: agent.poll() is not None, 15, what="the agent's process to exit")
+        finally:
+            probe.close()
+        assert agent.returncode == 0, log.read_text()
+        assert "finalized: exiting" in log.read_text()
+        assert stats.exists() == active  # only a configured agent has counters
+        if active:
+            assert json.loads(stats.read_text())["decisions"] == 0
+
+
 def test_agent_without_autostart_waits_unconfigured_and_follows_the_transitions(tmp_path):
     from lifecycle_msgs.msg import Transition
     from lifecycle_msgs.srv import ChangeState

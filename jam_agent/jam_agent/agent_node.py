@@ -6,7 +6,8 @@ A lifecycle node (the standard lifecycle_msgs services ``get_state`` / ``change_
 configure loads and checks the configuration and the policy and compiles the filter kernels;
 activate subscribes to the bearings; deactivate unsubscribes and waits until its last commands
 and decisions are acknowledged (a signal shuts the context down first: a node stopped by Ctrl-C
-cannot wait, so `jam up` deactivates its agents before stopping them); cleanup releases the policy. With
+cannot wait, so `jam up` deactivates its agents before stopping them); cleanup releases the policy;
+shutdown does what deactivate and cleanup would, and the process then exits (status 0). With
 ``autostart`` (default true, as started by hand) it configures and activates itself, and exits
 with status 2 if configuring fails; `jam up` sets it false and drives the transitions.
 
@@ -30,6 +31,7 @@ from rclpy.duration import Duration
 from rclpy.executors import ExternalShutdownException
 from rclpy.lifecycle import LifecycleNode, TransitionCallbackReturn
 from rclpy.parameter import Parameter
+from rclpy.task import Future
 
 from jam_contract import codecs, records, topics
 from jam_contract.executors import freeze_startup_heap, init_node_process, make_executor, raise_as_shutdown, spin
@@ -44,6 +46,7 @@ from .checkpoint import CheckpointError
 ACTION_MODES = {"auto": None, "stochastic": False, "deterministic": True}
 GRAPH_CHECK_S = 1.0  # how often the agent counts the publishers on its topics
 ACK_TIMEOUT_S = 3.0  # deactivate waits at most this long for its last messages to be acknowledged
+FINALIZE_S = 0.2  # after a shutdown transition: its change_state answer leaves before the process ends
 SUCCESS, FAILURE = TransitionCallbackReturn.SUCCESS, TransitionCallbackReturn.FAILURE
 
 
@@ -53,6 +56,7 @@ class AgentNode(LifecycleNode):
         self._guard_change_state()
         self.core = None
         self.failed = None  # why configure failed (autostart exits with it)
+        self.finalized = Future()  # done once a shutdown transition has finalized the node: main stops spinning
         self._subscription = None
         self._mismatches_warned = 0
         self._staged_path = ""  # the file of the policy staged by jam swap
@@ -175,6 +179,24 @@ class AgentNode(LifecycleNode):
             self.destroy_lifecycle_publisher(pub)
         self.destroy_service(self.reload_service)
         self.core = None
+        return SUCCESS
+
+    def on_shutdown(self, state) -> TransitionCallbackReturn:
+        """From unconfigured, inactive or active: release what deactivate and cleanup would (the last
+        commands acknowledged, the counters written), then end the process, as a finalized node has
+        nothing left to do. It ends a moment later, so that the change_state answer goes out first."""
+        if self._subscription is not None:
+            self.on_deactivate(state)
+        if self.core is not None:
+            self.on_cleanup(state)
+        self.get_logger().info("finalized: exiting")
+
+        def finish() -> None:
+            self.destroy_timer(self._finish_timer)
+            if not self.finalized.done():
+                self.finalized.set_result(0)
+
+        self._finish_timer = self.create_timer(FINALIZE_S, finish)
         return SUCCESS
 
     def _make_core(self) -> AgentCore:
@@ -336,7 +358,7 @@ def main(argv=None) -> int:
     executor = make_executor()
     executor.add_node(node)
     try:
-        spin(executor)
+        spin(executor, until=node.finalized)
     except ExternalShutdownException:  # SIGINT / SIGTERM: rclpy's handlers shut the context down
         pass
     finally:  # also when spinning fails: the counters are what the run's summary reports, and the
