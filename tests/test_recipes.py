@@ -141,6 +141,9 @@ def test_resume_with_another_configuration_is_refused(tmp_path):
     (tmp_path / "run" / "done.json").unlink()  # as if interrupted: the checkpoint says the same, naming the field
     with pytest.raises(CheckpointError, match=r"another configuration \(training.clip is 0.2 there, 0.3 here\)"):
         train_run(other, "mappo", 0, tmp_path / "run", episodes=2, progress=False)
+    # how often it checkpoints is bookkeeping: an interrupted run resumes with another checkpoint_every
+    sparser = cfg.with_overrides({"training.checkpoint_every": 7})
+    assert train_run(sparser, "mappo", 0, tmp_path / "run", episodes=2, progress=False)["episodes"] == 2
 
 
 def test_a_finished_run_answers_only_for_the_run_it_is(tmp_path):

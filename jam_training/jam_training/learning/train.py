@@ -117,9 +117,7 @@ def load_learner(path: Path, cfg: ScenarioConfig, strategy: str, seed: int) -> L
     if ckpt.metadata.get("strategy", strategy) != strategy:
         raise CheckpointError(f"{path} is a '{ckpt.metadata['strategy']}' run, not '{strategy}'")
     saved = ckpt.metadata.get("config")
-    if saved is not None and saved != cfg.model_dump_json():
-        # the field that differs, as a finished run's refusal names it (it named the recipe, even one given)
-        what = _config_difference(json.loads(saved), cfg) or f"recipe '{ckpt.metadata.get('recipe', 'paper')}'"
+    if saved is not None and (what := _resume_difference(saved, cfg)) is not None:
         raise CheckpointError(f"{path} was trained with another configuration ({what}); resume it with that one, "
                               f"or {_ELSEWHERE}")
     learner = new_learner(cfg, strategy, seed)
@@ -158,6 +156,20 @@ def _check_same_run(checkpoint: Path, cfg: ScenarioConfig, seed: int, total: int
     if saved_total is not None and int(saved_total) != total and schedules_count_to_total(cfg):
         raise ConfigError(f"{checkpoint} trains to {saved_total} episodes, and its learning-rate / entropy "
                           f"schedules count towards that: resume it with --episodes {saved_total}, or {_ELSEWHERE}")
+
+
+def _resume_difference(saved_json: str, cfg: ScenarioConfig) -> Optional[str]:
+    """What makes a checkpoint's configuration (its JSON) another one than ``cfg`` to resume with:
+    the first field that differs, as a finished run's refusal names it; None when only bookkeeping
+    differs (how often it checkpoints, the total: _check_same_run checks that one)."""
+    if saved_json == cfg.model_dump_json():
+        return None
+    saved = json.loads(saved_json)
+    try:
+        from_dict(saved)
+    except ConfigError:
+        return "one this version of the schema no longer reads"
+    return _config_difference(saved, cfg)
 
 
 def _config_difference(saved: dict, cfg: ScenarioConfig) -> Optional[str]:
