@@ -63,6 +63,21 @@ def test_recipes_are_named_layers_between_scenario_and_overrides():
         load_scenario("paper_2v2", {"policy.critic_input": "oracle"})
 
 
+def test_another_recipe_over_a_dumped_configuration_replaces_the_recipe_it_was_dumped_with(tmp_path):
+    """`jam config --recipe best > best.yaml`, then `--scenario best.yaml --recipe paper`: the paper
+    recipe's configuration, not the best values under the paper's name (the paper recipe sets no
+    field, so they stayed). The file's own fields that no recipe sets stay as they are."""
+    best = load_scenario("paper_2v2", {"world.episode_steps": 50}, recipe="best")
+    dumped = tmp_path / "best.yaml"
+    dumped.write_text(best.to_yaml())
+    assert load_scenario(dumped) == best  # the file alone: what was dumped
+    paper = load_scenario(dumped, recipe="paper")
+    expected = load_scenario("paper_2v2", {"world.episode_steps": 50})
+    assert paper.training == expected.training and paper.policy == expected.policy
+    assert paper.filter == expected.filter and paper.world.episode_steps == 50
+    assert load_scenario(dumped, recipe="best") == best
+
+
 def test_team_reward_counts_adversaries_jammed_by_anyone():
     jammed = np.array([[True, True], [True, False], [False, False]])
     np.testing.assert_array_equal(team_rewards(jammed, 2), [[2, 2], [1, 1], [-2, -2]])

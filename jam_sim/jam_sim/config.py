@@ -251,6 +251,17 @@ def _expand_dotted(overrides: dict[str, Any]) -> dict[str, Any]:
     return nested
 
 
+def _without(data: dict[str, Any], fields: dict[str, Any]) -> dict[str, Any]:
+    """``data`` without the leaf fields that the nested mapping ``fields`` holds."""
+    out = dict(data)
+    for key, value in fields.items():
+        if isinstance(value, dict) and isinstance(out.get(key), dict):
+            out[key] = _without(out[key], value)
+        else:
+            out.pop(key, None)
+    return out
+
+
 def _deep_merge(base: dict[str, Any], extra: dict[str, Any]) -> dict[str, Any]:
     out = dict(base)
     for key, value in extra.items():
@@ -404,6 +415,12 @@ def apply_recipe(data: dict[str, Any], recipe: Optional[str], overrides: Optiona
     name = recipe or over.get("training", {}).get("recipe") or (data.get("training") or {}).get("recipe") or "paper"
     if not isinstance(name, str):
         raise ConfigError(f"field 'training.recipe': expected a recipe name, got {name!r}")
+    own = (data.get("training") or {}).get("recipe")
+    if isinstance(own, str) and own != name:
+        # a file made with another recipe (a dumped configuration holds every field): the fields that
+        # recipe sets go back to their defaults first, or `--recipe paper` (which sets none) would
+        # keep the other recipe's values under the paper recipe's name
+        data = _without(data, load_recipe(own))
     merged = _deep_merge(_deep_merge(data, load_recipe(name)), over)
     merged.setdefault("training", {})
     merged["training"] = {**merged["training"], "recipe": name}
