@@ -11,7 +11,7 @@ from jam_agent.team import JammerTeam, make_actor
 from jam_sim.config import load_scenario
 from jam_training.learning.mappo import Learner, gae
 from jam_training.learning.rollouts import collect
-from jam_training.learning.train import load_learner, save_learner, train_run
+from jam_training.learning.train import RunPaths, load_learner, save_learner, train_run
 
 
 def test_gae_hand_computed():
@@ -233,3 +233,17 @@ def test_a_run_directory_is_trained_by_one_process_at_a_time(tmp_path):
         holder.kill()
         holder.wait()
     assert train_run(cfg, "mappo", 0, run, episodes=2, progress=False)["episodes"] == 2  # the lock went with it
+
+
+def test_what_a_run_directory_holds_besides_a_run_is_named_hidden_files_aside(tmp_path):
+    """jam train --out refuses a directory holding what no run writes (a bag's metadata.yaml), but not
+    one where the Finder or an editor left a hidden file."""
+    run = tmp_path / "run"
+    run.mkdir()
+    for name in ("curve.csv", "checkpoint.safetensors.tmp", "policy_jammer_1.safetensors", ".lock", ".DS_Store",
+                 ".curve.csv.swp"):
+        (run / name).write_text("")
+    assert RunPaths(run).foreign() == []
+    (run / "metadata.yaml").write_text("")
+    assert RunPaths(run).foreign() == ["metadata.yaml"]
+    assert RunPaths(tmp_path / "none").foreign() == []

@@ -82,11 +82,11 @@ class RunPaths:
 
     def foreign(self) -> list[str]:
         """What the directory holds that no training run writes (a bag, a user's files): a run is not
-        trained into it."""
+        trained into it. Hidden files (.DS_Store, an editor's) do not count."""
         files = {p.name for p in (self.checkpoint, self.policy, self.curve, self.done, self.imitation)}
         own = files | {f"{n}.tmp" for n in files} | {f"{self.curve.name}.partial", ".lock", "tensorboard"}
         ippo = re.compile(r"policy_jammer_\d+\.safetensors(\.tmp)?")  # jammer_policy(w)
-        return sorted(p.name for p in self.root.iterdir() if p.name not in own
+        return sorted(p.name for p in self.root.iterdir() if p.name not in own and not p.name.startswith(".")
                       and not ippo.fullmatch(p.name)) if self.root.is_dir() else []
 
 
