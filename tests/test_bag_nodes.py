@@ -3,6 +3,7 @@ parameters, sim-time stamps) and the player (rate, topics, /clock, pause). Offli
 from __future__ import annotations
 
 import os
+import re
 import signal
 import statistics
 import textwrap
@@ -275,6 +276,28 @@ def test_player_rate_order_topics_clock_and_pause(tmp_path):
                 assert T0 + i * spacing in clock
     finally:
         listener.close()
+
+
+@pytest.mark.ros
+@pytest.mark.parametrize("how", ["player", "jam bag play", "jam bag play --subprocess"])
+def test_playback_stopped_part_way_says_how_far_it_got_and_exits_130(tmp_path, how):
+    """Ctrl-C part-way through a bag: exit 130, as jam up and jam train after an interrupt, and how
+    many of the bag's messages were played (the walkthrough's jam bag play exited 0, saying nothing)."""
+    src = tmp_path / "long"
+    with BagWriter(src) as w:
+        for i in range(200):  # 10 s at rate 1
+            w.write(BEARINGS_TOPIC, serialize_message(bearings(i)), T0 + i * 50_000_000, msg_type=BEARINGS)
+    jam = [PYTHON, "-m", "jam_training.cli", "bag", "play", str(src)]
+    cmd = {"player": [executable("jam_bag", "player"), "--ros-args", "-p", f"bag:={src}"],
+           "jam bag play": jam, "jam bag play --subprocess": [*jam, "--subprocess"]}[how]
+    with processes() as procs:
+        p = start(cmd, ros_env(), tmp_path / "play.log")
+        procs.append(p)
+        wait_for(lambda: "playing" in _log(tmp_path, "play.log"), 30, what="playback to start")
+        time.sleep(1.0)
+        assert stop(p, signal.SIGINT) == 130, _log(tmp_path, "play.log")
+    said = re.search(r"player: interrupted: (\d+) of 200 message\(s\) played", _log(tmp_path, "play.log"))
+    assert said and int(said.group(1)) < 200, _log(tmp_path, "play.log")
 
 
 # =================================================================================================

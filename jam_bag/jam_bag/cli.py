@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import signal
 import subprocess
 import sys
 import time
@@ -121,10 +122,11 @@ def cmd_bag_play(args) -> int:
     if exe:
         proc = subprocess.Popen([exe] + ros_args)
         try:
-            return proc.wait()
-        except KeyboardInterrupt:
-            proc.wait()
-            return 130
+            return proc.wait()  # 130 when a signal stopped it part-way: it says how far it got
+        except KeyboardInterrupt:  # Ctrl-C reaches the player too; a SIGINT sent to this process alone is passed on
+            proc.send_signal(signal.SIGINT)
+            code = proc.wait()
+            return code if code > 0 else 130  # the player's status; just done, or killed: jam's own 130
     from jam_bag.player import main as player_main
     return int(player_main(["player"] + ros_args) or 0)
 

@@ -14,6 +14,10 @@ Parameters (read-only: playback is set up with them at start)
 
 Messages are republished as the recorded CDR bytes in log-time order, their recorded spacing divided
 by rate; each publisher offers the QoS (reliability, durability) its topic was recorded with.
+
+Exit status: 0 when the bag was played through, 1 on a bad bag or parameter, 130 when SIGINT or
+SIGTERM stopped it part-way (as a shell reports a command Ctrl-C ended, and `jam up` an interrupted
+run); it then prints how many of the bag's messages were played.
 """
 from __future__ import annotations
 
@@ -69,7 +73,10 @@ class Player(Node):
         self.finished = Future()
         self.published = 0
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
-        self._create_publishers(bag_info(self.bag)["topics"])
+        recorded = bag_info(self.bag)["topics"]
+        self._create_publishers(recorded)
+        self.to_play = sum(recorded[topic]["count"] for topic in self.publishers_)  # in each pass
+        self._pass_count, self._passes = 0, 0
         self._paused_at = self._now() if self.start_paused else None
         self._messages = self._next = None  # the pass under way and its next message
         self._matched = {topic: 0 for topic in self.publishers_}
@@ -154,6 +161,7 @@ class Player(Node):
     # -- playback ---------------------------------------------------------------------------------
     def _begin_pass(self) -> None:
         first_pass, self._pass_count = self._messages is None, 0
+        self._passes += 1
         self._messages = iter_messages(self.bag, list(self.publishers_))
         if first_pass and self._messages.truncated:
             self.get_logger().warning(f"bag is not finalized: {self._messages.dropped_bytes} bytes of an "
@@ -227,6 +235,14 @@ class Player(Node):
         self.get_logger().info(state)
         return response
 
+    def interrupted_line(self) -> str:
+        """How far playback got when a signal stopped it."""
+        played = self.published + self._pass_count
+        if self._passes <= 1:
+            return f"interrupted: {played} of {self.to_play} message(s) played"
+        return (f"interrupted in pass {self._passes}: {played} message(s) played "
+                f"({self._pass_count} of {self.to_play} in this pass)")
+
     def wait_for_acks(self) -> None:
         """Until reliable subscribers have received everything published (at most 1 s per topic)."""
         for publisher in self.publishers_.values():
@@ -244,6 +260,7 @@ def main(args=None) -> int:
         print(f"player: error: {err}", file=sys.stderr)
         rclpy.try_shutdown()
         return 1
+    code = 0
     try:
         executor = SingleThreadedExecutor()  # what rclpy.spin_until_future_complete uses
         executor.add_node(player)
@@ -251,11 +268,14 @@ def main(args=None) -> int:
         player.wait_for_acks()
         player.get_logger().info(f"done: {player.published} message(s) published")
     except ExternalShutdownException:  # SIGINT / SIGTERM: rclpy's handlers shut the context down
-        pass
+        if not player.finished.done():  # stopped part-way (a signal while acknowledgements came in: played)
+            # rclpy's logging has shut down with the context: straight to stderr
+            print(f"player: {player.interrupted_line()}", file=sys.stderr, flush=True)
+            code = 130
     finally:
         player.destroy_node()
         rclpy.try_shutdown()
-    return 0
+    return code
 
 
 if __name__ == "__main__":
