@@ -72,6 +72,20 @@ def test_reset_infos_carry_the_keys_dtypes_and_shapes_of_step_infos(cfg):
             assert not r.any()  # nothing is jammed before the first beam acts
 
 
+def test_step_before_reset_says_to_call_reset_first(cfg):
+    """step() before any reset() (the walkthrough was told its episode had finished), and after the
+    last step of an episode: each says to call reset()."""
+    env = JammingParallelEnv(cfg, seed=0)
+    actions = {a: np.zeros(1, np.float32) for a in env.possible_agents}
+    with pytest.raises(RuntimeError, match=r"step\(\) called before reset\(\): call reset\(\) first"):
+        env.step(actions)
+    env.reset(seed=0)
+    for _ in range(cfg.world.episode_steps):
+        env.step(actions)
+    with pytest.raises(RuntimeError, match=r"finished episode; call reset\(\)"):
+        env.step(actions)
+
+
 def test_copies_given_different_seeds_or_none_see_different_episodes(cfg):
     def first_bearings(env, resets):
         return [env.reset()[0]["jammer_0"].copy() for _ in range(resets)]

@@ -114,6 +114,8 @@ class JammingParallelEnv(ParallelEnv):
         return self._observe(bearings), {a: info_template(self.cfg) for a in self.agents}
 
     def step(self, actions: dict[str, np.ndarray]):
+        if self.episode_seed is None:
+            raise RuntimeError("step() called before reset(): call reset() first to start an episode")
         if not self.agents:
             raise RuntimeError("step() called on a finished episode; call reset()")
         deltas = np.zeros((1, self.cfg.num_jammers))
