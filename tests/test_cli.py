@@ -224,6 +224,31 @@ def test_eval_at_another_noise_acts_with_the_policies_trained_at_it(capsys):
     assert policy.endswith("results/runs/paper_2v2/mappo_best/seed0/policy.safetensors")
 
 
+@pytest.mark.parametrize("held, form", [((0, 1), "2"), ((0, 2), "0,2")])
+def test_eval_of_a_root_of_too_few_seed_runs_names_them_and_the_seeds_that_evaluate_them(held, form, tmp_path, capsys):
+    """--policy DIR of seed<k>/ runs, fewer than the 4 seeds of the default: the refusal names the runs
+    it found and the --seeds that evaluates them (the walkthrough's said only how many there were);
+    that --seeds does. A count takes the first runs found, so runs that are not seed0..seed<n-1> get the list."""
+    committed = Path(__file__).resolve().parents[1] / "results/runs/paper_2v2/mappo"
+    for k in held:
+        (tmp_path / f"seed{k}").mkdir()
+        (tmp_path / f"seed{k}" / "policy.safetensors").write_bytes((committed / f"seed{k}/policy.safetensors").read_bytes())
+    short = ["eval", "--policy", str(tmp_path), "--episodes", "1", "--set", "world.episode_steps=20"]
+    assert main(short) == 2
+    assert (f"4 seeds asked, 2 trained 'mappo' run(s) under {tmp_path} (seed{held[0]}, seed{held[1]}): evaluate them "
+            f"with --seeds {form}") in capsys.readouterr().err
+    assert main([*short, "--seeds", "0,3"]) == 2  # a list naming a run it does not hold
+    assert f"(seed{held[0]}, seed{held[1]}): evaluate them with --seeds {form}" in capsys.readouterr().err
+    assert main([*short, "--seeds", form, "--json"]) == 0
+    result = json.loads(capsys.readouterr().out)
+    assert result["seed_ids"] == list(held)
+    assert [Path(f).parent.name for (f,) in result["policies"]] == [f"seed{k}" for k in held]
+    # a run directory is one run: --seeds 1, or its file on every evaluation seed set
+    assert main(["eval", "--policy", str(tmp_path / "seed0"), "--episodes", "1"]) == 2
+    assert f"evaluate it with --seeds 1, or its policy file on 4 evaluation seed sets with --policy " \
+           f"{tmp_path / 'seed0' / 'policy.safetensors'}" in capsys.readouterr().err
+
+
 def test_bench_train_refuses_a_recipe_as_it_times_both(capsys):
     assert main(["bench", "train", "--quick", "--recipe", "best"]) == 2
     assert "times both recipes" in capsys.readouterr().err
@@ -330,6 +355,10 @@ def test_eval_seeds_are_a_count_or_a_list_as_in_sweep(capsys):
     (["eval", "--strategy", "fixed", "--seeds", "1,-2"], "--seeds must be seeds >= 0"),
     (["eval", "--strategy", "fixed", "--seeds", ","], "--seeds must be seeds >= 0"),
     (["sweep", "--seeds", "-1", "--dry-run"], "--seeds must be seeds >= 0"),
+    # --noise named as given (the walkthrough's jam eval --noise -1 was told to fix --set; sweep planned a pm-1 cell)
+    (["eval", "--strategy", "fixed", "--noise", "-1"], "invalid --noise value: field 'sensing.bearing_noise_std': "
+                                                       "Input should be greater than or equal to 0"),
+    (["sweep", "--noise", "0.2,-1", "--dry-run"], "invalid --noise value: field 'sensing.bearing_noise_std'"),
 ])
 def test_arguments_that_cannot_work_are_refused_before_anything_runs(argv, says, tmp_path, monkeypatch, capsys):
     """The second walkthrough's tracebacks and late refusals (numpy on a negative seed, FileExistsError,

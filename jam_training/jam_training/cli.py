@@ -412,6 +412,18 @@ def _check_ranges(args) -> None:
     out = getattr(args, "out", None) if args.command in ("train", "loop", "demo") else None  # ship's is a file
     if out and Path(out).exists() and not Path(out).is_dir():
         raise ConfigError(f"--out {out} is a file, not a directory")
+    _check_noise(args)
+
+
+def _check_noise(args) -> None:
+    """--noise (eval: one p_m; sweep: a list) by the rule of the field it stands for, in an error that
+    names --noise: merged into the overrides, a bad one was blamed on --set, which was not given."""
+    from jam_sim.config import from_dict
+
+    noise = getattr(args, "noise", None)
+    for value in _floats_or_none(noise, "--noise") if isinstance(noise, str) else [noise]:
+        if value is not None:
+            from_dict({"sensing": {"bearing_noise_std": value}}, "--noise", ["sensing.bearing_noise_std"], "--noise")
 
 
 def main(argv: Optional[Sequence[str]] = None) -> int:

@@ -53,10 +53,16 @@ def policy_files(policy: Optional[str], strategy: str, scenario: str, seeds: Uni
         found = {d.name: d for d in runs}
         missing = [f"seed{k}" for k in seeds if f"seed{k}" not in found]
         if missing:
-            raise FileNotFoundError(f"no trained '{s.run_name}' run {', '.join(missing)} under {root}")
+            raise FileNotFoundError(f"no trained '{s.run_name}' run {', '.join(missing)} under {root}"
+                                    + _what_evaluates(runs))
         runs = [found[f"seed{k}"] for k in seeds]
+    if len(runs) < count and runs == [root]:
+        raise FileNotFoundError(f"{count} seeds asked, and {root} is one trained '{s.run_name}' run: evaluate it "
+                                f"with --seeds 1, or its policy file on {count} evaluation seed sets with --policy "
+                                f"{root / 'policy.safetensors'}")
     if len(runs) < count:
-        raise FileNotFoundError(f"{count} seeds asked, {len(runs)} trained '{s.run_name}' runs under {root}")
+        raise FileNotFoundError(f"{count} seeds asked, {len(runs)} trained '{s.run_name}' run(s) under {root}"
+                                + _what_evaluates(runs))
     check_made_by([d / "policy.safetensors" for d in runs[:count]], strategy)
     return [jammer_policy_files(d) if s.trainer == "ippo" else [d / "policy.safetensors"] for d in runs[:count]]
 
@@ -68,6 +74,14 @@ def run_dirs(root: Path) -> list[Path]:
         return [root]
     seeds = (d for d in root.glob("seed*") if d.name[4:].isdigit() and (d / "policy.safetensors").exists())
     return sorted(seeds, key=lambda d: int(d.name[4:]))
+
+
+def _what_evaluates(runs: list[Path]) -> str:
+    """The end of a refusal of seeds a root of seed*/ runs does not hold: the runs it holds and the
+    --seeds that evaluates them (a count takes the first runs found: only for seed0..seed<n-1>)."""
+    ids = [int(d.name[4:]) for d in runs]
+    form = str(len(ids)) if ids == list(range(len(ids))) else ",".join(map(str, ids))
+    return f" ({', '.join(d.name for d in runs)}): evaluate {'it' if len(ids) == 1 else 'them'} with --seeds {form}"
 
 
 def first_policy_file(policy: str) -> Path:
