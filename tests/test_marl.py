@@ -223,6 +223,9 @@ def test_torchrl_env_plays_given_episode_seeds_and_refuses_partial_resets():
     assert np.array_equal(td["agents", "observation"][1, 0].numpy(), single.reset(seed=9)[0]["jammer_0"])
     with pytest.raises(ValueError, match="lockstep"):
         env.reset(TensorDict({"_reset": torch.tensor([[True], [False]])}, batch_size=[2]))
+    fresh = JammingTorchEnv(cfg, 2)  # a step before any reset is refused by name (it was an AttributeError)
+    with pytest.raises(RuntimeError, match=r"before reset\(\)"):
+        fresh.step(fresh.rand_action(TensorDict({}, batch_size=[2])))
 
 
 # -- BenchMARL --------------------------------------------------------------------------------------

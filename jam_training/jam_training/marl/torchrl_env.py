@@ -53,6 +53,7 @@ class JammingTorchEnv(EnvBase):
         fmt = InputFormat.from_config(cfg)
         self.builder = ObservationBuilder(cfg, fmt, self.E, observation=observation, parallel_filters=parallel_filters)
         self._episode_seeds = np.random.default_rng(seed)
+        self._t = None  # the step within the episode; None until the first reset
         self._make_specs(fmt, observation)
 
     @property
@@ -112,6 +113,8 @@ class JammingTorchEnv(EnvBase):
         return out
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
+        if self._t is None:
+            raise RuntimeError("step() called before reset(): call reset() first to start the episodes")
         actions = tensordict.get((self.group, "action")).detach().cpu().numpy().reshape(self.E, self.W)
         res = self.world.step(actions.astype(np.float64))
         self._t += 1
