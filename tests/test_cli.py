@@ -39,6 +39,13 @@ def test_sim_acts_with_a_given_policy_and_refuses_one_of_another_scenario(capsys
     assert trained["all_jammed_pct"] > 80 > untrained["all_jammed_pct"] + 30
     assert main(["sim", *short, "--policy", str(default_policy_path("paper_2v3"))]) == 2
     assert "trained for 3 adversaries, scenario has 2" in capsys.readouterr().err
+    # by default as an agent acts: the shipped default recommends its mean, the untrained actor samples
+    brief = ["--episodes", "1", "--envs", "1", "--json", "--set", "world.episode_steps=5"]
+    for extra, deterministic in ([], True), (["--action-mode", "stochastic"], False):
+        assert main(["sim", *brief, *extra, "--policy", str(default_policy_path())]) == 0
+        assert json.loads(capsys.readouterr().out)["deterministic"] is deterministic
+    assert main(["sim", *brief]) == 0
+    assert json.loads(capsys.readouterr().out)["deterministic"] is False
 
 
 def test_bad_override_names_the_field(capsys):
@@ -372,3 +379,22 @@ def test_arguments_that_cannot_work_are_refused_before_anything_runs(argv, says,
     paths = {"file": tmp_path / "file", "bag": tmp_path / "bag", "nothing": tmp_path / "nothing"}
     assert main([a.format(**paths) for a in argv]) == 2
     assert says in capsys.readouterr().err
+
+
+def test_report_long_runs_and_ablation_given_empty_mean_none_not_the_checkouts(monkeypatch, capsys):
+    """jam report over the checkout's runs takes the checkout's ablation tables and long runs unless
+    told otherwise; `--ablation` alone and `--long-runs ""` say none (the latter fell back to them)."""
+    import jam_training.experiments.report as report
+
+    asked = {}
+
+    def fake_write_report(results, docs, tables, long_runs):
+        asked.update(tables=list(tables), long_runs=long_runs)
+        return docs / "results.md"
+
+    monkeypatch.setattr(report, "write_report", fake_write_report)
+    assert main(["report", "--json"]) == 0
+    assert asked["tables"] and asked["long_runs"] is not None  # the checkout's, with the checkout's runs
+    assert main(["report", "--json", "--ablation", "--long-runs", ""]) == 0
+    assert asked == {"tables": [], "long_runs": None}
+    capsys.readouterr()

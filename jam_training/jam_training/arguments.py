@@ -69,10 +69,13 @@ def build_parser(commands) -> argparse.ArgumentParser:
     p.add_argument("--episodes", type=int, default=8)
     p.add_argument("--envs", type=int, default=64, help="environments stepped together")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--deterministic", action="store_true", help="act with the policy mean")
-    p.add_argument("--policy", metavar="FILE", help="act with this policy file, sampling unless --deterministic "
-                                                    "(default: an untrained actor; jam eval evaluates the shipped "
-                                                    "default as agents act with it)")
+    p.add_argument("--policy", metavar="FILE", help="act with this policy file (default: an untrained actor; jam "
+                                                    "eval evaluates the shipped default as agents act with it)")
+    p.add_argument("--action-mode", choices=["auto", "stochastic", "deterministic"], default="auto",
+                   help="how the jammers act: auto = as an agent would, in the mode the policy file recommends "
+                        "(the untrained actor: stochastic)")
+    p.add_argument("--deterministic", dest="action_mode", action="store_const", const="deterministic",
+                   help="the same as --action-mode deterministic")
     p.add_argument("--json", action="store_true")
     p.add_argument("--no-progress", action="store_true")
     p.set_defaults(func=commands.cmd_sim)

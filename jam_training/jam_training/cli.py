@@ -75,7 +75,8 @@ def cmd_sim(args) -> int:
 
     cfg = _scenario(args)
     try:
-        result = run_in_process(cfg, args.episodes, args.envs, args.seed, args.deterministic,
+        mode = {"auto": None, "stochastic": False, "deterministic": True}[args.action_mode]
+        result = run_in_process(cfg, args.episodes, args.envs, args.seed, mode,
                                 progress=not args.json and not args.no_progress, policy=args.policy)
     except CheckpointError as error:
         raise ConfigError(str(error)) from None
@@ -365,7 +366,9 @@ def cmd_report(args) -> int:
     checkout = Path(args.results).resolve() == project_path("results/runs").resolve()
     tables = ([project_path(t) for t in ABLATION_TABLES] if checkout else []) if args.ablation is None \
         else [Path(a) for a in args.ablation]
-    long_runs = Path(args.long_runs) if args.long_runs else project_path(LONG_RUNS) if checkout else None
+    # as for --ablation: not given means the checkout's (with its runs), given empty means none
+    long_runs = Path(args.long_runs) if args.long_runs else \
+        project_path(LONG_RUNS) if checkout and args.long_runs is None else None
     page = write_report(Path(args.results), Path(args.docs), tables, long_runs)
     if args.json:
         print_json({"page": str(page)})

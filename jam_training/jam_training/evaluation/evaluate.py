@@ -173,11 +173,12 @@ def summary_table(result: dict, cfg: ScenarioConfig) -> dict:
     return table
 
 
-def run_in_process(cfg: ScenarioConfig, episodes: int, envs: int, seed: int, deterministic: bool,
+def run_in_process(cfg: ScenarioConfig, episodes: int, envs: int, seed: int, deterministic: Optional[bool],
                    policy_seed: int = 0, progress: bool = True, policy: Optional[str] = None) -> dict:
     """`jam sim`: episodes in batches of ``envs`` on the fast in-process core, acted by the
     ``policy`` file (CheckpointError when it does not fit ``cfg``) or an untrained actor; episode k
-    uses seed ``seed + k``."""
+    uses seed ``seed + k``. ``deterministic`` None: as an agent acts by default, in the mode the
+    policy file recommends (the untrained actor samples)."""
     from tqdm import tqdm
 
     from jam_agent.checkpoint import load_policy
@@ -185,6 +186,8 @@ def run_in_process(cfg: ScenarioConfig, episodes: int, envs: int, seed: int, det
 
     loaded = load_policy(policy, cfg) if policy else None
     actor = loaded.actor if loaded else make_actor(cfg, policy_seed)
+    if deterministic is None:
+        deterministic = loaded is not None and loaded.acting_mode == "deterministic"
     metrics = JamMetrics(cfg.num_adversaries)
     bar = tqdm(total=episodes, desc="episodes", unit="ep", disable=not progress, file=sys.stderr)
     done = 0
