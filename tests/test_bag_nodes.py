@@ -230,6 +230,10 @@ def test_player_rate_order_topics_clock_and_pause(tmp_path):
         for i in range(20):
             w.write(BEARINGS_TOPIC, serialize_message(bearings(i)), T0 + i * spacing, msg_type=BEARINGS)
             w.write("/other", serialize_message(String(data=f"o{i}")), T0 + i * spacing + 1, msg_type="std_msgs/String")
+        # as a recording of every topic holds it: wait_for_subscribers does not wait for it (nobody listens)
+        from lifecycle_msgs.msg import TransitionEvent
+        w.write("/jammer_0/agent/transition_event", serialize_message(TransitionEvent()), T0,
+                msg_type="lifecycle_msgs/msg/TransitionEvent")
     env = ros_env()
     player = executable("jam_bag", "player")
     listener = _Listener(env, {BEARINGS_TOPIC: Bearings, "/other": String, "/clock": Clock})
@@ -261,6 +265,7 @@ def test_player_rate_order_topics_clock_and_pause(tmp_path):
             assert listener.messages(BEARINGS_TOPIC) == [] and p.poll() is None
             assert listener.call(Trigger, "/player/resume", Trigger.Request()).success
             assert p.wait(30) == 0, _log(tmp_path, "player2.log")
+            assert "timed out waiting" not in _log(tmp_path, "player2.log")
             wait_for(lambda: len(listener.messages(BEARINGS_TOPIC)) >= 20 and len(listener.messages("/other")) >= 20,
                      5, what="both topics")
             order = [(t, m.step if t == BEARINGS_TOPIC else int(m.data[1:]))

@@ -10,7 +10,9 @@ Parameters (read-only: playback is set up with them at start)
                          ~/resume and ~/toggle_pause (std_srvs/Trigger)
     delay                seconds to wait after creating the publishers, before playing
     wait_for_subscribers then wait (up to 10 s) until every played topic has this many matched
-                         subscriptions (0 = do not wait)
+                         subscriptions (0 = do not wait); ROS 2's own topics (/rosout,
+                         /parameter_events, a lifecycle node's transition_event), which a recording
+                         of every topic holds and nobody replays for, are not waited for
 
 Messages are republished as the recorded CDR bytes in log-time order, their recorded spacing divided
 by rate; each publisher offers the QoS (reliability, durability) its topic was recorded with.
@@ -60,6 +62,11 @@ def publisher_qos(offered: list) -> QoSProfile:
         else DurabilityPolicy.VOLATILE)
 
 
+def ros_infrastructure_topic(topic: str) -> bool:
+    """A topic every ROS 2 node or lifecycle node offers by itself, which no subscriber of a replay waits on."""
+    return topic in ("/rosout", "/parameter_events") or topic.endswith("/transition_event")
+
+
 class Player(Node):
     """Plays in timer callbacks on the steady clock; ``finished`` completes with the number of
     messages published once the last pass is over."""
@@ -79,7 +86,7 @@ class Player(Node):
         self._pass_count, self._passes = 0, 0
         self._paused_at = self._now() if self.start_paused else None
         self._messages = self._next = None  # the pass under way and its next message
-        self._matched = {topic: 0 for topic in self.publishers_}
+        self._matched = {topic: 0 for topic in self.publishers_ if not ros_infrastructure_topic(topic)}
         self._waiting = self.wait_for_subscribers > 0 and bool(self.publishers_)
         self._play_timer = self.create_timer(3600.0, self._play, clock=self._steady, autostart=False)
         self._clock_timer = self.create_timer(CLOCK_PERIOD_S, self._publish_clock, clock=self._steady,
@@ -145,7 +152,7 @@ class Player(Node):
             self._begin_pass()
 
     def _on_matched(self, topic, status) -> None:
-        if topic is not None:
+        if topic in self._matched:
             self._matched[topic] = status.current_count
         if self._waiting and all(n >= self.wait_for_subscribers for n in self._matched.values()):
             self._waiting = False
