@@ -307,6 +307,26 @@ def test_cli_info_and_recover(tmp_path, capsys):
     assert "nope" in capsys.readouterr().err
 
 
+@pytest.mark.parametrize("damage", ["rosbag2_bagfile_information: {{{", "- not a mapping", "\x00\xff"],
+                         ids=["bad-yaml", "no-mapping", "not-text"])
+def test_recover_rebuilds_an_unreadable_metadata_yaml_from_the_files(tmp_path, damage):
+    """A metadata.yaml an editor or a full disk spoiled: reading says what rebuilds it, and recover
+    writes it anew from the .mcap files (the spoiled one kept beside), losing no message."""
+    bag = tmp_path / "bag"
+    with BagWriter(bag, chunk_size=500) as w:
+        for i in range(50):
+            w.write(BEARINGS_TOPIC, serialize_message(bearings(i)), T0 + i, msg_type=BEARINGS)
+    (bag / "metadata.yaml").write_bytes(damage.encode("latin-1"))
+    with pytest.raises(BagError, match="jam bag recover rebuilds it"):
+        bag_info(bag)
+    done = recover(bag)
+    assert done["metadata_rebuilt"] and done["message_count"] == 50
+    assert (bag / "metadata.yaml.unrecovered").read_bytes() == damage.encode("latin-1")
+    info = bag_info(bag)
+    assert info["finalized"] and info["topics"][BEARINGS_TOPIC]["count"] == 50
+    assert [t for _, _, t, _ in iter_messages(bag)] == [T0 + i for i in range(50)]
+
+
 def test_cli_play_refuses_absent_topics_and_a_missing_player_up_front(tmp_path, capsys, monkeypatch):
     """--subprocess asks for the player process: without the installed executable that is an error
     naming the fix, not a silent fall-back to playing in this process."""

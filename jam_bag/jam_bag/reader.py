@@ -153,6 +153,10 @@ def _file_number(name: str) -> tuple:
     return int(match.group(1)) if match else -1, name
 
 
+class _UnreadableMetadata(BagError):
+    """metadata.yaml is there but cannot be read: `recover` rebuilds it from the files."""
+
+
 def _open_bag(path) -> _Bag:
     p = Path(path)
     if not p.exists():
@@ -169,8 +173,12 @@ def _open_bag(path) -> _Bag:
         try:
             metadata = yaml.safe_load((p / METADATA_FILE).read_text(encoding="utf-8"))["rosbag2_bagfile_information"]
         except (yaml.YAMLError, OSError, UnicodeDecodeError, TypeError, KeyError) as err:
-            raise BagError(p / METADATA_FILE, f"unreadable metadata.yaml: {type(err).__name__}: {err}") from None
-        if not isinstance(metadata, dict) or metadata.get("storage_identifier", "mcap") != "mcap":
+            raise _UnreadableMetadata(p / METADATA_FILE, f"unreadable metadata.yaml: {type(err).__name__}: {err} "
+                                                        "(jam bag recover rebuilds it from the .mcap files)") from None
+        if not isinstance(metadata, dict):
+            raise _UnreadableMetadata(p / METADATA_FILE, "metadata.yaml holds no bag information "
+                                                        "(jam bag recover rebuilds it from the .mcap files)")
+        if metadata.get("storage_identifier", "mcap") != "mcap":
             raise BagError(p, "not a bag with mcap storage (the only one supported)")
         if metadata.get("compression_format") or metadata.get("compression_mode"):
             raise BagError(p, f"compressed bags ({metadata.get('compression_format')}/{metadata.get('compression_mode')})"
@@ -312,8 +320,15 @@ def _rewrite(file: _File, chunk_size: int) -> Path:
 def recover(path, chunk_size: int = DEFAULT_CHUNK_SIZE) -> dict:
     """Finalize a bag whose recorder was killed: every file without summary and footer is rewritten
     keeping every complete chunk (the original kept as <name>.unrecovered), then metadata.yaml is
-    written from the files.  A finalized bag is left as it is.  Returns what was done."""
-    bag = _open_bag(path)
+    written from the files; an unreadable metadata.yaml is rebuilt from them (the old one kept as
+    metadata.yaml.unrecovered).  A finalized bag is left as it is.  Returns what was done."""
+    replaced_metadata = False
+    try:
+        bag = _open_bag(path)
+    except _UnreadableMetadata:
+        metadata = Path(path) / METADATA_FILE if Path(path).name != METADATA_FILE else Path(path)
+        metadata.replace(metadata.with_name(METADATA_FILE + ".unrecovered"))
+        bag, replaced_metadata = _open_bag(metadata.parent), True
     if not bag.path.is_dir():
         raise BagError(bag.path, "recover needs a bag directory (metadata.yaml is written next to the files)")
     if bag.finalized:
@@ -324,4 +339,5 @@ def recover(path, chunk_size: int = DEFAULT_CHUNK_SIZE) -> dict:
     info = bag_info(bag.path)  # with the rewritten files
     write_metadata(bag.path, build_metadata(info["files"], info["topics"], info["custom_data"]))
     return {"path": str(bag.path), "already_finalized": False, "rewritten": [f.name for f in rewritten], "kept": kept,
-            "message_count": info["message_count"], "dropped_bytes": sum(f.dropped_bytes for f in rewritten)}
+            "message_count": info["message_count"], "dropped_bytes": sum(f.dropped_bytes for f in rewritten),
+            "metadata_rebuilt": replaced_metadata}
