@@ -1,11 +1,12 @@
-"""Bags for the bag tests (tests/test_bag.py, tests/test_bag_nodes.py): a Bearings message, and
-readers independent of jam_bag (rosbags' AnyReader with the bag's own schemas, metadata.yaml)."""
+"""Bags for the bag tests (tests/test_bag.py, tests/test_bag_nodes.py, the dataset tests): a Bearings
+message, a writer of messages in order, and readers independent of jam_bag (rosbags' AnyReader with
+the bag's own schemas, metadata.yaml)."""
 from __future__ import annotations
 
 from pathlib import Path
 
 import yaml
-from rclpy.serialization import deserialize_message
+from rclpy.serialization import deserialize_message, serialize_message
 
 from jam_bag import bag_schemas, iter_messages
 from jam_interfaces.msg import Bearings
@@ -13,6 +14,18 @@ from jam_interfaces.msg import Bearings
 T0 = 1_700_000_000_000_000_000
 BEARINGS = "jam_interfaces/msg/Bearings"
 BEARINGS_TOPIC = "/jammer_0/bearings"
+
+
+def in_order(writer, spacing_ns: int = 1000):
+    """put(topic, type name, message): serialized into ``writer`` (a BagWriter), each message
+    ``spacing_ns`` after the one before."""
+    t = 0
+
+    def put(topic: str, type_name: str, msg) -> None:
+        nonlocal t
+        t += spacing_ns
+        writer.write(topic, serialize_message(msg), t, msg_type=type_name)
+    return put
 
 
 def bearings(step: int, episode: int = 0) -> Bearings:

@@ -8,6 +8,7 @@ pytest.importorskip("rclpy")
 
 from jam_contract import codecs, records as rec, topics  # noqa: E402
 from jam_sim.config import load_scenario  # noqa: E402
+from bagutil import in_order  # noqa: E402
 from jam_bag import GAP_TOPIC, BagWriter  # noqa: E402
 from jam_training.data.dataset import read_rollouts  # noqa: E402
 
@@ -19,15 +20,8 @@ D = 5
 def _write(bag, episodes, gaps=()):
     """episodes: {episode or (run id, episode): set of things to omit}; writes a bag of synthetic
     records. ("before", k) omits the START event and steps < k, ("from", k) steps >= k and the end."""
-    from rclpy.serialization import serialize_message
-
-    t = 0
     with BagWriter(bag) as w:
-        def put(topic, type_name, msg):
-            nonlocal t
-            t += 1000
-            w.write(topic, serialize_message(msg), t, msg_type=type_name)
-
+        put = in_order(w)
         for key, omit in episodes.items():
             run, ep = key if isinstance(key, tuple) else (0, key)
             first = max([k for o, k in (o for o in omit if isinstance(o, tuple) and o[0] == "before")], default=0)

@@ -7,6 +7,7 @@ import pytest
 pytest.importorskip("rclpy")
 
 from jam_agent.team import actor_input_dim  # noqa: E402
+from bagutil import in_order  # noqa: E402
 from jam_bag import BagWriter  # noqa: E402
 from jam_contract import codecs, records as rec, topics  # noqa: E402
 from jam_sim.config import load_scenario  # noqa: E402
@@ -22,15 +23,8 @@ def _write(bag, episodes):
     """episodes: [dict(steps=, dim=, scenario=, adversaries=, end=, bad_status=, run=)], each entry one
     episode (numbered in order) of synthetic records as the simulator and agents publish them: jammer 1
     turns its beam by its action 0.1 every step. ``end``: the END event (False: cut before it)."""
-    from rclpy.serialization import serialize_message
-
-    t = 0
     with BagWriter(bag) as w:
-        def put(topic, type_name, msg):
-            nonlocal t
-            t += 1000
-            w.write(topic, serialize_message(msg), t, msg_type=type_name)
-
+        put = in_order(w)
         for ep, e in enumerate(episodes):
             steps, dim, name, m = e.get("steps", T), e.get("dim", D), e.get("scenario", "paper_2v2"), e.get("adversaries", 2)
             run = e.get("run", 0)
