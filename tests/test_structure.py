@@ -174,3 +174,14 @@ def test_the_registry_and_the_baseline_controllers_agree():
         assert STRATEGIES[name].centralized == getattr(CONTROLLERS[name], "centralized", False), name
     assert TRAINING_STRATEGIES == ("mappo", "ippo", "nopf")
     assert {s.run_name for s in STRATEGIES.values() if s.trained} == set(TRAINING_STRATEGIES)
+
+
+def test_the_numba_cache_key_covers_every_module_that_defines_kernels():
+    """numba's disk cache checks only a kernel's own file: the cache directory is keyed by the
+    modules with kernels (jam_sim.kernel_sources), which must list every one there is."""
+    import jam_sim
+
+    listed = {(p.parent.name, p.name) for p in jam_sim.kernel_sources()}  # source tree or install space
+    with_kernels = {(pkg, p.name) for pkg in ("jam_sim", "jam_agent") for p in (ROOT / pkg / pkg).glob("*.py")
+                    if "@nb.njit" in p.read_text() or "@numba.njit" in p.read_text()}
+    assert with_kernels and with_kernels <= listed, sorted(with_kernels - listed)

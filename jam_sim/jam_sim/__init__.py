@@ -5,6 +5,17 @@ import os as _os
 from pathlib import Path as _Path
 
 
+def kernel_sources() -> list:
+    """The modules that define numba kernels, or helpers they inline (tests/test_structure.py checks
+    the list against the source)."""
+    files = [_Path(__file__).with_name(n) for n in ("angles.py", "rng.py", "world.py")]
+    spec = _ilu.find_spec("jam_agent")
+    if spec is not None and spec.submodule_search_locations:
+        agent_dir = _Path(list(spec.submodule_search_locations)[0])
+        files += [agent_dir / n for n in ("particle_filter.py", "acting.py")]
+    return files
+
+
 def _numba_cache_dir() -> str:
     """A numba cache directory keyed by the source of every module that defines kernels.
 
@@ -12,13 +23,8 @@ def _numba_cache_dir() -> str:
     inlines a helper from another module (wrap_scalar, the random streams) would otherwise keep
     running the old helper after it changed.
     """
-    files = [_Path(__file__).with_name(n) for n in ("angles.py", "rng.py", "world.py")]
-    spec = _ilu.find_spec("jam_agent")
-    if spec is not None and spec.submodule_search_locations:
-        agent_dir = _Path(list(spec.submodule_search_locations)[0])
-        files += [agent_dir / n for n in ("particle_filter.py", "actor.py")]
     digest = _hashlib.sha256()
-    for f in files:
+    for f in kernel_sources():
         if f.exists():
             digest.update(f.read_bytes())
     base = _os.environ.get("XDG_CACHE_HOME") or _os.path.join(_os.path.expanduser("~"), ".cache")
