@@ -6,7 +6,7 @@ import numpy as np
 
 from jam_agent.agent_core import LATENCY_WINDOW, AgentCore
 from jam_contract.records import BeamCommand
-from jam_sim.simulation import SimulatorCore
+from jam_sim.simulation import SETTLE_MAX_EXTRA_S, SETTLE_S, SimulatorCore, settled
 
 
 RUN = 0x2A  # the run id the cores below are given
@@ -227,3 +227,13 @@ def test_a_summary_with_no_step_is_strict_json(cfg):
     assert any(isinstance(v, float) and v != v for v in summary.values())  # NaN before the fix
     text = json.dumps(json_safe(summary), default=float, allow_nan=False)  # raises on NaN
     assert json.loads(text)["mean_episode_reward"] is None
+
+
+def test_the_simulator_settles_longer_while_nodes_still_appear_but_not_for_ever():
+    """After matching its agents it waits SETTLE_S; while the graph still shows new nodes (another
+    system being discovered, whose simulator it must see before sending a step) it waits on, at most
+    SETTLE_MAX_EXTRA_S more."""
+    assert not settled(SETTLE_S - 0.1, False)
+    assert settled(SETTLE_S, False)
+    assert not settled(SETTLE_S + 1.0, True)
+    assert settled(SETTLE_S + SETTLE_MAX_EXTRA_S, True)

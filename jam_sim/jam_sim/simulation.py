@@ -13,6 +13,18 @@ from .metrics import JamMetrics
 from .world import BatchedWorld
 
 
+SETTLE_S = 1.0  # after matching: the reverse discovery direction (agent -> us), and any other simulator, settle
+SETTLE_TICK_S = 0.5  # while settling, the graph's nodes are compared this often
+SETTLE_MAX_EXTRA_S = 3.0  # how much longer than SETTLE_S nodes still appearing may keep it settling
+
+
+def settled(elapsed_s: float, nodes_changed: bool) -> bool:
+    """Whether the wait after matching is over: SETTLE_S at least, longer while the graph still shows
+    new nodes (discovery under way: another system on the domain, whose simulator this one must see
+    before it sends a step, is found node by node), but at most SETTLE_MAX_EXTRA_S longer."""
+    return elapsed_s >= SETTLE_S and (not nodes_changed or elapsed_s >= SETTLE_S + SETTLE_MAX_EXTRA_S)
+
+
 def new_run_id() -> int:
     """A random, nonzero 63-bit run id (it fits a ROS integer parameter and the messages' uint64)."""
     return secrets.randbits(63) or 1

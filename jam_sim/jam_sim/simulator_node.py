@@ -38,10 +38,9 @@ from jam_interfaces import msg as jm
 from .angles import wrap
 from .config import ConfigError, load_scenario, parse_overrides
 from .markers import WorldMarkers
-from .simulation import SimulatorCore
+from .simulation import SETTLE_TICK_S, SimulatorCore, settled
 
 MODES = ("lockstep", "realtime")
-SETTLE_S = 1.0  # after matching: the reverse discovery direction (agent -> us), and any other simulator, settle
 ACK_TIMEOUT_S = 5.0  # the last messages may need a retransmission (the heartbeat period is 3 s); returns once acked
 
 
@@ -159,10 +158,15 @@ class SimulatorNode(Node):
                                    "starting anyway")
             self._start_run()
         else:
-            self._wait_timer = self.create_timer(SETTLE_S, self._settled)
+            self._settle_from, self._nodes_seen = time.monotonic(), set(self.get_node_names_and_namespaces())
+            self._wait_timer = self.create_timer(SETTLE_TICK_S, self._settled)
 
     def _settled(self) -> None:
         if self._refuse_if_another_simulator():
+            return
+        nodes = set(self.get_node_names_and_namespaces())
+        changed, self._nodes_seen = nodes != self._nodes_seen, nodes
+        if not settled(time.monotonic() - self._settle_from, changed):
             return
         self.destroy_timer(self._wait_timer)
         self._start_run()
