@@ -68,6 +68,15 @@ def test_launch_file_and_jam_up_agree(args):
     assert _norm(xml) == _norm(plan_nodes(**args))
 
 
+def test_launch_deterministic_is_the_shorthand_jam_up_has():
+    """deterministic:=true (the argument before action_mode existed) still makes the agents act with
+    the policy mean, as jam up --deterministic does; it is not silently ignored."""
+    for value in ("true", "True"):
+        assert _norm(launch_nodes({"deterministic": value})) == _norm(plan_nodes(action_mode="deterministic"))
+    assert _norm(launch_nodes({"deterministic": "false", "action_mode": "stochastic"})) == \
+        _norm(plan_nodes(action_mode="stochastic"))
+
+
 @pytest.mark.ros
 def test_launch_file_is_installed_with_the_package():
     from ament_index_python.packages import get_package_share_directory

@@ -10,6 +10,7 @@
   <arg name="mode" default="lockstep" description="lockstep | realtime"/>
   <arg name="rate" default="10.0" description="steps per second of sim time"/>
   <arg name="action_mode" default="auto" description="auto (as the policy file recommends) | stochastic | deterministic"/>
+  <arg name="deterministic" default="false" description="true: the same as action_mode:=deterministic (as jam up --deterministic)"/>
   <arg name="command_timeout" default="1.0" description="lockstep: seconds before a missing beam holds"/>
   <arg name="record" default="" description="bag directory; empty = no recording"/>
   <arg name="flush_interval" default="1.0" description="recorder: seconds between forced chunk ends (a SIGKILL loses at most that)"/>
@@ -24,13 +25,13 @@
     <param name="scenario" value="$(var scenario)"/>
     <param name="seed" value="$(var seed)"/>
     <param name="policy_path" value="$(var policy)"/>
-    <param name="action_mode" value="$(var action_mode)"/>
+    <param name="action_mode" value="$(eval '\'deterministic\' if \'$(var deterministic)\'.lower() == \'true\' else \'$(var action_mode)\'')"/>
   </node>
   <node pkg="jam_agent" exec="agent" name="agent" namespace="jammer_1" output="screen">
     <param name="scenario" value="$(var scenario)"/>
     <param name="seed" value="$(var seed)"/>
     <param name="policy_path" value="$(var policy)"/>
-    <param name="action_mode" value="$(var action_mode)"/>
+    <param name="action_mode" value="$(eval '\'deterministic\' if \'$(var deterministic)\'.lower() == \'true\' else \'$(var action_mode)\'')"/>
   </node>
   <node pkg="jam_sim" exec="simulator" name="simulator" output="screen">
     <param name="scenario" value="$(var scenario)"/>
