@@ -179,6 +179,17 @@ def test_wrong_number_of_bearings_raises(n):
     assert codecs.msg_to_observation(cdr(_bearings_msg(n))).bearings.shape == (n,)
 
 
+@pytest.mark.parametrize("bearing", [1e300, -1e300, 3.5, -math.pi - 1e-6])
+def test_a_bearing_that_is_no_wrapped_angle_raises(bearing):
+    """Bearings are wrapped to (-pi, pi]; 1e300 once made an agent's filter divide by zero."""
+    m = _bearings_msg(2)
+    m.bearings = [bearing, 0.2]
+    with pytest.raises(CodecError, match=r"not all angles in \(-pi, pi\]"):
+        codecs.msg_to_observation(cdr(m), 2)
+    m.bearings = [math.pi, math.nan]  # the limit and a missing one decode
+    assert codecs.msg_to_observation(cdr(m), 2).bearings[0] == math.pi
+
+
 @pytest.mark.parametrize("beam", [math.nan, math.inf, -math.inf])
 def test_non_finite_beam_angle_raises(beam):
     with pytest.raises(CodecError, match="beam_angle"):
@@ -307,6 +318,10 @@ def test_observation_round_trip_property(seed):
         obs, jammer = _random_observation(rng)
         m = cdr(codecs.observation_to_msg(obs, jammer))
         assert_stamp(m, obs.stamp_ns, f"jammer_{jammer}/body")
+        if (np.abs(obs.bearings[np.isfinite(obs.bearings)]) > math.pi).any():  # no wrapped angle: refused
+            with pytest.raises(CodecError, match="not all angles"):
+                codecs.msg_to_observation(m, obs.bearings.size)
+            continue
         back = codecs.msg_to_observation(m, obs.bearings.size)
         expected = np.where(np.isfinite(obs.bearings), obs.bearings, np.nan)
         assert_records_equal(back, dataclasses.replace(obs, bearings=expected))

@@ -76,6 +76,10 @@ def test_rejects_wrong_shape_and_inf():
         pf.step(np.zeros((2, 3)))
     with pytest.raises(ValueError, match="finite"):
         pf.step(np.array([[0.0, np.inf], [0.0, 0.0]]))
+    for huge in (1e300, -1e300, 7.0):  # 1e300 made every weight 0 and the kernel divide by zero
+        with pytest.raises(ValueError, match=r"angles in \(-pi, pi\]"):
+            pf.step(np.array([[0.0, huge], [np.nan, 0.0]]))
+    pf.step(np.array([[np.pi, -np.pi], [np.nan, 0.0]]))  # the limits and a missing one are fine
 
 
 def test_initial_particles_uniform_on_circle():

@@ -76,6 +76,7 @@ def test_agent_drops_bad_input_and_stays_alive(tmp_path):
         (_bearings(0, 1, [0.3, -0.2, 0.5]), False),  # 3 bearings, the scenario has 2 adversaries
         (_bearings(0, 1, [nan, -0.2]), True),  # missing bearing: the filter predicts only
         (_bearings(0, 2, [0.3, -0.2], beam_angle=inf), False),  # non-finite beam angle
+        (_bearings(0, 2, [1e300, 0.2]), False),  # not a wrapped angle (it made the filter divide by zero)
         (_bearings(0, 2, [0.3, -0.2]), True),
         (_bearings(0, 2, [0.3, -0.2]), False),  # duplicate: stale
         (_bearings(0, 1, [0.3, -0.2]), False),  # out of order
@@ -117,7 +118,7 @@ def test_agent_drops_bad_input_and_stays_alive(tmp_path):
     stats = json.loads(stats_path.read_text())
     rejected = stats["rejected"]
     # each bad message counted once, under its reason (the sequence above, delivered reliably)
-    assert rejected == {"malformed bearings": 2, "stale or out-of-order step": 2}, stats
+    assert rejected == {"malformed bearings": 3, "stale or out-of-order step": 2}, stats
     assert stats["missing_bearings"] == 1, stats
     assert stats["decisions"] == len(commands) == len(expected), stats
     assert stats["agent"] == "jammer_0"

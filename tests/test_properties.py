@@ -40,7 +40,8 @@ def _same_float(a, b) -> bool:
 # -- codecs ------------------------------------------------------------------------------------
 @SETTINGS
 @given(episode=U32, step=U32, stamp=STAMP_NS, beam=st.floats(-math.pi / 2, math.pi / 2),
-       bearings=st.lists(ANY_FLOAT, min_size=M, max_size=M), noise=ANY_FLOAT)
+       bearings=st.lists(st.one_of(st.floats(-math.pi, math.pi), st.sampled_from([math.nan, math.inf, -math.inf])),
+                         min_size=M, max_size=M), noise=ANY_FLOAT)
 def test_bearings_round_trip_any_values(episode, step, stamp, beam, bearings, noise):
     codecs, wire = _codecs()
     obs = records.Observation(episode, step, stamp, beam, np.array(bearings), noise)
@@ -62,9 +63,11 @@ def test_decoding_any_bearings_message_gives_a_record_or_a_codec_error(beam, bea
     try:
         obs = codecs.msg_to_observation(wire(msg), M)
     except codecs.CodecError:
-        assert len(bearings) != M or not (math.isfinite(beam) and abs(beam) <= math.pi / 2)
+        assert len(bearings) != M or not (math.isfinite(beam) and abs(beam) <= math.pi / 2) or any(
+            math.isfinite(b) and abs(b) > math.pi for b in bearings)
     else:
         assert obs.bearings.shape == (M,) and math.isfinite(obs.beam_angle)
+        assert np.all(np.isnan(obs.bearings) | (np.abs(obs.bearings) <= math.pi + 1e-9))
 
 
 @SETTINGS

@@ -17,6 +17,7 @@ from jam_sim.config import FilterConfig
 from jam_sim.rng import STREAM_FILTER, normal, stream_seed, uniform
 
 INV_TWO_PI = 1.0 / TWO_PI
+BEARING_LIMIT = math.pi + 1e-9  # |bearing| above this is not a wrapped angle (round-off allowed)
 RESAMPLERS = {"multinomial": 0, "systematic": 1, "stratified": 2}
 
 
@@ -186,6 +187,11 @@ class BatchedParticleFilter:
             raise ValueError(f"bearings must have shape {(self.B, self.M)}, got {bearings.shape}")
         if np.isinf(bearings).any():
             raise ValueError("bearings must be finite or NaN (missing)")
+        # a bearing is an angle wrapped to (-pi, pi]: one far outside (1e300) would overflow the
+        # likelihood to all-zero weights; the check is one pass over B x M numbers
+        if (np.abs(bearings) > BEARING_LIMIT).any():
+            worst = float(np.nanmax(np.abs(bearings)))
+            raise ValueError(f"bearings must be angles in (-pi, pi] or NaN (missing); got one of magnitude {worst:g}")
         return bearings
 
     def step(self, bearings) -> tuple[np.ndarray, np.ndarray]:

@@ -66,6 +66,8 @@ def msg_to_observation(m: jm.Bearings, num_adversaries: int | None = None) -> r.
     if not math.isfinite(m.beam_angle) or abs(m.beam_angle) > math.pi / 2 + 1e-9:
         raise CodecError(f"beam_angle {m.beam_angle!r} is not a finite angle in [-pi/2, pi/2]")
     bearings = np.where(np.isfinite(bearings), bearings, np.nan)
+    if (np.abs(bearings) > math.pi + 1e-9).any():  # NaN compares False: missing stays missing
+        raise CodecError(f"bearings {[float(b) for b in bearings]} are not all angles in (-pi, pi] (or missing)")
     return r.Observation(int(m.episode), int(m.step), stamp_to_ns(m.header.stamp), float(m.beam_angle),
                          bearings, float(m.noise_std), int(m.run_id))
 
