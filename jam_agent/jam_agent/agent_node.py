@@ -239,7 +239,12 @@ class AgentNode(LifecycleNode):
             core.reject("malformed bearings")
             log.warn(f"rejected bearings (episode {msg.episode} step {msg.step}): {err}", throttle_duration_sec=5.0)
             return
-        out = core.decide(obs)
+        try:
+            out = core.decide(obs)
+        except ValueError as err:  # input the codec let through and the core refuses: counted, never fatal
+            core.reject("refused by the filters")
+            log.warn(f"rejected bearings (episode {obs.episode} step {obs.step}): {err}", throttle_duration_sec=5.0)
+            return
         if out is None:
             log.warn(f"rejected bearings episode {obs.episode} step {obs.step} (stale or out of order)",
                      throttle_duration_sec=5.0)
