@@ -86,6 +86,22 @@ def test_step_before_reset_says_to_call_reset_first(cfg):
         env.step(actions)
 
 
+def test_a_missing_extra_misshapen_or_non_finite_action_is_refused_by_name(cfg):
+    """A diverging policy's NaN, a missing agent or an action of the wrong shape held the beam (or
+    took element 0) silently; each is a ValueError naming it, and the episode goes on with a good one."""
+    env = JammingParallelEnv(cfg, seed=0)
+    env.reset(seed=0)
+    good = {a: np.zeros(1, np.float32) for a in env.possible_agents}
+    first, second = env.possible_agents
+    for bad, match in [({first: good[first]}, f"missing \\['{second}'\\]"),
+                       ({**good, "jammer_9": good[first]}, "unknown \\['jammer_9'\\]"),
+                       ({**good, first: np.zeros(2)}, f"action of {first} must be one number .*shape \\(2,\\)"),
+                       ({**good, second: np.array([np.nan])}, f"action of {second} is nan")]:
+        with pytest.raises(ValueError, match=match):
+            env.step(bad)
+    assert env.step({**good, first: 0.1})[0][first] is not None  # a scalar is one number too
+
+
 def test_copies_given_different_seeds_or_none_see_different_episodes(cfg):
     def first_bearings(env, resets):
         return [env.reset()[0]["jammer_0"].copy() for _ in range(resets)]

@@ -118,11 +118,7 @@ class JammingParallelEnv(ParallelEnv):
             raise RuntimeError("step() called before reset(): call reset() first to start an episode")
         if not self.agents:
             raise RuntimeError("step() called on a finished episode; call reset()")
-        deltas = np.zeros((1, self.cfg.num_jammers))
-        for w, a in enumerate(self.possible_agents):
-            if a in actions:
-                deltas[0, w] = float(np.asarray(actions[a], dtype=np.float64).reshape(-1)[0])
-        res = self._world.step(deltas)
+        res = self._world.step(self._deltas(actions))
         self._step += 1
         obs = self._observe(res.bearings)
         rewards = {a: float(res.rewards[0, w]) for w, a in enumerate(self.possible_agents)}
@@ -134,6 +130,25 @@ class JammingParallelEnv(ParallelEnv):
         if end:
             self.agents = []
         return obs, rewards, terms, truncs, infos
+
+    def _deltas(self, actions: dict) -> np.ndarray:
+        """(1, W) beam changes from one action per live agent, each one finite number (the action
+        space's shape (1,)); anything else is a ValueError naming it: a diverging policy's NaN, or a
+        missing or extra agent, would otherwise pass unseen as a held beam."""
+        unknown, missing = sorted(set(actions) - set(self.agents)), [a for a in self.agents if a not in actions]
+        if unknown or missing:
+            raise ValueError(f"step() takes one action for each live agent {self.agents}: "
+                             + "; ".join(p for p in (f"unknown {unknown}" if unknown else "",
+                                                     f"missing {missing}" if missing else "") if p))
+        deltas = np.zeros((1, self.cfg.num_jammers))
+        for w, a in enumerate(self.possible_agents):
+            value = np.asarray(actions[a], dtype=np.float64)
+            if value.size != 1:
+                raise ValueError(f"the action of {a} must be one number (shape (1,)), got shape {value.shape}")
+            if not math.isfinite(float(value.reshape(-1)[0])):
+                raise ValueError(f"the action of {a} is {float(value.reshape(-1)[0])}: not a finite beam change")
+            deltas[0, w] = float(value.reshape(-1)[0])
+        return deltas
 
     def state(self) -> np.ndarray:
         """The global state the project's centralized critic sees (``jam_sim.world.global_state``):
