@@ -231,6 +231,16 @@ def test_eval_at_another_noise_acts_with_the_policies_trained_at_it(capsys):
     assert policy.endswith("results/runs/paper_2v2/mappo_best/seed0/policy.safetensors")
 
 
+def test_eval_records_the_overrides_it_ran_under(capsys):
+    """A saved jam eval result says what --set it ran under, as a sweep's evaluation does: 40-step
+    episodes cannot pass for the scenario's 400."""
+    short = ["eval", "--strategy", "heuristic", "--seeds", "1", "--episodes", "1", "--set", "world.episode_steps=20"]
+    assert main([*short, "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["overrides"] == {"world.episode_steps": 20}
+    assert main(short) == 0
+    assert "world.episode_steps=20" in capsys.readouterr().out
+
+
 @pytest.mark.parametrize("held, form", [((0, 1), "2"), ((0, 2), "0,2")])
 def test_eval_of_a_root_of_too_few_seed_runs_names_them_and_the_seeds_that_evaluate_them(held, form, tmp_path, capsys):
     """--policy DIR of seed<k>/ runs, fewer than the 4 seeds of the default: the refusal names the runs

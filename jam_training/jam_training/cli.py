@@ -232,6 +232,8 @@ def cmd_eval(args) -> int:
         with contextlib.redirect_stdout(sys.stderr):
             result = plan.labelled(run_evaluation(cfg, plan.strategy, args.episodes, args.seeds or 4, plan.policy,
                                                   args.workers, args.address, progress=not args.json))
+    # what it ran under, as a sweep's evaluation records it: a saved result says so itself
+    result["overrides"] = {k: v for k, v in parse_overrides(args.set).items() if k != "training.recipe"}
     emit(result if args.json else summary_table(result, cfg), args.json,
          "evaluation (mean +- 95 % interval over seeds)")
     return 0

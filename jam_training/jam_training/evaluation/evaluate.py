@@ -167,6 +167,8 @@ def summary_table(result: dict, cfg: ScenarioConfig) -> dict:
     """`jam eval`'s table of an evaluation: each metric as mean +- 95 % interval."""
     table = {"strategy": result["label"], "scenario": cfg.name, "p_m": cfg.sensing.bearing_noise_std,
              "episodes x seeds": f"{result['episodes']} x {result['seeds']}"}
+    if result.get("overrides"):
+        table["overrides (--set)"] = ", ".join(f"{k}={v}" for k, v in sorted(result["overrides"].items()))
     for k in METRICS:
         m = result[k]
         table[k] = f"{m['mean']:.2f} +- {m['ci95']:.2f}" if m["n"] > 1 else f"{m['mean']:.2f}"
