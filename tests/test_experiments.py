@@ -319,3 +319,25 @@ def test_jam_ablate_exits_non_zero_when_a_job_failed(monkeypatch, capsys):
                                                                                   error="ValueError: bad policy")]))
     assert cli.main(["ablate", "--seeds", "0", "--episodes", "2", "--eval-episodes", "2"]) == 1
     assert "paper_recipe/eval.json: ValueError: bad policy" in capsys.readouterr().err
+
+
+def test_table_iii_names_a_cells_set_and_orders_only_what_the_intervals_separate():
+    """A sweep run with --set (40-step episodes) is not the paper's cell: its scale says the --set and
+    the paper's column is left empty; the ordering line uses '>' only where the 95 % intervals are
+    apart and '≈' where they overlap (two seeds of a tiny sweep establish no order)."""
+    from jam_training.experiments.report import _table_iii
+
+    def row(strategy, mean, ci95, overrides=None):
+        m = {"mean": mean, "ci95": ci95, "n": 2}
+        return {"strategy": strategy, "seeds": 2, "episodes": 3, "training_episodes": 20, "overrides": overrides,
+                "leader_jammed_pct": m, "follower_jammed_pct": m, "all_jammed_pct": m, "mean_episode_reward": m}
+
+    short = {"world.episode_steps": 40}
+    evals = {("paper_2v2", "heuristic"): row("heuristic", 90.0, 2.0, short),
+             ("paper_2v2", "mappo"): row("mappo", 60.0, 40.0, short),
+             ("paper_2v2", "random"): row("random", 5.0, 1.0, short)}
+    page = "\n".join(_table_iii(evals))
+    assert "--set world.episode_steps=40" in page and "70 / 38 / 25" not in page
+    assert "decentralized heuristic ≈ MAPPO (stochastic) > random" in page, page
+    evals = {k: {**r, "overrides": {}} for k, r in evals.items()}  # the paper's settings: its numbers beside
+    assert "70 / 38 / 25" in "\n".join(_table_iii(evals))
