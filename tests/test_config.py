@@ -126,6 +126,13 @@ def test_unknown_field_in_yaml_file_names_field_and_file(tmp_path):
     assert str(p) in str(ei.value)
 
 
+def test_a_typo_in_a_scenario_file_is_answered_with_the_close_names_as_a_set_is():
+    assert "did you mean 'sensing.bearing_noise_std'?" in _error({"sensing": {"bearing_noise_stdd": 0.2}})
+    assert "did you mean 'world.num_adversaries'?" in _error({"world": {"num_adversary": 3}})
+    assert "did you mean 'sensing.bearing_noise_std'?" in _error({"world": {"bearing_noise_std": 0.2}})  # elsewhere
+    assert "did you mean" not in _error({"world": {"zzz": 1}})
+
+
 def test_config_error_is_a_value_error():
     assert issubclass(ConfigError, ValueError)
 

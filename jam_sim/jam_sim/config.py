@@ -306,6 +306,17 @@ def _unknown_field(dotted: str, model: type[BaseModel], prefix: str, source: str
     return ConfigError(f"{message}; the fields of {section}: {', '.join(model.model_fields)}")
 
 
+def _did_you_mean(dotted: str) -> str:
+    """'; did you mean ...?' for an unknown field of a scenario file: the fields of its section with a
+    close name, else a close name in any section (as an unknown --set field is answered)."""
+    section, _, leaf = dotted.rpartition(".")
+    names = _field_names()
+    here = [n for n in names if n.rpartition(".")[0] == section]
+    matches = difflib.get_close_matches(dotted, here, n=3, cutoff=0.8) or [
+        n for n in names if difflib.SequenceMatcher(None, leaf, n.rsplit(".", 1)[-1]).ratio() >= 0.85][:3]
+    return f"; did you mean {' or '.join(repr(m) for m in matches)}?" if matches else ""
+
+
 def _example(info) -> str:
     value = info.get_default(call_default_factory=True)
     if isinstance(value, (list, tuple)):
@@ -356,7 +367,8 @@ def _format_error(err: ValidationError, source: str, overridden=(), override_sou
     for e in err.errors():
         field = ".".join(str(p) for p in e["loc"]) or "<root>"
         got = f" (got {e['input']!r})" if "input" in e and not isinstance(e["input"], dict) else ""
-        problems.append((_blames(field, overridden), field, f"{e['msg']}{got}"))
+        why = f"{e['msg']}{got}" + (_did_you_mean(field) if e.get("type") == "extra_forbidden" else "")
+        problems.append((_blames(field, overridden), field, why))
     if all(blamed for blamed, _, _ in problems):  # the overrides' fault alone: the preset is not named
         return f"invalid {override_source} value: " + "; ".join(f"field '{f}': {why}" for _, f, why in problems)
     return f"invalid scenario configuration ({source}): " + "; ".join(
