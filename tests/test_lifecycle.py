@@ -318,3 +318,39 @@ def test_policy_path_follows_reloads_and_a_cancelled_commit_restores_it(tmp_path
         node.destroy_node()
     finally:
         rclpy.try_shutdown(context=context)
+
+
+def test_an_empty_policy_path_set_at_run_time_goes_back_to_the_shipped_default(tmp_path):
+    """'' means the shipped default at start-up; set while the agent runs it was refused ('must not be
+    empty'), so the way back to the default was to find and name its file."""
+    import rclpy
+    from rclpy.parameter import Parameter
+
+    from jam_agent.agent_node import AgentNode
+    from jam_agent.checkpoint import read_metadata
+    from jam_agent.policies import default_policy_path
+
+    shipped = read_metadata(default_policy_path())["version"]
+    other = policy_of_another_version(tmp_path / "other.safetensors")
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=int(ros_env()["ROS_DOMAIN_ID"]))
+    try:
+        node = AgentNode(context=context, namespace="/jammer_0")
+        assert node.core.version == shipped
+        assert node.set_parameters([Parameter("policy_path", value=str(other))])[0].successful
+        assert node.core.pending is not None  # takes over at the next step
+        node.core.decide(_observation())
+        assert node.core.version != shipped
+        assert node.set_parameters([Parameter("policy_path", value="")])[0].successful
+        node.core.decide(_observation(step=1))
+        assert node.core.version == shipped
+        node.destroy_node()
+    finally:
+        rclpy.try_shutdown(context=context)
+
+
+def _observation(step: int = 0):
+    import numpy as np
+
+    from jam_contract.records import Observation
+    return Observation(0, step, step, 0.0, np.array([0.3, -0.2]), 0.1, 5)

@@ -278,9 +278,16 @@ class AgentNode(LifecycleNode):
         for prm in params:
             # before configure just the value; a committed swap only records its path (_on_reload)
             if prm.name == "policy_path" and self.core is not None and not self._recording_path:
-                if not prm.value:
-                    return SetParametersResult(successful=False, reason="policy_path must not be empty")
-                ok, why = self._try_load(prm.value)
+                path = prm.value
+                if not path:  # as at start-up: the shipped default of the scenario
+                    from .policies import default_policy_path
+
+                    shipped = default_policy_path(self.core.cfg)
+                    if shipped is None:
+                        return SetParametersResult(successful=False, reason=(
+                            f"policy_path '' means the shipped default, and scenario '{self.core.cfg.name}' has none"))
+                    path = str(shipped)
+                ok, why = self._try_load(path)
                 if not ok:
                     return SetParametersResult(successful=False, reason=why)
         return SetParametersResult(successful=True)
