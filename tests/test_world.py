@@ -97,6 +97,9 @@ def test_reset_state_and_shapes():
         world.step(np.zeros((3, 3)))
     with pytest.raises(ValueError):
         BatchedWorld(cfg, 0)
+    with pytest.raises(ValueError, match=r"one seed per environment \(3\) or one for all, got 2"):
+        world.reset([1, 2])  # it was numpy's broadcast error
+    assert world.reset(7).shape == (3, 2, 4) and np.all(world.seeds == 7)
 
 
 def test_followers_start_clipped_to_region():

@@ -210,8 +210,12 @@ class BatchedWorld:
         return np.clip(p, 0.0, w.region_size)
 
     def reset(self, seeds) -> np.ndarray:
-        """Start every environment anew; returns the first bearings (E, W, M)."""
-        seeds = np.broadcast_to(np.asarray(seeds, dtype=np.int64), (self.num_envs,)).copy()
+        """Start every environment anew (``seeds``: one per environment, or one for all); returns the
+        first bearings (E, W, M)."""
+        seeds = np.asarray(seeds, dtype=np.int64)
+        if seeds.size not in (1, self.num_envs):
+            raise ValueError(f"reset takes one seed per environment ({self.num_envs}) or one for all, got {seeds.size}")
+        seeds = np.broadcast_to(seeds.reshape(-1), (self.num_envs,)).copy()
         self.seeds[:] = seeds
         self.world_rng[:] = stream_seeds(seeds, STREAM_WORLD)
         self.sense_rng[:] = stream_seeds(seeds, STREAM_SENSING)
