@@ -256,6 +256,8 @@ def test_eval_of_a_root_of_too_few_seed_runs_names_them_and_the_seeds_that_evalu
             f"with --seeds {form}") in capsys.readouterr().err
     assert main([*short, "--seeds", "0,3"]) == 2  # a list naming a run it does not hold
     assert f"(seed{held[0]}, seed{held[1]}): evaluate them with --seeds {form}" in capsys.readouterr().err
+    assert main([*short, "--seeds", "2"]) == (0 if form == "2" else 2)  # a count is seeds 0..n-1, not any 2 runs
+    capsys.readouterr()
     assert main([*short, "--seeds", form, "--json"]) == 0
     result = json.loads(capsys.readouterr().out)
     assert result["seed_ids"] == list(held)

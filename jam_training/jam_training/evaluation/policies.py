@@ -36,7 +36,7 @@ def policy_files(policy: Optional[str], strategy: str, scenario: str, seeds: Uni
 
     ``policy`` is a file (used for every seed), a run directory (policy.safetensors), or a root
     holding seed*/ run directories; default: default_runs(strategy, scenario, recipe).
-    ``seeds``: how many (the first runs found), or which training seeds (their seed<k>/ runs).
+    ``seeds``: how many (the runs seed0..seed<n-1>), or which training seeds (their seed<k>/ runs).
     """
     s = get_strategy(strategy)
     root = Path(policy).resolve() if policy else default_runs(strategy, scenario, recipe)
@@ -63,6 +63,10 @@ def policy_files(policy: Optional[str], strategy: str, scenario: str, seeds: Uni
     if len(runs) < count:
         raise FileNotFoundError(f"{count} seeds asked, {len(runs)} trained '{s.run_name}' run(s) under {root}"
                                 + _what_evaluates(runs))
+    if isinstance(seeds, int) and runs != [root] and [int(d.name[4:]) for d in runs[:count]] != list(range(count)):
+        # a count is seeds 0..n-1, each on its own evaluation set: other runs would pass for them
+        raise FileNotFoundError(f"--seeds {count} evaluates the runs seed0..seed{count - 1}, which {root} does not "
+                                "hold all of" + _what_evaluates(runs))
     check_made_by([d / "policy.safetensors" for d in runs[:count]], strategy)
     return [jammer_policy_files(d) if s.trainer == "ippo" else [d / "policy.safetensors"] for d in runs[:count]]
 
