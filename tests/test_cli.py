@@ -288,7 +288,21 @@ def test_a_policy_of_another_scenario_is_one_clear_error(command, capsys, tmp_pa
 
     policy = Path(__file__).resolve().parents[1] / "results/runs/paper_2v3/mappo_best/seed0/policy.safetensors"
     assert main([*command, str(policy), *(["--out", str(tmp_path / "x")] if command[0] == "ship" else [])]) == 2
-    assert "trained for 3 adversaries, scenario has 2" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert "trained for 3 adversaries, scenario has 2" in err
+    assert "warning" not in err  # jam eval warned it was used outside its training scenario, then refused it
+
+
+def test_eval_refuses_a_corrupt_policy_before_it_starts_evaluating(capsys, tmp_path):
+    """Bit-flipped weights: refused by name before the progress bar (it was found part-way)."""
+    from jam_agent.policies import default_policy_path
+
+    data = bytearray(default_policy_path().read_bytes())
+    data[-100] ^= 0xFF  # inside the tensors, past the header
+    (tmp_path / "flip.safetensors").write_bytes(bytes(data))
+    assert main(["eval", "--policy", str(tmp_path / "flip.safetensors"), "--episodes", "1"]) == 2
+    err = capsys.readouterr().err
+    assert "do not match the recorded version" in err and "%|" not in err, err
 
 
 @pytest.mark.parametrize("flag, says", [("--policy", "no such checkpoint file"),

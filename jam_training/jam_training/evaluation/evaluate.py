@@ -233,9 +233,14 @@ def eval_plan(cfg: ScenarioConfig, strategy: Optional[str], policy: Optional[str
     from jam_agent.policies import no_default_warning
 
     strategy, policy, untrained = eval_policy(cfg, strategy, policy, noise, own_noise, scratch)
+    from jam_agent.checkpoint import CheckpointError, load_acting_policy
+
     try:
         files = seed_policies(cfg, strategy, seeds, policy)
-    except FileNotFoundError as e:
+        for f in dict.fromkeys(f for fs in files if fs for f in fs):  # read now (numpy, no torch): a corrupt
+            load_acting_policy(str(f), cfg, get_strategy(strategy).observation)  # or unfitting file is
+            # refused before anything runs, not mid-way
+    except (FileNotFoundError, CheckpointError) as e:
         raise ConfigError(str(e)) from None
     warnings = [no_default_warning(cfg)] if untrained else training_warnings(cfg, [f for fs in files if fs for f in fs])
     return EvalPlan(strategy, policy, untrained, [f"jam eval: warning: {w}" for w in warnings])
