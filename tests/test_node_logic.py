@@ -110,6 +110,38 @@ def test_agent_starts_afresh_for_a_new_run_and_bounds_episodes_within_one(cfg):
     assert core.rejected == {"stale episode": 1, "episode out of range": 1}
 
 
+def test_a_second_run_while_one_is_under_way_is_refused_and_followed_once_the_first_is_silent(cfg):
+    """Two simulators on one domain (the second missed the first in discovery): the agent keeps
+    answering the run under way and refuses the other's Bearings, counted, instead of switching
+    runs at every message; a run that has gone silent (a simulator restarted) is replaced at once.
+    In-process (no arrival time) every new run is followed, as before."""
+    from jam_agent.agent_core import RUN_SILENCE_S
+    from jam_contract.records import Observation
+
+    def obs(run, step, bearings=(0.1, -0.2)):
+        return Observation(0, step, 0, 0.0, np.array(bearings), cfg.sensing.bearing_noise_std, run)
+
+    core = AgentCore(cfg, 0, 0)
+    now = 100.0
+    for step in range(5):  # run 7 at 100 steps/s
+        assert core.decide(obs(7, step), now_s=now) is not None
+        now += 0.01
+    assert core.decide(obs(9, 0), now_s=now) is None and core.last_rejection == "another run while one is under way"
+    assert core.decide(obs(7, 5), now_s=now) is not None  # run 7 goes on undisturbed
+    assert core.decide(obs(9, 1), now_s=now + RUN_SILENCE_S + 0.01) is not None  # run 7 has stopped sending
+    assert core.run_id == 9 and core.counters["runs"] == 2
+    assert core.rejected == {"another run while one is under way": 1, "episode joined mid-way": 1}
+    slow = AgentCore(cfg, 0, 0)  # a run at 0.5 steps/s: its own gaps are no silence
+    for step in range(3):
+        assert slow.decide(obs(7, step), now_s=2.0 * step) is not None
+    assert slow.decide(obs(9, 0), now_s=4.0 + 1.5) is None
+    free = AgentCore(cfg, 0, 0)  # in-process: no arrival times
+    assert free.decide(obs(7, 0)) is not None and free.decide(obs(9, 0)) is not None
+    # a bearing that is no wrapped angle is refused before anything changes (the run, the step)
+    assert core.decide(obs(9, 2, (1e300, 0.0)), now_s=now + 2) is None and core.last_rejection == "malformed bearings"
+    assert (core.run_id, core.last_step) == (9, 1)
+
+
 def test_a_staged_policy_takes_over_at_the_committed_step_or_at_a_new_run(cfg, tmp_path):
     """jam swap's two phases in the agent: a held policy waits; committed at (run, episode, step) it
     takes over at the first step at or after it (or at the first step of another run); a commit for

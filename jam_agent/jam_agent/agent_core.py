@@ -20,6 +20,12 @@ LATENCY_WINDOW = 10_000  # decisions kept for the latency percentiles: memory st
 # otherwise silence the agent for good.
 MAX_EPISODE_ADVANCE = 1000
 HOLD = "hold"  # a staged policy waits for a commit
+# A Bearings of another run while the current one is under way (its last message less than this,
+# or 3 of its own intervals, ago) comes from a second simulator on the domain: refused, counted,
+# so that the run under way keeps its agents. A restarted simulator starts seconds after the end of
+# the last run (process start and its settle wait), and is followed at once.
+RUN_SILENCE_S = 1.0
+BEARING_LIMIT = math.pi + 1e-9  # bearings are wrapped angles (the filter's precondition)
 
 
 class AgentCore:
@@ -47,6 +53,8 @@ class AgentCore:
         self.committed_took_over = False  # the last committed policy acts already: too late to cancel it
         self.last_commit = None  # (run, episode, step) of the last commit accepted: jam swap may resend it
         self.run_id = None  # the simulator run being answered; episode and step count within it
+        self._last_arrival = None  # when the current run's last Bearings came (time.monotonic(), the node's)
+        self._interval = 0.0  # the current run's typical time between Bearings (a running mean)
         self.episode = None
         self.last_step = -1
         # noise_std_mismatch: Bearings whose stated p_m differs from this agent's configuration (its
@@ -54,6 +62,7 @@ class AgentCore:
         self.counters = {"received": 0, "runs": 0, "decisions": 0, "missing_bearings": 0, "swaps": 0,
                          "noise_std_mismatch": 0, "foreign_publishers": 0}
         self.rejected: dict[str, int] = {}
+        self.last_rejection = ""  # why decide() returned None last
         # where this scenario differs from the training scenario of the policy loaded last (its
         # fields that change what the actor sees or the world's motion), "field: trained X, now Y"
         # each; empty for the untrained actor and for a policy used as trained
@@ -136,13 +145,40 @@ class AgentCore:
 
     def reject(self, reason: str) -> None:
         self.rejected[reason] = self.rejected.get(reason, 0) + 1
+        self.last_rejection = reason
 
-    def decide(self, obs):
-        """An Observation -> (delta, new beam angle, Decision) or None when the input is rejected."""
+    def _refuse(self, reason: str) -> None:
+        self.reject(reason)
+        return None
+
+    def _another_run_under_way(self, run_id: int, now_s: Optional[float]) -> bool:
+        """``run_id`` is not the run being answered, and that one still sends (see RUN_SILENCE_S)."""
+        if now_s is None or self.run_id is None or run_id == self.run_id or self._last_arrival is None:
+            return False
+        return now_s - self._last_arrival < max(RUN_SILENCE_S, 3.0 * self._interval)
+
+    def _arrived(self, now_s: Optional[float]) -> None:
+        if now_s is not None:
+            if self._last_arrival is not None:
+                gap = now_s - self._last_arrival
+                self._interval = gap if self._interval == 0.0 else self._interval + 0.1 * (gap - self._interval)
+            self._last_arrival = now_s
+
+    def decide(self, obs, now_s: Optional[float] = None):
+        """An Observation -> (delta, new beam angle, Decision) or None when the input is rejected
+        (``last_rejection`` says why). ``now_s``: when it arrived (a live agent's monotonic clock),
+        for the rule on a second run under way; None (in-process): every new run is followed."""
         self.counters["received"] += 1
+        bearings = np.asarray(obs.bearings)
+        if bearings.shape != (self.cfg.num_adversaries,) or (np.abs(bearings) > BEARING_LIMIT).any():
+            return self._refuse("malformed bearings")  # before any state changes (the codec checks it too)
+        if self._another_run_under_way(obs.run_id, now_s):
+            return self._refuse("another run while one is under way")
         if obs.run_id != self.run_id:  # a new simulator run: its episode numbers start afresh
             self.run_id, self.episode, self.last_step = obs.run_id, None, -1
+            self._last_arrival, self._interval = None, 0.0
             self.counters["runs"] += 1
+        self._arrived(now_s)
         if not 0 <= obs.step < self.cfg.world.episode_steps:
             self.reject("step out of range")  # adopting it would drop the rest of the episode as stale
             return None

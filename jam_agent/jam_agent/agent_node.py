@@ -239,15 +239,10 @@ class AgentNode(LifecycleNode):
             core.reject("malformed bearings")
             log.warn(f"rejected bearings (episode {msg.episode} step {msg.step}): {err}", throttle_duration_sec=5.0)
             return
-        try:
-            out = core.decide(obs)
-        except ValueError as err:  # input the codec let through and the core refuses: counted, never fatal
-            core.reject("refused by the filters")
-            log.warn(f"rejected bearings (episode {obs.episode} step {obs.step}): {err}", throttle_duration_sec=5.0)
-            return
+        out = core.decide(obs, now_s=time.monotonic())
         if out is None:
-            log.warn(f"rejected bearings episode {obs.episode} step {obs.step} (stale or out of order)",
-                     throttle_duration_sec=5.0)
+            log.warn(f"rejected bearings of run {obs.run_id:#x} episode {obs.episode} step {obs.step} "
+                     f"({core.last_rejection})", throttle_duration_sec=5.0)
             return
         delta, beam, d = out
         if core.counters["noise_std_mismatch"] > self._mismatches_warned:

@@ -49,6 +49,7 @@ class SimulatorCore:
         self.episode_reward = 0.0
         self.missed = np.zeros(cfg.num_jammers, dtype=np.int64)
         self.rejected: dict[str, int] = {}
+        self.commands_applied = 0  # in this run: none yet while another simulator's agents refuse our steps
         self.commands: list[dict] = [dict() for _ in range(cfg.num_jammers)]  # per jammer: step -> command
 
     def stamp_ns(self) -> int:
@@ -114,6 +115,7 @@ class SimulatorCore:
                 self.missed[w] += 1
             else:
                 deltas[w] = c.delta
+                self.commands_applied += 1
             for old in [s for s in cmds if s <= self.step]:  # late commands can no longer apply
                 cmds.pop(old)
         return deltas

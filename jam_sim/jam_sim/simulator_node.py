@@ -41,6 +41,7 @@ from .markers import WorldMarkers
 from .simulation import SETTLE_TICK_S, SimulatorCore, settled
 
 MODES = ("lockstep", "realtime")
+WATCH_S = 0.5  # lockstep, until the first command is applied: how often the graph is checked for another simulator
 ACK_TIMEOUT_S = 5.0  # the last messages may need a retransmission (the heartbeat period is 3 s); returns once acked
 
 
@@ -131,9 +132,10 @@ class SimulatorNode(Node):
             ok = ok and all(p.get_subscription_count() > 0 for p in world + self.pub_beam)
         return ok
 
-    def _refuse_if_another_simulator(self) -> bool:
+    def _refuse_if_another_simulator(self, *timers) -> bool:
         """A second simulator on the domain would mix its episodes into the agents and the bag of the
-        first: the newcomer (still waiting for its participants) refuses, naming the other."""
+        first: the newcomer (still waiting for its participants, or running with every command
+        refused) refuses, naming the other; ``timers`` end with it."""
         infos = self.get_publishers_info_by_topic(topics.EPISODE)
         if len(infos) <= 1:  # our own publisher only
             return False
@@ -142,12 +144,13 @@ class SimulatorNode(Node):
                       f"{', '.join(names)}): another simulator, or a player replaying a bag. Refusing to start; "
                       "stop it or use another ROS_DOMAIN_ID")
         self.get_logger().fatal(self.error)
-        self.destroy_timer(self._wait_timer)
+        for timer in timers:
+            self.destroy_timer(timer)
         self.finished.set_result(2)
         return True
 
     def _check_participants(self) -> None:
-        if self._refuse_if_another_simulator():
+        if self._refuse_if_another_simulator(self._wait_timer):
             return
         matched = self._participants_matched()
         if not matched and time.monotonic() < self._wait_deadline:
@@ -162,10 +165,10 @@ class SimulatorNode(Node):
             self._wait_timer = self.create_timer(SETTLE_TICK_S, self._settled)
 
     def _settled(self) -> None:
-        if self._refuse_if_another_simulator():
+        if self._refuse_if_another_simulator(self._wait_timer):
             return
         nodes = set(self.get_node_names_and_namespaces())
-        changed, self._nodes_seen = nodes != self._nodes_seen, nodes
+        changed, self._nodes_seen = bool(nodes - self._nodes_seen), nodes  # new ones (one leaving is no discovery)
         if not settled(time.monotonic() - self._settle_from, changed):
             return
         self.destroy_timer(self._wait_timer)
@@ -176,9 +179,20 @@ class SimulatorNode(Node):
         self.t_run = time.monotonic()
         if self.mode == "lockstep":
             self._step_timer = self.create_timer(self.timeout, self._complete_step)
+            if self.wait_agents > 0:  # discovery can miss a busy simulator for seconds: checked on
+                self._watch_timer = self.create_timer(WATCH_S, self._watch_for_another_simulator)
         else:
             self._step_timer = self.create_timer(1.0 / self.rate, self._complete_step)
         self._start_episode()
+
+    def _watch_for_another_simulator(self) -> None:
+        """Until the first command is applied: the agents of a system already running refuse a second
+        run's Bearings (AgentCore: another run while one is under way), so a newcomer that missed
+        the other simulator at start-up has every command refused; it refuses once it sees it."""
+        if self.core.commands_applied > 0 or self.finished.done():
+            self.destroy_timer(self._watch_timer)
+            return
+        self._refuse_if_another_simulator(self._watch_timer, self._step_timer)
 
     def _more_episodes(self) -> bool:
         return self.episodes <= 0 or self.episode < self.first_episode + self.episodes
