@@ -241,7 +241,7 @@ def test_eval_records_the_overrides_it_ran_under(capsys):
     assert "world.episode_steps=20" in capsys.readouterr().out
 
 
-@pytest.mark.parametrize("held, form", [((0, 1), "2"), ((0, 2), "0,2")])
+@pytest.mark.parametrize("held, form", [((0, 1), "2"), ((0, 2), "0,2"), ((3,), "3,")])
 def test_eval_of_a_root_of_too_few_seed_runs_names_them_and_the_seeds_that_evaluate_them(held, form, tmp_path, capsys):
     """--policy DIR of seed<k>/ runs, fewer than the 4 seeds of the default: the refusal names the runs
     it found and the --seeds that evaluates them (the walkthrough's said only how many there were);
@@ -251,11 +251,12 @@ def test_eval_of_a_root_of_too_few_seed_runs_names_them_and_the_seeds_that_evalu
         (tmp_path / f"seed{k}").mkdir()
         (tmp_path / f"seed{k}" / "policy.safetensors").write_bytes((committed / f"seed{k}/policy.safetensors").read_bytes())
     short = ["eval", "--policy", str(tmp_path), "--episodes", "1", "--set", "world.episode_steps=20"]
+    names, them = ", ".join(f"seed{k}" for k in held), "them" if len(held) > 1 else "it"
     assert main(short) == 2
-    assert (f"4 seeds asked, 2 trained 'mappo' run(s) under {tmp_path} (seed{held[0]}, seed{held[1]}): evaluate them "
+    assert (f"4 seeds asked, {len(held)} trained 'mappo' run(s) under {tmp_path} ({names}): evaluate {them} "
             f"with --seeds {form}") in capsys.readouterr().err
-    assert main([*short, "--seeds", "0,3"]) == 2  # a list naming a run it does not hold
-    assert f"(seed{held[0]}, seed{held[1]}): evaluate them with --seeds {form}" in capsys.readouterr().err
+    assert main([*short, "--seeds", "0,1,2"]) == 2  # a list naming a run it does not hold
+    assert f"({names}): evaluate {them} with --seeds {form}" in capsys.readouterr().err
     assert main([*short, "--seeds", "2"]) == (0 if form == "2" else 2)  # a count is seeds 0..n-1, not any 2 runs
     capsys.readouterr()
     assert main([*short, "--seeds", form, "--json"]) == 0
@@ -263,9 +264,10 @@ def test_eval_of_a_root_of_too_few_seed_runs_names_them_and_the_seeds_that_evalu
     assert result["seed_ids"] == list(held)
     assert [Path(f).parent.name for (f,) in result["policies"]] == [f"seed{k}" for k in held]
     # a run directory is one run: --seeds 1, or its file on every evaluation seed set
-    assert main(["eval", "--policy", str(tmp_path / "seed0"), "--episodes", "1"]) == 2
+    one = tmp_path / f"seed{held[0]}"
+    assert main(["eval", "--policy", str(one), "--episodes", "1"]) == 2
     assert f"evaluate it with --seeds 1, or its policy file on 4 evaluation seed sets with --policy " \
-           f"{tmp_path / 'seed0' / 'policy.safetensors'}" in capsys.readouterr().err
+           f"{one / 'policy.safetensors'}" in capsys.readouterr().err
 
 
 def test_bench_train_refuses_a_recipe_as_it_times_both(capsys):

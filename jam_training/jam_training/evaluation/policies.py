@@ -84,7 +84,8 @@ def _what_evaluates(runs: list[Path]) -> str:
     """The end of a refusal of seeds a root of seed*/ runs does not hold: the runs it holds and the
     --seeds that evaluates them (a count takes the first runs found: only for seed0..seed<n-1>)."""
     ids = [int(d.name[4:]) for d in runs]
-    form = str(len(ids)) if ids == list(range(len(ids))) else ",".join(map(str, ids))
+    # a count means seeds 0..n-1; any other runs take the list form ("3," is the list of seed 3 alone)
+    form = str(len(ids)) if ids == list(range(len(ids))) else ",".join(map(str, ids)) + ("," if len(ids) == 1 else "")
     return f" ({', '.join(d.name for d in runs)}): evaluate {'it' if len(ids) == 1 else 'them'} with --seeds {form}"
 
 
