@@ -237,3 +237,50 @@ def test_the_nodes_and_jam_up_never_import_ray():
     code = ("import sys, jam_training.cli, jam_training.live.launcher, jam_training.experiments.sweep, "
             "jam_agent.agent_node, jam_sim.simulator_node; sys.exit(1 if 'ray' in sys.modules else 0)")
     assert subprocess.run([sys.executable, "-c", code], env=_env()).returncode == 0
+
+
+class _FakeRay:
+    """Ray's cancel / wait / get as _stop_jobs uses them, over refs whose outcome the test chooses:
+    a value, an exception, or None (still running)."""
+
+    def __init__(self, outcomes, interrupt_wait=False):
+        self.outcomes, self.interrupt_wait = outcomes, interrupt_wait
+        self.cancelled = []  # (ref, force)
+
+    def cancel(self, ref, force=False):
+        self.cancelled.append((ref, force))
+
+    def wait(self, refs, num_returns=1, timeout=None):
+        if self.interrupt_wait and timeout:  # the second Ctrl-C comes during the grace wait
+            raise KeyboardInterrupt
+        ready = [r for r in refs if self.outcomes[r] is not None]
+        return ready, [r for r in refs if r not in ready]
+
+    def get(self, ref):
+        outcome = self.outcomes[ref]
+        if isinstance(outcome, BaseException):
+            raise outcome
+        return outcome
+
+
+@pytest.mark.parametrize("second_ctrl_c", [False, True])
+def test_after_ctrl_c_each_running_job_is_told_apart_finished_stopped_failed_or_killed(second_ctrl_c):
+    """Stopped = cancelled as asked (a training run wrote its checkpoint); a job that failed on its own
+    meanwhile is a failure, not 'stopped'; what is still running after the grace, or at a second
+    Ctrl-C, is force-killed, and nothing is left running either way."""
+    from ray.exceptions import TaskCancelledError
+
+    from jam_training.experiments.cluster import Job, _stop_jobs
+
+    outcomes = {"a": {"episodes": 10}, "b": TaskCancelledError(), "c": ValueError("bad"), "d": None}
+    ray = _FakeRay(outcomes, interrupt_wait=second_ctrl_c)
+    pending = {ref: (i, Job(f"job_{ref}", print, {}), 0.0) for i, ref in enumerate(outcomes)}
+    ended, stopped, killed = _stop_jobs(ray, dict(pending))
+    assert {(r, False) for r in outcomes} <= set(ray.cancelled)  # every one asked to stop first
+    if second_ctrl_c:
+        assert (ended, stopped, sorted(killed)) == ([], [], ["job_a", "job_b", "job_c", "job_d"])
+        assert {r for r, force in ray.cancelled if force} == set(outcomes)
+    else:
+        assert [(r.name, r.ok) for r in ended] == [("job_a", True), ("job_c", False)]
+        assert "bad" in ended[1].error and stopped == ["job_b"] and killed == ["job_d"]
+        assert [r for r, force in ray.cancelled if force] == ["d"]

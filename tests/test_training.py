@@ -247,3 +247,19 @@ def test_what_a_run_directory_holds_besides_a_run_is_named_hidden_files_aside(tm
     (run / "metadata.yaml").write_text("")
     assert RunPaths(run).foreign() == ["metadata.yaml"]
     assert RunPaths(tmp_path / "none").foreign() == []
+
+
+def test_a_sweep_task_takes_sigint_for_its_checkpoint_and_leaves_sigterm_to_ray():
+    """In a Ray worker, SIGINT is Ray's cancel (the sweep's Ctrl-C): train_run stops at a checkpoint.
+    SIGTERM is how Ray stops a worker it retries (ray stop, a drained node): left as it was."""
+    import signal
+
+    from jam_training.learning.train import _Stopper
+
+    before = signal.getsignal(signal.SIGTERM), signal.getsignal(signal.SIGINT)
+    with _Stopper([signal.SIGINT]) as stop:
+        assert signal.getsignal(signal.SIGTERM) is before[0]
+        assert signal.getsignal(signal.SIGINT) == stop._handle
+    with _Stopper(True) as stop:  # jam train: both
+        assert signal.getsignal(signal.SIGTERM) == stop._handle == signal.getsignal(signal.SIGINT)
+    assert (signal.getsignal(signal.SIGTERM), signal.getsignal(signal.SIGINT)) == before

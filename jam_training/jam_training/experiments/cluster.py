@@ -12,7 +12,6 @@ Ray is imported here only, and lazily: the nodes and `jam up` never pay for it.
 """
 from __future__ import annotations
 
-import contextlib
 import fnmatch
 import os
 import sys
@@ -53,9 +52,13 @@ class SweepInterrupted(KeyboardInterrupt):
 
     def lines(self, prefix: str) -> list[str]:
         lines = [f"{prefix}: interrupted; {sum(r.ok for r in self.results)} job(s) had finished and are kept"]
+        failed = [r.name for r in self.results if not r.ok]
+        if failed:
+            lines.append(f"{prefix}: {len(failed)} job(s) failed: {', '.join(failed)}")
         if self.stopped:
             lines.append(f"{prefix}: {len(self.stopped)} running job(s) stopped, each training run at a checkpoint of "
-                         f"its last whole update ({', '.join(self.stopped)}): the same command resumes them")
+                         f"its last whole update if it had one ({', '.join(self.stopped)}): the same command resumes "
+                         "them")
         if self.killed:
             lines.append(f"{prefix}: {len(self.killed)} job(s) killed before they stopped ({', '.join(self.killed)}): "
                          "the same command resumes them from their last periodic checkpoint")
@@ -65,27 +68,33 @@ class SweepInterrupted(KeyboardInterrupt):
 def _stop_jobs(ray, pending: dict) -> tuple[list[JobResult], list[str], list[str]]:
     """After Ctrl-C: ask every running job to stop (Ray's non-forced cancel is a SIGINT in the task,
     which train_run turns into a checkpoint of its last whole update) and wait up to STOP_GRACE_S;
-    what is still running then, or at a second Ctrl-C, is killed. Returns the jobs that finished
-    meanwhile, and the names of those stopped and of those killed."""
-    for ref in pending:
-        ray.cancel(ref, force=False)
-    print(f"stopping: {len(pending)} running job(s) write their checkpoints (Ctrl-C again to kill them now)",
-          file=sys.stderr, flush=True)
-    finished, stopped = [], []
-    with contextlib.suppress(KeyboardInterrupt):
+    what is still running then, or at any further Ctrl-C, is killed. Returns the jobs that ended
+    meanwhile (finished, or failed on their own), and the names of those stopped and of those killed."""
+    from ray.exceptions import TaskCancelledError
+
+    ended, stopped = [], []
+    try:
+        for ref in pending:
+            ray.cancel(ref, force=False)
+        print(f"stopping: {len(pending)} running job(s) (training runs write their checkpoints); "
+              "Ctrl-C again to kill them now", file=sys.stderr, flush=True)
         ray.wait(list(pending), num_returns=len(pending), timeout=STOP_GRACE_S)
-    for ref in list(pending):
-        ready, _ = ray.wait([ref], timeout=0)
-        if not ready:
-            continue
-        _, job, t0 = pending.pop(ref)
-        try:
-            finished.append(JobResult(job.name, True, ray.get(ref), seconds=time.monotonic() - t0))
-        except Exception:  # noqa: BLE001 - cancelled (TaskCancelledError): it stopped
-            stopped.append(job.name)
-    for ref in pending:
-        ray.cancel(ref, force=True)
-    return finished, stopped, [job.name for _, job, _ in pending.values()]
+        for ref in list(pending):
+            if not ray.wait([ref], timeout=0)[0]:
+                continue
+            _, job, t0 = pending.pop(ref)
+            try:
+                ended.append(JobResult(job.name, True, ray.get(ref), seconds=time.monotonic() - t0))
+            except TaskCancelledError:  # it stopped as asked
+                stopped.append(job.name)
+            except Exception as err:  # noqa: BLE001 - it failed on its own meanwhile: reported as a failure
+                ended.append(JobResult(job.name, False, error=_reason(err), seconds=time.monotonic() - t0))
+    except KeyboardInterrupt:  # another Ctrl-C: what is left is killed below
+        pass
+    finally:
+        for ref in pending:
+            ray.cancel(ref, force=True)
+    return ended, stopped, [job.name for _, job, _ in pending.values()]
 
 
 def placement(patterns: Optional[list[str]]) -> Callable[[str], dict]:

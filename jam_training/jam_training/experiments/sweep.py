@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import itertools
 import json
+import signal
 import sys
 from dataclasses import dataclass
 from pathlib import Path
@@ -84,13 +85,15 @@ def check_sweep(scenarios: list[str], strategies: list[str], overrides: dict, re
 def train_cell(scenario: str, overrides: dict, recipe: str, strategy: str, seed: int, out_dir: str,
                episodes: int) -> dict:
     """One training run: a pure function of its configuration, seed and output directory (a Ray task).
-    Resumes from the checkpoint in ``out_dir``; a finished run returns at once. Its signals are
-    train_run's: Ray's cancel (the sweep's Ctrl-C) is a SIGINT here, after which the run writes the
-    checkpoint of its last whole update and stops, as jam train does."""
+    Resumes from the checkpoint in ``out_dir``; a finished run returns at once. Ray's cancel (the
+    sweep's Ctrl-C) is a SIGINT here, after which the run writes the checkpoint of its last whole
+    update and stops, as jam train does. SIGTERM stays Ray's: it stops a worker (ray stop, a node
+    drained) as a system failure, which Ray retries from the checkpoint."""
     from ..learning.train import train_run
 
     cfg = load_scenario(scenario, overrides, recipe=recipe)  # an invalid cell fails here, alone
-    summary = dict(train_run(cfg, strategy, seed, out_dir, episodes=episodes, progress=False, stop_signals=True))
+    summary = dict(train_run(cfg, strategy, seed, out_dir, episodes=episodes, progress=False,
+                             stop_signals=[signal.SIGINT]))
     ray = sys.modules.get("ray")
     if ray is not None and ray.is_initialized():  # which host ran it (the summary of a cluster sweep)
         summary["node_ip"] = ray.util.get_node_ip_address()

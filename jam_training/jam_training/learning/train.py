@@ -24,7 +24,7 @@ import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Optional
+from typing import Optional, Sequence, Union
 
 import numpy as np
 import torch
@@ -280,10 +280,10 @@ def training_platform() -> dict:
 
 def train_run(cfg: ScenarioConfig, strategy: str, seed: int, out_dir, episodes: Optional[int] = None,
               progress: bool = True, tensorboard: bool = False, num_threads: int = 1,
-              stop_signals: bool = False) -> dict:
+              stop_signals: Union[bool, Sequence[int]] = False) -> dict:
     """Train (or resume) one run; returns the final summary. Safe to interrupt at any point; RunBusy
     while another process trains the same directory. Interrupted (KeyboardInterrupt, or with
-    ``stop_signals`` SIGINT / SIGTERM), it writes the resume state of its last whole update and raises
+    ``stop_signals`` True: SIGINT / SIGTERM, or the signals listed), it writes the resume state of its last whole update and raises
     TrainingInterrupted; resumed, it goes on bit-identically."""
     Path(out_dir).mkdir(parents=True, exist_ok=True)
     with _exclusive(Path(out_dir)):
@@ -325,19 +325,20 @@ class _Stopper:
     """Ctrl-C and SIGTERM while a run trains. Collecting (most of the time) the run stops at once and
     the batch is dropped: the learner is as its last update left it. During an update, its curve row
     or a checkpoint (``critical``) the signal waits for it to end. A second signal stops at once.
-    ``install``: handle the signals (jam train; the main thread only); else only KeyboardInterrupt
-    is seen, wherever it comes."""
+    ``install``: handle the signals (True: SIGINT and SIGTERM, as jam train does, or the signals
+    listed; the main thread only); else only KeyboardInterrupt is seen, wherever it comes."""
 
-    def __init__(self, install: bool):
+    def __init__(self, install):
         self.signum: Optional[int] = None
         self.busy = False
         self.torn = False  # stopped inside a critical part: the learner or the run files may be half-changed
-        self._install = install and threading.current_thread() is threading.main_thread()
+        on_main = threading.current_thread() is threading.main_thread()
+        self._signals = ((signal.SIGINT, signal.SIGTERM) if install is True else tuple(install or ())) if on_main else ()
         self._previous: dict = {}
 
     def __enter__(self) -> "_Stopper":
-        if self._install:
-            for s in (signal.SIGINT, signal.SIGTERM):
+        if self._signals:
+            for s in self._signals:
                 if signal.getsignal(s) is not signal.SIG_IGN:  # an ignored one (nohup, a background job) stays so
                     self._previous[s] = signal.signal(s, self._handle)
         return self
@@ -415,7 +416,7 @@ class _Run:
 
 
 def _train_run(cfg: ScenarioConfig, strategy: str, seed: int, out_dir, episodes: Optional[int],
-               progress: bool, tensorboard: bool, num_threads: int, stop_signals: bool) -> dict:
+               progress: bool, tensorboard: bool, num_threads: int, stop_signals) -> dict:
     observation = training_strategy(strategy).observation  # ValueError for a strategy that is not trained
     # Torch stays on one thread whatever num_threads: a multi-threaded GEMM sums in another order, and
     # a run's result must not depend on the machine it ran on. num_threads > 1 (a run alone on the
