@@ -76,6 +76,9 @@ def test_another_recipe_over_a_dumped_configuration_replaces_the_recipe_it_was_d
     assert paper.training == expected.training and paper.policy == expected.policy
     assert paper.filter == expected.filter and paper.world.episode_steps == 50
     assert load_scenario(dumped, recipe="best") == best
+    renamed = tmp_path / "old.yaml"  # a file naming a recipe since renamed: --recipe paper still loads it
+    renamed.write_text(best.to_yaml().replace("recipe: best", "recipe: best_2025"))
+    assert load_scenario(renamed, recipe="paper").training.recipe == "paper"
 
 
 def test_team_reward_counts_adversaries_jammed_by_anyone():

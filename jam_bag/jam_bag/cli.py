@@ -124,8 +124,11 @@ def cmd_bag_play(args) -> int:
         try:
             return proc.wait()  # 130 when a signal stopped it part-way: it says how far it got
         except KeyboardInterrupt:  # Ctrl-C reaches the player too; a SIGINT sent to this process alone is passed on
-            proc.send_signal(signal.SIGINT)
-            code = proc.wait()
+            try:  # a terminal's Ctrl-C signalled both: a second SIGINT would stop the player's clean exit
+                code = proc.wait(timeout=1.0)
+            except subprocess.TimeoutExpired:
+                proc.send_signal(signal.SIGINT)
+                code = proc.wait()
             return code if code > 0 else 130  # the player's status; just done, or killed: jam's own 130
     from jam_bag.player import main as player_main
     return int(player_main(["player"] + ros_args) or 0)

@@ -428,7 +428,7 @@ def apply_recipe(data: dict[str, Any], recipe: Optional[str], overrides: Optiona
     if not isinstance(name, str):
         raise ConfigError(f"field 'training.recipe': expected a recipe name, got {name!r}")
     own = (data.get("training") or {}).get("recipe")
-    if isinstance(own, str) and own != name:
+    if isinstance(own, str) and own != name and own in recipe_names():  # a name no recipe has: nothing of it to undo
         # a file made with another recipe (a dumped configuration holds every field): the fields that
         # recipe sets go back to their defaults first, or `--recipe paper` (which sets none) would
         # keep the other recipe's values under the paper recipe's name

@@ -222,7 +222,7 @@ def build_parser(commands) -> argparse.ArgumentParser:
     p.add_argument("--long-runs", default=None,
                    help="runs trained to 15,000 episodes (jam sweep --results): Fig. 4 takes its 30° curves from "
                         "there; a table sets each beside its 5,000-episode evaluation (default: the checkout's "
-                        "results/runs_15k, with the checkout's --results only)")
+                        "results/runs_15k, with the checkout's --results only; \"\": none)")
     _project_dir_arg(p, "--docs", "docs", "where the page and its figures are written")
     p.set_defaults(func=commands.cmd_report)
 
