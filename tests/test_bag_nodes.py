@@ -5,6 +5,7 @@ from __future__ import annotations
 import os
 import re
 import signal
+import subprocess
 import statistics
 import textwrap
 import threading
@@ -303,6 +304,17 @@ def test_playback_stopped_part_way_says_how_far_it_got_and_exits_130(tmp_path, h
         assert stop(p, signal.SIGINT) == 130, _log(tmp_path, "play.log")
     said = re.search(r"player: interrupted: (\d+) of 200 message\(s\) played", _log(tmp_path, "play.log"))
     assert said and int(said.group(1)) < 200, _log(tmp_path, "play.log")
+
+
+@pytest.mark.ros
+def test_a_bag_cut_before_its_first_chunk_ended_is_no_bag_to_play(tmp_path):
+    """Nothing readable is left: exit 1 saying so (it printed 'done: 0 message(s) published', exit 0)."""
+    src = tmp_path / "cut"
+    w = BagWriter(src)  # never closed: as a killed recorder leaves it, before any chunk is complete
+    w.write(BEARINGS_TOPIC, serialize_message(bearings(0)), T0, msg_type=BEARINGS)
+    p = subprocess.run([executable("jam_bag", "player"), "--ros-args", "-p", f"bag:={src}"], env=ros_env(),
+                       capture_output=True, text=True, timeout=60)
+    assert p.returncode == 1 and "no complete message in this bag" in p.stderr, p.stderr
 
 
 # =================================================================================================

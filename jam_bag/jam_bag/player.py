@@ -80,9 +80,14 @@ class Player(Node):
         self.finished = Future()
         self.published = 0
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
-        recorded = bag_info(self.bag)["topics"]
+        info = bag_info(self.bag)
+        recorded = info["topics"]
         self._create_publishers(recorded)
         self.to_play = sum(recorded[topic]["count"] for topic in self.publishers_)  # in each pass
+        if not self.to_play and not info["finalized"] and info["message_count"] == 0:
+            # cut before its first chunk ended: "done, 0 published" would pass for a played bag
+            raise BagError(self.bag, "no complete message in this bag (cut before its first chunk ended): "
+                                     "nothing to play")
         self._pass_count, self._passes = 0, 0
         self._paused_at = self._now() if self.start_paused else None
         self._messages = self._next = None  # the pass under way and its next message
