@@ -336,6 +336,47 @@ def test_a_callback_that_meets_the_shutdown_ends_the_spin_as_a_signal_does(kind,
         node.destroy_node()
 
 
+@pytest.mark.parametrize("kind", ["events", "single"])
+def test_a_node_callback_that_meets_the_shutdown_ends_quietly_and_the_spin_stops(kind, monkeypatch):
+    """The nodes' publishing callbacks (quiet_at_shutdown): the publish that fails under the signal's
+    shutdown ends the callback without an exception, so the EventsExecutor logs no FATAL traceback
+    on an ordinary Ctrl-C (the simulator's log had one), and spin() still stops as from the signal;
+    an error while the context is up still raises."""
+    import rclpy
+    from rclpy.executors import ExternalShutdownException
+    from rclpy.node import Node
+    from std_msgs.msg import String
+
+    from jam_contract.executors import make_executor, quiet_at_shutdown, spin
+
+    monkeypatch.setenv("JAM_EXECUTOR", kind)
+
+    class Probe(Node):
+        @quiet_at_shutdown
+        def tick(self, shut_down: bool):
+            if shut_down:
+                self.context.shutdown()  # what the signal thread does, at the worst moment
+            self.publisher.publish(String(data="late"))
+            raise RuntimeError("a real bug in a callback")
+
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    node = Probe("quiet_probe", context=context)
+    node.publisher = node.create_publisher(String, "quiet_probe", 10)
+    with pytest.raises(RuntimeError, match="a real bug"):
+        node.tick(False)
+    node.create_timer(0.01, lambda: node.tick(True))
+    executor = make_executor(context=context)
+    executor.add_node(node)
+    try:
+        with pytest.raises(ExternalShutdownException) as caught:
+            spin(executor)
+        assert caught.value.__cause__ is None  # the callback returned: nothing reached the executor
+    finally:
+        executor.shutdown()
+        node.destroy_node()
+
+
 def test_a_callback_error_while_the_context_is_up_still_propagates():
     from jam_contract.executors import spin
 

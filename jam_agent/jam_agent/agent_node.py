@@ -34,7 +34,8 @@ from rclpy.parameter import Parameter
 from rclpy.task import Future
 
 from jam_contract import codecs, records, topics
-from jam_contract.executors import freeze_startup_heap, init_node_process, make_executor, raise_as_shutdown, spin
+from jam_contract.executors import (freeze_startup_heap, init_node_process, make_executor, quiet_at_shutdown,
+                                    raise_as_shutdown, spin)
 from jam_contract.params import ParameterError, declare, refuse_unknown_parameters
 from jam_interfaces import msg as jm
 from jam_interfaces import srv as js
@@ -230,6 +231,7 @@ class AgentNode(LifecycleNode):
             self.get_logger().warn("policy used outside its training scenario: " + "; ".join(core.training_mismatches))
 
     # -- data and swaps ------------------------------------------------------------------------------
+    @quiet_at_shutdown
     def _on_bearings(self, msg) -> None:
         t0 = time.perf_counter_ns()
         core, log = self.core, self.get_logger()

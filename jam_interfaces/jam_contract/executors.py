@@ -9,6 +9,7 @@ throughput and decision latency depend on it. JAM_EXECUTOR=single selects the cl
 from __future__ import annotations
 
 import contextlib
+import functools
 import os
 import signal
 import time
@@ -74,6 +75,22 @@ def raise_as_shutdown(err: RuntimeError, context_ok) -> NoReturn:
     if context_ok():
         raise err
     raise ExternalShutdownException() from err
+
+
+def quiet_at_shutdown(callback):
+    """For a node's callbacks that publish: the signal's shutdown coming under a publish (RCLError
+    "context is invalid", rclpy shuts the context down from its signal thread) ends the callback
+    quietly, and spin() then stops as from the signal. Raised on, the EventsExecutor logged it as
+    FATAL with a traceback on an ordinary Ctrl-C. An error while the context is up still raises."""
+    @functools.wraps(callback)
+    def guarded(node, *args, **kwargs):
+        try:
+            return callback(node, *args, **kwargs)
+        except RuntimeError:
+            if node.context.ok():
+                raise
+            return None
+    return guarded
 
 
 def spin(executor, until=None, wake_s: float = 0.1) -> None:

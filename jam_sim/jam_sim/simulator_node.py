@@ -31,7 +31,7 @@ from std_srvs.srv import SetBool
 from visualization_msgs.msg import MarkerArray
 
 from jam_contract import codecs, records, topics
-from jam_contract.executors import freeze_startup_heap, init_node_process, make_executor, spin
+from jam_contract.executors import freeze_startup_heap, init_node_process, make_executor, quiet_at_shutdown, spin
 from jam_contract.params import ParameterError, declare, refuse_unknown_parameters
 from jam_interfaces import msg as jm
 
@@ -149,6 +149,7 @@ class SimulatorNode(Node):
         self.finished.set_result(2)
         return True
 
+    @quiet_at_shutdown
     def _check_participants(self) -> None:
         if self._refuse_if_another_simulator(self._wait_timer):
             return
@@ -164,6 +165,7 @@ class SimulatorNode(Node):
             self._settle_from, self._nodes_seen = time.monotonic(), set(self.get_node_names_and_namespaces())
             self._wait_timer = self.create_timer(SETTLE_TICK_S, self._settled)
 
+    @quiet_at_shutdown
     def _settled(self) -> None:
         if self._refuse_if_another_simulator(self._wait_timer):
             return
@@ -185,6 +187,7 @@ class SimulatorNode(Node):
             self._step_timer = self.create_timer(1.0 / self.rate, self._complete_step)
         self._start_episode()
 
+    @quiet_at_shutdown
     def _watch_for_another_simulator(self) -> None:
         """Until the first command is applied: the agents of a system already running refuse a second
         run's Bearings (AgentCore: another run while one is under way), so a newcomer that missed
@@ -203,6 +206,7 @@ class SimulatorNode(Node):
         self._publish_event(records.EPISODE_START, 0)
         self._publish_step(0)
 
+    @quiet_at_shutdown
     def _on_pause(self, request, response):
         """~/pause (std_srvs/SetBool): true holds the run before the next step's observations go out
         (jam up does so while it restarts a dead recorder, so that nothing runs unrecorded); false
@@ -240,6 +244,7 @@ class SimulatorNode(Node):
                 core.episode, t, stamp, float(beams[w]), float(wrap(world_angles[w])),
                 math.radians(cfg.beam.beamwidth_deg), int(core.missed[w]), core.run_id), w, self._beam_msgs[w]))
 
+    @quiet_at_shutdown
     def _on_command(self, jammer: int, msg) -> None:
         if self.finished.done():
             return
@@ -247,6 +252,7 @@ class SimulatorNode(Node):
         if self.mode == "lockstep" and self.core.step_complete():
             self._complete_step()
 
+    @quiet_at_shutdown
     def _complete_step(self) -> None:
         """Lockstep: the last command came, or the timeout; realtime: the tick. The next step's
         observations go out before this step's outcome: the agents decide while it is published."""
