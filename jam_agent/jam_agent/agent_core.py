@@ -8,6 +8,7 @@ from typing import Optional
 
 import numpy as np
 
+from jam_sim.angles import BEARING_LIMIT
 from jam_sim.config import ConfigError, ScenarioConfig
 
 from .acting import apply_action
@@ -25,7 +26,8 @@ HOLD = "hold"  # a staged policy waits for a commit
 # so that the run under way keeps its agents. A restarted simulator starts seconds after the end of
 # the last run (process start and its settle wait), and is followed at once.
 RUN_SILENCE_S = 1.0
-BEARING_LIMIT = math.pi + 1e-9  # bearings are wrapped angles (the filter's precondition)
+# how an agent acts: as the policy file recommends (None), sampling (False), with the mean (True)
+ACTION_MODES = {"auto": None, "stochastic": False, "deterministic": True}
 
 
 class AgentCore:
@@ -180,17 +182,13 @@ class AgentCore:
             self.counters["runs"] += 1
         self._arrived(now_s)
         if not 0 <= obs.step < self.cfg.world.episode_steps:
-            self.reject("step out of range")  # adopting it would drop the rest of the episode as stale
-            return None
+            return self._refuse("step out of range")  # adopting it would drop the rest of the episode as stale
         if self.episode is not None and obs.episode > self.episode + MAX_EPISODE_ADVANCE:
-            self.reject("episode out of range")
-            return None
+            return self._refuse("episode out of range")
         if self.episode is not None and obs.episode < self.episode:
-            self.reject("stale episode")
-            return None
+            return self._refuse("stale episode")
         if obs.episode == self.episode and obs.step <= self.last_step:
-            self.reject("stale or out-of-order step")
-            return None
+            return self._refuse("stale or out-of-order step")
         if obs.episode != self.episode:
             if obs.step != 0:
                 # joined mid-episode: act anyway, but the streams cannot match a full run

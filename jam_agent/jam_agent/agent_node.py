@@ -41,10 +41,9 @@ from jam_interfaces import msg as jm
 from jam_interfaces import srv as js
 from jam_sim.config import ConfigError, load_scenario, parse_overrides
 
-from .agent_core import HOLD, AgentCore
+from .agent_core import ACTION_MODES, HOLD, AgentCore
 from .checkpoint import CheckpointError
 
-ACTION_MODES = {"auto": None, "stochastic": False, "deterministic": True}
 GRAPH_CHECK_S = 1.0  # how often the agent counts the publishers on its topics
 ACK_TIMEOUT_S = 3.0  # deactivate waits at most this long for its last messages to be acknowledged
 FINALIZE_S = 0.2  # after a shutdown transition: its change_state answer leaves before the process ends

@@ -145,9 +145,9 @@ class JammingParallelEnv(ParallelEnv):
             value = np.asarray(actions[a], dtype=np.float64)
             if value.size != 1:
                 raise ValueError(f"the action of {a} must be one number (shape (1,)), got shape {value.shape}")
-            if not math.isfinite(float(value.reshape(-1)[0])):
-                raise ValueError(f"the action of {a} is {float(value.reshape(-1)[0])}: not a finite beam change")
-            deltas[0, w] = float(value.reshape(-1)[0])
+            deltas[0, w] = delta = float(value.reshape(-1)[0])
+            if not math.isfinite(delta):
+                raise ValueError(f"the action of {a} is {delta}: not a finite beam change")
         return deltas
 
     def state(self) -> np.ndarray:

@@ -12,12 +12,11 @@ import math
 import numba as nb
 import numpy as np
 
-from jam_sim.angles import TWO_PI
+from jam_sim.angles import BEARING_LIMIT, TWO_PI
 from jam_sim.config import FilterConfig
 from jam_sim.rng import STREAM_FILTER, normal, stream_seed, uniform
 
 INV_TWO_PI = 1.0 / TWO_PI
-BEARING_LIMIT = math.pi + 1e-9  # |bearing| above this is not a wrapped angle (round-off allowed)
 RESAMPLERS = {"multinomial": 0, "systematic": 1, "stratified": 2}
 
 

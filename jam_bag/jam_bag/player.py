@@ -84,7 +84,7 @@ class Player(Node):
         recorded = info["topics"]
         self._create_publishers(recorded)
         self.to_play = sum(recorded[topic]["count"] for topic in self.publishers_)  # in each pass
-        if not self.to_play and not info["finalized"] and info["message_count"] == 0:
+        if info["message_count"] == 0 and not info["finalized"]:
             # cut before its first chunk ended: "done, 0 published" would pass for a played bag
             raise BagError(self.bag, "no complete message in this bag (cut before its first chunk ended): "
                                      "nothing to play")

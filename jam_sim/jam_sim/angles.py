@@ -9,6 +9,7 @@ import numpy as np
 PI = math.pi
 TWO_PI = 2.0 * math.pi
 BEAM_LIMIT = PI / 2.0  # |beam angle| <= this: the beam stays in the front half-plane (SPEC.md section 2)
+BEARING_LIMIT = PI + 1e-9  # |bearing| above this is no wrapped angle (round-off allowed): the filter refuses it
 
 
 def wrap(a):

@@ -75,8 +75,9 @@ def cmd_sim(args) -> int:
 
     cfg = _scenario(args)
     try:
-        mode = {"auto": None, "stochastic": False, "deterministic": True}[args.action_mode]
-        result = run_in_process(cfg, args.episodes, args.envs, args.seed, mode,
+        from jam_agent.agent_core import ACTION_MODES
+
+        result = run_in_process(cfg, args.episodes, args.envs, args.seed, ACTION_MODES[args.action_mode],
                                 progress=not args.json and not args.no_progress, policy=args.policy)
     except CheckpointError as error:
         raise ConfigError(str(error)) from None

@@ -230,17 +230,15 @@ def eval_plan(cfg: ScenarioConfig, strategy: Optional[str], policy: Optional[str
     """`jam eval`'s plan (evaluation.policies.eval_policy), its policy files resolved up front (a
     missing run, a baseline given a policy or a policy another strategy made: ConfigError), with a
     warning for each policy used outside its training scenario, or for the untrained actor."""
+    from jam_agent.checkpoint import CheckpointError, load_acting_policy
     from jam_agent.policies import no_default_warning
 
     strategy, policy, untrained = eval_policy(cfg, strategy, policy, noise, own_noise, scratch)
-    from jam_agent.checkpoint import CheckpointError, load_acting_policy
-
     try:
-        files = seed_policies(cfg, strategy, seeds, policy)
-        for f in dict.fromkeys(f for fs in files if fs for f in fs):  # read now (numpy, no torch): a corrupt
-            load_acting_policy(str(f), cfg, get_strategy(strategy).observation)  # or unfitting file is
-            # refused before anything runs, not mid-way
+        files = list(dict.fromkeys(f for fs in seed_policies(cfg, strategy, seeds, policy) if fs for f in fs))
+        for f in files:  # read now (numpy, no torch): a corrupt or unfitting file is refused before anything runs
+            load_acting_policy(str(f), cfg, get_strategy(strategy).observation)
     except (FileNotFoundError, CheckpointError) as e:
         raise ConfigError(str(e)) from None
-    warnings = [no_default_warning(cfg)] if untrained else training_warnings(cfg, [f for fs in files if fs for f in fs])
+    warnings = [no_default_warning(cfg)] if untrained else training_warnings(cfg, files)
     return EvalPlan(strategy, policy, untrained, [f"jam eval: warning: {w}" for w in warnings])
