@@ -19,10 +19,17 @@ import pytest
 _UNUSED_DOMAINS: list[int] = []
 
 
+def _worker_domains() -> list[int]:
+    """Domains 1-100; under pytest-xdist each worker takes its own share, so that two tests running
+    at once never meet on one domain."""
+    worker, workers = os.environ.get("PYTEST_XDIST_WORKER", "gw0"), int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "1"))
+    return [d for d in range(1, 101) if d % workers == int(worker.removeprefix("gw")) % workers]
+
+
 def ros_env(**extra) -> dict:
     """The current environment with a fresh ROS_DOMAIN_ID and localhost-only discovery."""
     if not _UNUSED_DOMAINS:
-        _UNUSED_DOMAINS.extend(random.SystemRandom().sample(range(1, 101), 100))
+        _UNUSED_DOMAINS.extend(random.SystemRandom().sample(_worker_domains(), len(_worker_domains())))
     env = dict(os.environ)
     env["ROS_DOMAIN_ID"] = str(_UNUSED_DOMAINS.pop())
     env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"

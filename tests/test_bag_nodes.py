@@ -224,6 +224,7 @@ class _Listener:
 
 
 @pytest.mark.ros
+@pytest.mark.alone
 def test_player_rate_order_topics_clock_and_pause(tmp_path):
     src = tmp_path / "to_play"
     spacing = 50_000_000

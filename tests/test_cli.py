@@ -169,6 +169,7 @@ def test_installed_executables_resolve_through_the_ament_index():
     assert (Path(get_package_share_directory("jam_interfaces")) / "msg" / "Bearings.msg").exists()
 
 
+@pytest.mark.ray
 def test_sweep_command_runs_a_tiny_grid(tmp_path, capsys):
     args = ["sweep", "--strategies", "fixed,random", "--seeds", "0,1", "--episodes", "1", "--eval-episodes", "1",
             "--results", str(tmp_path), "--json", "--workers", "2"]

@@ -20,6 +20,8 @@ TINY = {"world.episode_steps": 40, "filter.num_particles": 64, "training.episode
         "training.checkpoint_every": 1}
 ROOT = Path(__file__).resolve().parents[1]
 
+pytestmark = pytest.mark.ray
+
 
 @pytest.fixture(scope="module")
 def local_ray():

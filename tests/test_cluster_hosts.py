@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 
-pytestmark = [pytest.mark.slow]
+pytestmark = [pytest.mark.slow, pytest.mark.alone, pytest.mark.ray]
 
 ROOT = Path(__file__).resolve().parents[1]
 HEAD_IP, WORKER_IP, PORT = "10.213.7.1", "10.213.7.2", 6391

@@ -12,7 +12,7 @@ import pytest
 
 from jam_training.live.hosts import HostRun, HostsUnavailable, host_env, hosts, one_host_each
 
-pytestmark = [pytest.mark.ros, pytest.mark.slow]
+pytestmark = [pytest.mark.ros, pytest.mark.slow, pytest.mark.alone]  # leases, cuts: timing
 
 STEPS = 80
 DDS_PROFILE = Path(__file__).resolve().parents[1] / "jam_interfaces" / "dds" / "fastdds_profiles.xml"

@@ -64,6 +64,7 @@ def test_oracle_is_labelled_centralized():
     assert r["decentralized"] is False and "not decentralized" in r["label"]
 
 
+@pytest.mark.ray
 def test_sweep_resumes_and_report_is_generated(tmp_path):
     from jam_training.experiments.cluster import Cluster
 

@@ -167,6 +167,7 @@ def test_simulator_refuses_a_bad_or_unknown_parameter_naming_it(tmp_path, param,
 
 # -- 3. realtime never blocks --------------------------------------------------------------------
 @pytest.mark.slow
+@pytest.mark.alone
 def test_simulator_realtime_without_agents_never_blocks(tmp_path):
     pytest.importorskip("rclpy")
     # no agents at all: the simulator steps at its rate and counts every command as missed
@@ -189,6 +190,7 @@ def test_simulator_realtime_without_agents_never_blocks(tmp_path):
 
 
 @pytest.mark.slow
+@pytest.mark.alone
 def test_simulator_realtime_with_agents_keeps_rate(tmp_path):
     """Two agents up before the simulator: few missed commands, the rate still holds.
 

@@ -3,7 +3,7 @@ processes, the agent's acceptance rules, recover, the bounded latency window) an
 each must come out as expected, and the page must say so row by row."""
 import pytest
 
-pytestmark = pytest.mark.ros
+pytestmark = [pytest.mark.ros, pytest.mark.alone]  # its own random domains, and timings
 
 
 def test_quick_reliability_checks_all_pass_and_the_page_lists_them(tmp_path):

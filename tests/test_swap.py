@@ -217,6 +217,7 @@ def _took_over_at(results: dict) -> tuple[int, int]:
 
 
 @pytest.mark.slow
+@pytest.mark.alone  # its own load: one burner
 def test_twenty_swaps_under_load_each_switch_every_agent_at_one_step(tmp_path, capfd):
     """A running lockstep system (recorded) and a busy CPU: 20 `jam swap` calls alternate two
     policies. Each call that succeeds must switch both agents at the same step, and one that fails
