@@ -399,9 +399,12 @@ def test_eval_seeds_are_a_count_or_a_list_as_in_sweep(capsys):
 def test_arguments_that_cannot_work_are_refused_before_anything_runs(argv, says, tmp_path, monkeypatch, capsys):
     """The second walkthrough's tracebacks and late refusals (numpy on a negative seed, FileExistsError,
     a traceback after the nodes started, a run trained into a bag): exit 2 with the reason, at once."""
-    from jam_training.live import launcher
+    from jam_training.live import hosts, launcher, loop
 
-    monkeypatch.setattr(launcher, "system_plan", lambda *a, **k: pytest.fail("a system was planned"))
+    # loop and hosts bind system_plan at import: patched only on launcher, a first import of theirs
+    # during this test would keep the failing stand-in for every later test in the process
+    for module in (launcher, loop, hosts):
+        monkeypatch.setattr(module, "system_plan", lambda *a, **k: pytest.fail("a system was planned"))
     (tmp_path / "file").write_text("x")
     (tmp_path / "bag").mkdir()
     (tmp_path / "bag" / "metadata.yaml").write_text("{}")
