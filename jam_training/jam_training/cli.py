@@ -163,7 +163,7 @@ def _scenario_flags(args) -> list[str]:
 def cmd_train(args) -> int:
     import shlex
 
-    from .learning.train import RunPaths, TrainingInterrupted, finished_lines, finished_run, summary_table, train_run
+    from .learning.train import RunPaths, TrainingInterrupted, finished_lines, summary_table, train_run
 
     if args.bags:
         return _train_on_bags(args)
@@ -173,8 +173,6 @@ def cmd_train(args) -> int:
     if foreign := RunPaths(Path(args.out)).foreign():
         raise ConfigError(f"--out {args.out} holds what no training run writes ({', '.join(foreign[:5])}): give a "
                           "new directory, or a run's own to resume it")
-    total = args.episodes if args.episodes is not None else cfg.training.episodes
-    finished_before = Path(args.out).is_dir() and finished_run(args.out, cfg, args.strategy, args.seed, total) is not None
     try:
         result = train_run(cfg, args.strategy, args.seed, args.out, episodes=args.episodes,
                            progress=not args.no_progress, tensorboard=args.tensorboard,
@@ -183,9 +181,9 @@ def cmd_train(args) -> int:
         err(*stop.lines())
         return 128 + stop.signum  # 130 after Ctrl-C, 143 after SIGTERM, as if the signal had ended it
     if args.json:
-        print_json(result | {"already_finished": finished_before})
+        print_json(result)
         return 0
-    if finished_before:
+    if result["already_finished"]:
         err(*finished_lines(result, cfg))
     emit(summary_table(result), False, f"training run: {args.strategy} seed {args.seed}")
     err("evaluate it: " + shlex.join(["jam", "eval", "--policy", result["policy"], *_scenario_flags(args)]))

@@ -432,7 +432,7 @@ def _train_run(cfg: ScenarioConfig, strategy: str, seed: int, out_dir, episodes:
     paths.root.mkdir(parents=True, exist_ok=True)
     done = finished_run(paths.root, cfg, strategy, seed, total)
     if done is not None:
-        return _answer(done, paths)
+        return _answer(done, paths, already_finished=True)
     run = _Run(cfg, strategy, seed, total, paths, observation, parallel_filters)
     with _Stopper(stop_signals) as stop:
         try:
@@ -513,12 +513,12 @@ def curve_tail(path: Path, updates: int = 10) -> Optional[dict]:
             "all_jammed_pct": mean("all_jammed_pct"), "mean_episode_reward": mean("mean_episode_reward")}
 
 
-def _answer(done: dict, paths: RunPaths) -> dict:
-    """What train_run returns for a finished run, the first time or again: its done.json, with the
-    policy file where it is now (done.json names it from its own directory), the curve, and how the
-    run ended (``final``: its last updates, from the curve)."""
+def _answer(done: dict, paths: RunPaths, already_finished: bool = False) -> dict:
+    """What train_run returns for a finished run, the first time or again (``already_finished``): its
+    done.json, with the policy file where it is now (done.json names it from its own directory), the
+    curve, and how the run ended (``final``: its last updates, from the curve)."""
     return done | {"policy": str(paths.root / done.get("policy", paths.policy.name)), "curve": str(paths.curve),
-                   "final": curve_tail(paths.curve)}
+                   "final": curve_tail(paths.curve), "already_finished": already_finished}
 
 
 def summary_table(result: dict) -> dict:
