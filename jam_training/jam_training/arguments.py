@@ -38,7 +38,7 @@ def _add_loop_args(p: argparse.ArgumentParser, iterations: int, episodes: int) -
     """jam loop's arguments, which jam demo (a short loop) shares."""
     _add_scenario_args(p)
     p.add_argument("--iterations", type=int, default=iterations)
-    p.add_argument("--episodes", type=int, default=episodes, help="lockstep episodes per iteration")
+    p.add_argument("--episodes", type=int, default=episodes, help="lockstep episodes per iteration (default: %(default)s)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", help="bags, policies and logs, a new or empty directory (default: a temp dir)")
     p.add_argument("--json", action="store_true")
@@ -141,7 +141,7 @@ def build_parser(commands) -> argparse.ArgumentParser:
                    help="run the episodes through the ROS nodes in lockstep (evaluation seed set 0)")
     _add_ray_args(p, in_process_default=True)
     p.add_argument("--noise", type=float, help="bearing noise p_m (rad); shorthand for --set sensing.bearing_noise_std")
-    p.add_argument("--episodes", type=int, default=100, help="evaluation episodes per seed")
+    p.add_argument("--episodes", type=int, default=100, help="evaluation episodes per seed (default: %(default)s)")
     p.add_argument("--seeds", type=count_or_seeds, default=None,
                    help="seeds (training runs and evaluation sets) to evaluate: a count N (seeds 0..N-1; default 4; "
                         "--live: evaluation set 0 only) or a comma-separated list, e.g. 1,3, as jam sweep takes")
@@ -154,7 +154,7 @@ def build_parser(commands) -> argparse.ArgumentParser:
     p.add_argument("--policy", required=True, metavar="FILE", help="a MAPPO policy file (or run dir) of the scenario")
     p.add_argument("--out", default=None, help="default: jam_agent/jam_agent/policies/default_<scenario>.safetensors "
                                                "of the source tree (scripts/setup.sh installs it for the nodes)")
-    p.add_argument("--episodes", type=int, default=100, help="evaluation episodes per mode (and of the old default)")
+    p.add_argument("--episodes", type=int, default=100, help="evaluation episodes per mode, and of the old default (default: %(default)s)")
     p.add_argument("--force", action="store_true", help="replace the default even with a policy that jams less")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=commands.cmd_ship)
@@ -170,7 +170,7 @@ def build_parser(commands) -> argparse.ArgumentParser:
     p.add_argument("--strategies", default="mappo,mappo_det,ippo,nopf,heuristic,fixed,random,oracle",
                    help=f"comma-separated, of {', '.join(ALL_STRATEGIES)}")
     p.add_argument("--seeds", default="0,1,2,3")
-    p.add_argument("--episodes", type=int, default=5000, help="training episodes per run")
+    p.add_argument("--episodes", type=int, default=5000, help="training episodes per run (default: %(default)s)")
     p.add_argument("--eval-episodes", type=int, default=100)
     _add_ray_args(p)
     p.add_argument("--place", action="append", metavar="PATTERN=RESOURCE",
@@ -186,7 +186,7 @@ def build_parser(commands) -> argparse.ArgumentParser:
     p = sub.add_parser("ablate", help="the ablation grid: paper + each change, best - each change (resumable)")
     p.add_argument("--scenario", default="paper_2v2")
     p.add_argument("--seeds", default="0,1,2,3")
-    p.add_argument("--episodes", type=int, default=5000, help="training episodes per run")
+    p.add_argument("--episodes", type=int, default=5000, help="training episodes per run (default: %(default)s)")
     p.add_argument("--eval-episodes", type=int, default=100)
     _add_ray_args(p)
     p.add_argument("--rows", help="comma-separated row slugs (default: every row)")
@@ -203,7 +203,7 @@ def build_parser(commands) -> argparse.ArgumentParser:
     p.add_argument("--experiment", action="append", default=[], metavar="FIELD=VALUE",
                    help="override a BenchMARL ExperimentConfig field (default: the library's defaults)")
     p.add_argument("--seeds", default="0,1,2,3")
-    p.add_argument("--episodes", type=int, default=5000, help="training episodes per seed")
+    p.add_argument("--episodes", type=int, default=5000, help="training episodes per seed (default: %(default)s)")
     p.add_argument("--eval-episodes", type=int, default=100)
     _project_dir_arg(p, "--results", "results/runs", "where runs are saved")
     p.add_argument("--json", action="store_true")
