@@ -1,6 +1,7 @@
 """Sweeps and evaluation as Ray tasks: local Ray, resumability, failures, Ctrl-C, bit-identical results."""
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -102,10 +103,13 @@ def test_after_jobs_makes_each_job_once_when_what_it_waits_for_has_ended():
         return None if key == "skip" else Job(f"eval/{key}", print, {})
 
     after = AfterJobs([("a", {"a/0", "a/1"}), ("b", {"b/0"}), ("baseline", set()), ("skip", set())], make)
+    assert after.waiting() == 4
     assert [j.name for j in after()] == ["eval/baseline"]  # waits for nothing: at once; None: no job
+    assert after.waiting() == 2
     assert after(JobResult("a/0", True)) == []
     assert [j.name for j in after(JobResult("b/0", False))] == ["eval/b"]  # made with the failure to see
     assert [j.name for j in after(JobResult("a/1", True))] == ["eval/a"]
+    assert after.waiting() == 0
     assert after(JobResult("eval/a", True)) == []  # nothing is made twice
     assert made == [("baseline", []), ("skip", []), ("b", ["b/0"]), ("a", ["b/0"])]
     assert after.key_of == {"eval/baseline": "baseline", "eval/b": "b", "eval/a": "a"}
@@ -114,6 +118,19 @@ def test_after_jobs_makes_each_job_once_when_what_it_waits_for_has_ended():
         == ["A", "B"]
     saved = AfterJobs([("x", set())], lambda key, failed: {"saved": key})  # no job: make()'s own value
     assert saved() == [] and saved.values([]) == [{"saved": "x"}]
+
+
+def test_the_progress_total_counts_the_evaluations_to_come_from_the_start(local_ray, capsys):
+    """The third walkthrough: the bar's total grew from 2 to 3 when the cell's evaluation was made."""
+    from jam_training.experiments.cluster import AfterJobs, Cluster, Job
+
+    trained = [Job(f"cell/seed{s}", json.dumps, {"obj": s}) for s in (0, 1)]
+    evaluation = AfterJobs([("cell", {"cell/seed0", "cell/seed1"})], lambda key, failed: Job("cell/eval", json.dumps, {"obj": key}))
+    with Cluster() as cluster:  # joins the module's local Ray
+        results = cluster.run(evaluation() + trained, workers=1, progress=True, then=evaluation)
+    assert [r.name for r in results] == ["cell/seed0", "cell/seed1", "cell/eval"] and all(r.ok for r in results)
+    totals = {int(m) for m in re.findall(r"\b\d+/(\d+) ", capsys.readouterr().err)}
+    assert totals == {3}, totals
 
 
 def test_a_cell_is_evaluated_as_soon_as_its_seeds_are_trained(local_ray, tmp_path):

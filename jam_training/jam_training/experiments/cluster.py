@@ -141,6 +141,10 @@ class AfterJobs:
                 self._values[key] = made
         return jobs
 
+    def waiting(self) -> int:
+        """Keys still waiting: at most one job each is still to come."""
+        return len(self._waiting)
+
     def values(self, results: list[JobResult]) -> list:
         """Each key's value, in the order of the keys: make()'s own, or its job's result if it succeeded."""
         values = {**self._values, **{self.key_of[r.name]: r.value for r in results if r.ok and r.name in self.key_of}}
@@ -199,7 +203,11 @@ class Cluster:
         queue = list(enumerate(jobs))
         pending: dict = {}  # ObjectRef -> (index, job, start time)
         results: list[Optional[JobResult]] = [None] * len(jobs)
-        bar = tqdm(total=len(jobs), unit=unit, disable=not progress or not jobs, file=sys.stderr, dynamic_ncols=True)
+        # the total counts from the start the jobs then() is still to make (a cell's evaluation): it
+        # grew as they were made; it shrinks only for a key that needs no job after all
+        still_to_come = then.waiting if isinstance(then, AfterJobs) else (lambda: 0)
+        bar = tqdm(total=len(jobs) + still_to_come(), unit=unit, disable=not progress or not jobs, file=sys.stderr,
+                   dynamic_ncols=True)
         try:
             while queue or pending:
                 while queue and len(pending) < workers:
@@ -225,7 +233,8 @@ class Cluster:
                     if follow:
                         queue[:0] = [(len(results) + k, j) for k, j in enumerate(follow)]
                         results += [None] * len(follow)
-                        bar.total += len(follow)
+                    if bar.total != len(results) + still_to_come():
+                        bar.total = len(results) + still_to_come()
                         bar.refresh()
         except KeyboardInterrupt:
             bar.close()
