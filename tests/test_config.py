@@ -355,6 +355,15 @@ def test_a_set_error_names_the_set_and_close_field_names_not_the_preset_file(cap
     assert yaml.safe_load(capsys.readouterr().out)["world"]["jammers"] == [{"position": [10.0, 10.0], "facing": 0.5}]
 
 
+def test_an_override_error_from_python_names_the_overrides_not_set():
+    """The third walkthrough: load_scenario(name, overrides) from Python blamed a bad field on --set."""
+    for overrides, expected in [({"world.foo": 1}, "unknown field 'world.foo' (from overrides)"),
+                                ({"world.region_size": -1}, "invalid overrides value: field 'world.region_size'")]:
+        with pytest.raises(ConfigError) as err:
+            load_scenario("paper_2v2", overrides)
+        assert expected in str(err.value) and "--set" not in str(err.value), str(err.value)
+
+
 def test_a_node_s_override_error_names_its_overrides_parameter_not_set():
     for overrides, expected in [({"world.foo": 1}, "unknown field 'world.foo' (from parameter 'overrides')"),
                                 ({"world.region_size": -1}, "invalid parameter 'overrides' value: field 'world.region_size'")]:

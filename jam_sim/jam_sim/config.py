@@ -324,7 +324,7 @@ def _example(info) -> str:
     return yaml.safe_dump(value, default_flow_style=True, sort_keys=False, width=10_000).strip()
 
 
-def check_override_fields(nested: dict[str, Any], source: str = "--set",
+def check_override_fields(nested: dict[str, Any], source: str = "overrides",
                           model: type[BaseModel] = ScenarioConfig, prefix: str = "") -> None:
     """ConfigError naming the override (and ``source``) for a field the schema does not have, or for
     an item of a list (a list is given whole)."""
@@ -362,7 +362,7 @@ def _blames(field: str, overridden) -> bool:
     return any(field == k or field.startswith(k + ".") or k.startswith(field + ".") for k in overridden)
 
 
-def _format_error(err: ValidationError, source: str, overridden=(), override_source: str = "--set") -> str:
+def _format_error(err: ValidationError, source: str, overridden=(), override_source: str = "overrides") -> str:
     problems = []  # (blamed on the overrides, field, what is wrong)
     for e in err.errors():
         field = ".".join(str(p) for p in e["loc"]) or "<root>"
@@ -375,7 +375,7 @@ def _format_error(err: ValidationError, source: str, overridden=(), override_sou
         f"field '{f}'{f' (from {override_source})' if blamed else ''}: {why}" for blamed, f, why in problems)
 
 
-def from_dict(data: dict[str, Any], source: str = "dict", overridden=(), override_source: str = "--set") -> ScenarioConfig:
+def from_dict(data: dict[str, Any], source: str = "dict", overridden=(), override_source: str = "overrides") -> ScenarioConfig:
     """``overridden``: the dotted fields set by overrides, which an error in them is blamed on."""
     if not isinstance(data, dict):
         raise ConfigError(f"invalid scenario configuration ({source}): expected a mapping, got {type(data).__name__}")
@@ -440,10 +440,11 @@ def apply_recipe(data: dict[str, Any], recipe: Optional[str], overrides: Optiona
 
 
 def load_scenario(name_or_path: str | Path = "paper_2v2", overrides: Optional[dict[str, Any]] = None,
-                  recipe: Optional[str] = None, override_source: str = "--set") -> ScenarioConfig:
+                  recipe: Optional[str] = None, override_source: str = "overrides") -> ScenarioConfig:
     """A preset by name (``paper_2v2``) or a YAML file by path, then a training recipe (``recipe``, or
     the one the file or the overrides name in training.recipe; default paper), then dotted overrides
-    (``override_source``: where they came from, as an error about one names it)."""
+    (``override_source``: where they came from, as an error about one names it, e.g. "--set" for
+    the CLI's)."""
     path = Path(name_or_path)
     if not path.suffix:
         path = PRESET_DIR / f"{name_or_path}.yaml"

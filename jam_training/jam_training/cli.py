@@ -23,7 +23,8 @@ from .console import emit, err, note, print_json
 
 
 def _scenario(args) -> ScenarioConfig:
-    return load_scenario(args.scenario, parse_overrides(node_overrides(args)))  # --recipe is among them
+    # --recipe and --noise are among them, as the fields they stand for
+    return load_scenario(args.scenario, parse_overrides(node_overrides(args)), override_source="--set")
 
 
 def node_overrides(args) -> list[str]:
@@ -349,6 +350,7 @@ def cmd_marl(args) -> int:
     except ImportError as e:
         raise ConfigError(f"jam marl needs the MARL extra ({e.name} is missing): "
                           "pip install -r requirements-marl.txt -c constraints.txt") from None
+    load_scenario(args.scenario, parse_overrides(args.set), override_source="--set")  # a bad --set named as one
     result = run_marl(args.scenario, args.algorithm, _ints(args.seeds, "--seeds"), args.episodes, Path(args.results),
                       args.eval_episodes, parse_overrides(args.set), parse_overrides(args.experiment),
                       progress=not args.json)

@@ -79,7 +79,7 @@ def check_sweep(scenarios: list[str], strategies: list[str], overrides: dict, re
     except ValueError as err:
         raise ConfigError(str(err)) from None
     for sc in scenarios:
-        load_scenario(sc, overrides, recipe=recipe)
+        load_scenario(sc, overrides, recipe=recipe, override_source="--set")
 
 
 def train_cell(scenario: str, overrides: dict, recipe: str, strategy: str, seed: int, out_dir: str,
