@@ -163,7 +163,9 @@ HEADER = ["# Results", "",
           "Regenerate: the `jam sweep` runs that wrote them (the checkout's: `scripts/paper_scale.sh`; finished runs "
           "are skipped, unfinished ones resume), then `jam report`. A row's scale says its budget and any `--set`.", "",
           "Intervals are 95 % Student-t intervals over seeds (training seeds for trained strategies, "
-          "evaluation seed sets for baselines). Every evaluation of a cell uses the same evaluation episodes "
+          "evaluation seed sets for baselines). A table gives the half-width after ±, unclipped: over few seeds "
+          "(t = 3.18 at 4 seeds, 12.71 at 2) it can run past 0 or 100 %; the figures clip it to [0, 100] %. "
+          "Every evaluation of a cell uses the same evaluation episodes "
           "(common random numbers). \"all jammed\" is the paper's \"both jammed\" for two adversaries.", ""]
 # runs to 15,000 training episodes (`jam sweep ... --episodes 15000 --results`): Fig. 4's 30° beam, as the
 # paper's, and any other cell trained longer; each beside its 5,000-episode evaluation
