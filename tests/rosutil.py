@@ -19,11 +19,28 @@ import pytest
 _UNUSED_DOMAINS: list[int] = []
 
 
+TEST_DOMAINS = "JAM_TEST_DOMAINS"  # e.g. 80-99: the ROS domains the tests may use (default 1-100)
+
+
+def _test_domains() -> range:
+    text = os.environ.get(TEST_DOMAINS, "1-100")
+    try:
+        low, high = (int(x) for x in text.split("-"))
+    except ValueError:
+        raise pytest.UsageError(f"{TEST_DOMAINS}={text!r}: give LOW-HIGH, e.g. 80-99") from None
+    if not 0 <= low <= high <= 101:  # above 101, a domain's ports collide with Linux's ephemeral ones
+        raise pytest.UsageError(f"{TEST_DOMAINS}={text!r}: domains are 0-101 here")
+    return range(low, high + 1)
+
+
 def _worker_domains() -> list[int]:
-    """Domains 1-100; under pytest-xdist each worker takes its own share, so that two tests running
-    at once never meet on one domain."""
+    """The test domains; under pytest-xdist each worker takes its own share, so that two tests
+    running at once never meet on one domain."""
     worker, workers = os.environ.get("PYTEST_XDIST_WORKER", "gw0"), int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "1"))
-    return [d for d in range(1, 101) if d % workers == int(worker.removeprefix("gw")) % workers]
+    mine = [d for d in _test_domains() if d % workers == int(worker.removeprefix("gw")) % workers]
+    if not mine:
+        raise pytest.UsageError(f"{TEST_DOMAINS}: too few domains for {workers} workers")
+    return mine
 
 
 def ros_env(**extra) -> dict:

@@ -9,6 +9,8 @@ import sys
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
+from rosutil import ros_env
+
 ROOT = Path(__file__).resolve().parents[1]
 SOURCE = ROOT / "jam_interfaces" / "dds" / "fastdds_profiles.xml"
 NS = {"f": "http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles"}
@@ -33,7 +35,7 @@ def test_the_default_writer_profile_suppresses_nacks_briefly():
 def test_fast_dds_loads_the_profile_without_an_error(tmp_path):
     code = ("import rclpy; rclpy.init(); n = rclpy.create_node('profile_probe'); "
             "n.create_publisher(__import__('std_msgs.msg').msg.String, 'probe', 10); print('created')")
-    env = dict(os.environ, ROS_DOMAIN_ID="231")
+    env = ros_env()
     ok = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=60)
     assert ok.returncode == 0 and "created" in ok.stdout, ok.stderr
     assert "XMLPARSER" not in ok.stdout + ok.stderr, ok.stdout  # Fast DDS logs its errors to stdout

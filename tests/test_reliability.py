@@ -3,11 +3,16 @@ processes, the agent's acceptance rules, recover, the bounded latency window) an
 each must come out as expected, and the page must say so row by row."""
 import pytest
 
-pytestmark = [pytest.mark.ros, pytest.mark.alone]  # its own random domains, and timings
+from rosutil import ros_env
+
+pytestmark = [pytest.mark.ros, pytest.mark.alone]  # timings
 
 
-def test_quick_reliability_checks_all_pass_and_the_page_lists_them(tmp_path):
+def test_quick_reliability_checks_all_pass_and_the_page_lists_them(tmp_path, monkeypatch):
     from jam_training.cli import main
+    from jam_training.experiments import reliability
+
+    monkeypatch.setattr(reliability, "fresh_domain", lambda: ros_env()["ROS_DOMAIN_ID"])  # the suite's domains
 
     assert main(["report", "reliability", "--quick", "--docs", str(tmp_path)]) == 0
     page = (tmp_path / "reliability.md").read_text()

@@ -51,9 +51,14 @@ class Check:
 
 
 # -- helpers ---------------------------------------------------------------------------------------
+def fresh_domain() -> str:
+    """A ROS domain for one check's system (the suite's test of this page hands out its own)."""
+    return str(random.SystemRandom().randint(1, 100))
+
+
 def _env() -> dict:
     env = dict(os.environ)
-    env.update(ROS_DOMAIN_ID=str(random.SystemRandom().randint(1, 100)), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
+    env.update(ROS_DOMAIN_ID=fresh_domain(), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
                PYTHONUNBUFFERED="1")
     return env
 
