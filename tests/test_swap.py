@@ -276,3 +276,19 @@ def test_twenty_swaps_under_load_each_switch_every_agent_at_one_step(tmp_path, c
     assert len(changes[0]) == expected, f"{changes}\n{told}"
     # each success names the step it happened at, counted within its episode (it once said step 562 of 400)
     assert told_at == changes[0], f"{changes}\n{told}"
+
+
+def test_agents_that_stop_answering_after_the_commit_are_no_swap_and_say_why():
+    """The fourth walkthrough: a swap committed just before `jam up`'s last episode ended (it then
+    stops the agents) waited out its timeout and blamed the agents: 'committed at ..., but not seen
+    taking over within 10 s'. The agents did not refuse: they are gone, and the message says so."""
+    from types import SimpleNamespace
+
+    from jam_training.live.swap import _until_taken_over
+
+    answers = {"/jammer_0/agent": SimpleNamespace(policy_version="old", run_id=1, episode=5, step=399),
+               "/jammer_1/agent": None}  # the second has stopped: its STATUS goes unanswered
+    results = _until_taken_over(lambda t, **fields: answers[t], list(answers), "new", "episode 6 step 24", 10.0)
+    assert all(not r["success"] for r in results.values())
+    assert all(r["reason"] == "committed at episode 6 step 24, but /jammer_1/agent stopped answering before taking "
+               "over (has the system stopped? a stopped agent keeps no swap)" for r in results.values()), results

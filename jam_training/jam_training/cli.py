@@ -150,7 +150,8 @@ def cmd_swap(args) -> int:
         print_json(results)
     else:
         for agent, r in results.items():
-            print(f"{agent}: {'ok' if r['success'] else 'REFUSED'} {r['reason']}".rstrip())
+            # FAILED, not REFUSED: most failures are no refusal (an agent missing, gone, or silent)
+            print(f"{agent}: {'ok' if r['success'] else 'FAILED'} {r['reason']}".rstrip())
     return 0 if all_swapped(results) else 1
 
 

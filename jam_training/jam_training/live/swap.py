@@ -185,8 +185,9 @@ def _until_taken_over(call, targets: list[str], version: str, where: str, timeou
     deadline, last, still_since = time.monotonic() + timeout, None, time.monotonic()
     while time.monotonic() < deadline:
         status = {t: call(t, action=Reload.Request.STATUS) for t in targets}
-        if any(s is None for s in status.values()):
-            break
+        if gone := [t for t, s in status.items() if s is None]:  # e.g. jam up's last episode ended: it stops them
+            return {t: {"success": False, "reason": f"committed at {where}, but {', '.join(gone)} stopped answering "
+                        "before taking over (has the system stopped? a stopped agent keeps no swap)"} for t in targets}
         if all(s.policy_version == version for s in status.values()):
             return {t: {"success": True, "reason": f"took over at {where} with every agent"} for t in targets}
         positions = [(s.run_id, s.episode, s.step) for s in status.values()]
