@@ -430,3 +430,18 @@ def test_report_long_runs_and_ablation_given_empty_mean_none_not_the_checkouts(m
     assert main(["report", "--json", "--ablation", "--long-runs", ""]) == 0
     assert asked == {"tables": [], "long_runs": None}
     capsys.readouterr()
+
+
+def test_jam_up_says_on_its_console_when_the_agents_will_act_untrained(tmp_path, monkeypatch, capsys):
+    """The fourth walkthrough: `jam up --scenario my3v2.yaml` (no policy is shipped for it) said so
+    only in the agents' logs; its summary just named the version untrained-seed0."""
+    from jam_training.live import launcher
+
+    monkeypatch.setattr(launcher, "system_plan", lambda *a, **k: (_ for _ in ()).throw(_Planned()))
+    scenario = tmp_path / "my3v2.yaml"
+    scenario.write_text("world:\n  episode_steps: 40\n")
+    for argv, warned in [(["up", "--scenario", str(scenario)], True), (["up"], False)]:
+        with pytest.raises(_Planned):
+            main(argv + ["--episodes", "1"])
+        said = capsys.readouterr().err
+        assert ("no policy is shipped for scenario 'my3v2': the agents act with an untrained actor" in said) == warned, said
