@@ -430,3 +430,13 @@ def test_yaml_round_trip(name, tmp_path):
     p.write_text(text)
     assert load_scenario(p) == cfg
     assert again.to_yaml() == text
+
+
+def test_followers_that_would_start_below_the_region_are_refused():
+    """The fourth walkthrough: follower_start (40, 5) with 4 adversaries was accepted, and the world
+    clipped followers 2 and 3 (y = -5, -15) onto the edge, one on top of the other."""
+    with pytest.raises(ConfigError, match=r"follower 3 would start at y = -15, below the region: with 4 adversaries, "
+                                          r"follower_start y >= 20"):
+        load_scenario("paper_2v2", {"world.num_adversaries": 4, "world.follower_start": [40, 5]})
+    cfg = load_scenario("paper_2v2", {"world.num_adversaries": 4, "world.follower_start": [40, 20]})  # y 20, 10, 0
+    assert cfg.world.num_adversaries == 4

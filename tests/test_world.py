@@ -102,11 +102,12 @@ def test_reset_state_and_shapes():
     assert world.reset(7).shape == (3, 2, 4) and np.all(world.seeds == 7)
 
 
-def test_followers_start_clipped_to_region():
-    cfg = load_scenario("paper_2v4", overrides={"world.follower_start": [50.0, 15.0]})
+def test_followers_start_spaced_below_the_first_down_to_the_region_s_edge():
+    # one further down is refused by the configuration (test_config), no longer clipped onto the edge
+    cfg = load_scenario("paper_2v4", overrides={"world.follower_start": [50.0, 20.0]})
     world = BatchedWorld(cfg, 1)
     world.reset(0)
-    np.testing.assert_array_equal(world.pos[0], [[50, 60], [50, 15], [50, 5], [50, 0]])
+    np.testing.assert_array_equal(world.pos[0], [[50, 60], [50, 20], [50, 10], [50, 0]])
 
 
 def test_done_after_episode_steps():
