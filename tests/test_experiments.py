@@ -342,3 +342,19 @@ def test_table_iii_names_a_cells_set_and_orders_only_what_the_intervals_separate
     assert "decentralized heuristic ≈ MAPPO (stochastic) > random" in page, page
     evals = {k: {**r, "overrides": {}} for k, r in evals.items()}  # the paper's settings: its numbers beside
     assert "70 / 38 / 25" in "\n".join(_table_iii(evals))
+
+
+def test_the_sweep_s_result_lines_say_each_cell_s_budget():
+    """The fourth walkthrough: `paper_2v2  mappo  all jammed 71.3 %` named neither recipe nor budget."""
+    from jam_training.experiments.sweep import SweepResult
+
+    def cell(strategy, training_episodes, recipe=None):
+        return {"key": "paper_2v2", "strategy": strategy, "seeds": 1, "episodes": 50, "training_episodes": training_episodes,
+                "all_jammed_pct": {"mean": 71.25}, "mean_episode_reward": {"mean": 1000.0},
+                **({"recipe": recipe} if recipe else {})}
+
+    lines = SweepResult([cell("mappo", 200, "best"), cell("mappo", 200, "paper"), cell("heuristic", 0)], [], 2, []).evaluation_lines()
+    assert lines[0].endswith("all jammed   71.2 %  reward   1000.0  (best recipe, 200 training episodes x 1 seed(s), "
+                             "50 eval episodes each)"), lines
+    assert lines[1].endswith("(200 training episodes x 1 seed(s), 50 eval episodes each)"), lines
+    assert lines[2].endswith("(1 seed(s), 50 eval episodes each)"), lines

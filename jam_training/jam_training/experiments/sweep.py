@@ -126,8 +126,15 @@ class SweepResult:
                 "failures": [{"job": f.name, "error": f.error} for f in self.failures]}
 
     def evaluation_lines(self) -> list[str]:
+        """One line per cell, with its budget: training episodes (a trained strategy) x seeds, and
+        evaluation episodes per seed."""
+        def budget(r: dict) -> str:
+            recipe = f"{r['recipe']} recipe, " if r.get("recipe") not in (None, "paper") else ""
+            trained = f"{r['training_episodes']} training episodes x " if r.get("training_episodes") else ""
+            return f"{recipe}{trained}{r['seeds']} seed(s), {r['episodes']} eval episodes each"
+
         return [f"{r['key']:<24} {r['strategy']:<10} all jammed {r['all_jammed_pct']['mean']:6.1f} %  "
-                f"reward {r['mean_episode_reward']['mean']:8.1f}" for r in self.evaluations]
+                f"reward {r['mean_episode_reward']['mean']:8.1f}  ({budget(r)})" for r in self.evaluations]
 
     def summary_lines(self) -> list[str]:
         out = [f"sweep: {self.trained} training run(s) done, {len(self.evaluations)} cell(s) evaluated, "
