@@ -277,7 +277,11 @@ def test_bench_train_refuses_a_recipe_as_it_times_both(capsys):
 
 
 def test_report_json_is_one_object_naming_the_page(tmp_path, capsys):
-    (tmp_path / "runs").mkdir()
+    import shutil
+
+    saved = tmp_path / "runs" / "paper_2v2" / "heuristic"  # one evaluation: a page with nothing is refused
+    saved.mkdir(parents=True)
+    shutil.copy(Path(__file__).resolve().parents[1] / "results/runs/paper_2v2/heuristic/eval.json", saved)
     assert main(["report", "--results", str(tmp_path / "runs"), "--docs", str(tmp_path / "docs"), "--long-runs",
                  str(tmp_path / "long"), "--ablation", str(tmp_path / "abl"), "--json"]) == 0
     assert json.loads(capsys.readouterr().out) == {"page": str(tmp_path / "docs" / "results.md")}

@@ -9,7 +9,7 @@ from typing import Optional, Sequence
 
 import numpy as np
 
-from jam_sim.config import project_root
+from jam_sim.config import ConfigError, project_root
 
 from ..strategies import BASELINES, STRATEGIES
 
@@ -84,18 +84,38 @@ def _overridden(r: dict) -> str:
     return "".join(f"; --set {k}={v}" for k, v in sorted(_overrides(r).items()))
 
 
+def _half_width(m: dict) -> Optional[float]:
+    """A metric's 95 % half-width, or None where it has none (one seed: NaN or None)."""
+    ci = m.get("ci95")
+    return ci if m.get("n", 1) > 1 and ci is not None and ci == ci else None
+
+
 def _ordering(evals: dict, key: str, strategies: list[str]) -> str:
     """'A > B ≈ C' by mean all-jammed %: '>' where the 95 % intervals are apart, '≈' where they overlap
     (that order is not established by the seeds)."""
     def interval(s):
         m = evals[(key, s)]["all_jammed_pct"]
-        half = m["ci95"] if m.get("n", 1) > 1 and m["ci95"] == m["ci95"] else 0.0  # NaN: one seed
+        half = _half_width(m) or 0.0
         return m["mean"] - half, m["mean"] + half
 
     out = label(strategies[0], evals[(key, strategies[0])])
     for above, below in zip(strategies, strategies[1:]):
         out += (" > " if interval(above)[0] > interval(below)[1] else " ≈ ") + label(below, evals[(key, below)])
     return out
+
+
+def _ordering_line(evals: dict, key: str, strategies: list[str]) -> str:
+    """The ordering sentence under a table: by the intervals where a row has one, else (every row one
+    seed or evaluation set) only the order of the means, said to be that."""
+    if any(_half_width(evals[(key, s)]["all_jammed_pct"]) is not None for s in strategies):
+        return ("Ordering by all-jammed % (decentralized strategies; ≈ where the 95 % intervals overlap): "
+                + _ordering(evals, key, strategies) + ".")
+    means = [evals[(key, s)]["all_jammed_pct"]["mean"] for s in strategies]
+    out = label(strategies[0], evals[(key, strategies[0])])
+    for (above, below), s in zip(zip(means, means[1:]), strategies[1:]):
+        out += (" > " if above > below else " = ") + label(s, evals[(key, s)])
+    return ("Order of the mean all-jammed % (decentralized strategies; every row has one seed or evaluation "
+            "set, so no interval: an order of means that the runs do not establish): " + out + ".")
 
 
 def _scale(r: dict) -> str:
@@ -115,7 +135,7 @@ def _plot_curves(ax, curves, label):
     eps = curves[0][:n, 0]
     # the paper's Fig. 4 plots the cumulative average of the summed episode reward
     cum = np.stack([np.cumsum(c[:n, 1]) / np.arange(1, n + 1) for c in curves])
-    ax.plot(eps, cum.mean(0), label=f"{label} ({len(curves)} seeds)")
+    ax.plot(eps, cum.mean(0), label=f"{label} ({len(curves)} seed{'' if len(curves) == 1 else 's'})")
     if len(curves) > 1:
         ax.fill_between(eps, cum.min(0), cum.max(0), alpha=0.2)
 
@@ -131,8 +151,8 @@ def _targets(evals: dict) -> list[str]:
     out = ["## Targets of the best recipe (checked by `jam report` from the saved evaluations)", "",
            "| target | measured | met |", "|---|---|---|"]
 
-    def row(target, measured, ok):
-        out.append(f"| {target} | {measured} | {'yes' if ok else '**no**'} |")
+    def row(target, measured, ok):  # ok None: not measured (a cell nobody ran)
+        out.append(f"| {target} | {measured} | {'n/a' if ok is None else 'yes' if ok else '**no**'} |")
 
     best = _best_of(evals, "paper_2v2")
     if best is None:
@@ -144,16 +164,23 @@ def _targets(evals: dict) -> list[str]:
     row("... and every seed >= 90 %", ", ".join(f"{v:.1f}" for v in seeds), min(seeds) >= 90)
     for key, what in (("paper_2v2_pm0.05", "p_m 0.05"), ("paper_2v2", "p_m 0.1"), ("paper_2v2_pm0.2", "p_m 0.2"),
                       ("paper_2v2_pm0.3", "p_m 0.3"), ("paper_2v3", "2v3, p_m 0.1"), ("paper_2v4", "2v4, p_m 0.1")):
-        b, h = _best_of(evals, key), evals.get((key, "heuristic"))
+        # the plain heuristic where it was run, else the heuristic under the best recipe (a sweep with
+        # --recipe best runs only that one: <key>/heuristic_best)
+        b, hb = _best_of(evals, key), evals.get((key, "heuristic@best"))
+        h = evals.get((key, "heuristic")) or hb
         if b is None or h is None:
-            row(f"beats the heuristic at {what}", "not run", False)
+            missing = [n for n, r in (("the best recipe", b), ("the heuristic", h)) if r is None]
+            row(f"beats the heuristic at {what}", "not run" if len(missing) == 2 else f"not run ({missing[0]} not "
+                "evaluated)", None)
             continue
         d = b["all_jammed_pct"]["mean"] - h["all_jammed_pct"]["mean"]
-        hb, hu = evals.get((key, "heuristic@best")), evals.get((key, "heuristic_unowned"))
-        extra = f"; heuristic with the recipe's filter {_fmt(hb['all_jammed_pct'])}" if hb else ""
+        hu = evals.get((key, "heuristic_unowned"))
+        # the row names the heuristic it compares with where it is not the plain one
+        which, note = (" with the recipe's filter", "; the plain heuristic not run") if h is hb else ("", "")
+        extra = f"; heuristic with the recipe's filter {_fmt(hb['all_jammed_pct'])}" if hb and h is not hb else ""
         if hu and key.startswith(("paper_2v3", "paper_2v4")):  # where it differs from the heuristic
             extra += f"; heuristic + the unowned that fit {_fmt(hu['all_jammed_pct'])}"
-        row(f"beats the heuristic at {what} (all jammed %)",
+        row(f"beats the heuristic{which} at {what} (all jammed %{note})",
             f"{_fmt(b['all_jammed_pct'])} vs {_fmt(h['all_jammed_pct'])} ({d:+.1f} points{extra}; {_scale(b)})", d > 0)
     return out + [""]
 
@@ -208,8 +235,7 @@ def _table_iii(evals: dict) -> list[str]:
     ranked = sorted((s for s in ORDER if ("paper_2v2", s) in evals and s != "oracle"),
                     key=lambda s: -evals[("paper_2v2", s)]["all_jammed_pct"]["mean"])
     if ranked:
-        lines += ["", "Ordering by all-jammed % (decentralized strategies; ≈ where the 95 % intervals overlap): "
-                  + _ordering(evals, "paper_2v2", ranked) + ".", ""]
+        lines += ["", _ordering_line(evals, "paper_2v2", ranked), ""]
     if ("paper_2v2", "benchmarl_mappo") in evals:
         lines += ["The BenchMARL row is `jam marl --algorithm mappo` (docs/marl.md): BenchMARL's own MAPPO with "
                   "every default of the library (its experiment, algorithm and MLP configs), on the paper recipe's "
@@ -327,7 +353,7 @@ def _style(colors, sid: str) -> dict:
 
 def _budget(r: dict) -> str:
     if r["strategy"] in BASELINES:
-        return f"{r['episodes']} eval ep. x {r['seeds']} sets"
+        return f"{r['episodes']} eval ep. x {r['seeds']} set{'' if r['seeds'] == 1 else 's'}"
     return f"{r.get('training_episodes', '?')} ep. x {r['seeds']} seed{'' if r['seeds'] == 1 else 's'}"
 
 
@@ -411,6 +437,17 @@ def _ablation(roots: list[Path]) -> list[str]:
     return lines + [""]
 
 
+def _nothing_to_report(root: Path) -> str:
+    """Why a results directory gives no page: no saved evaluation in the layout the report reads
+    (`jam train` runs are trained, not evaluated), and what writes one."""
+    runs = sum(1 for _ in root.rglob("done.json")) if root.is_dir() else 0
+    found = f"; it holds {runs} trained run(s) (done.json), which the report does not evaluate" if runs else ""
+    return (f"no saved evaluations found under {root} (the report reads <scenario>/<strategy>/eval*.json){found}. "
+            f"`jam sweep --results {root}` trains and evaluates in that layout; to evaluate one policy, save the "
+            f"output of `jam eval --policy RUN/policy.safetensors --json` as {root}/<scenario>/<name>/eval.json "
+            "(Table III is scenario paper_2v2)")
+
+
 def write_report(root: Path = Path("results/runs"), docs: Path = Path("docs"),
                  ablation: Sequence[Path] = ABLATION_TABLES, long_runs: Optional[Path] = LONG_RUNS) -> Path:
     import matplotlib
@@ -418,12 +455,15 @@ def write_report(root: Path = Path("results/runs"), docs: Path = Path("docs"),
     import matplotlib.pyplot as plt
 
     evals = load_evals(root)
+    tables = _ablation([Path(a) for a in ablation])
+    if not evals and not tables:
+        raise ConfigError(_nothing_to_report(root))
     figs = docs / "figures"
     figs.mkdir(parents=True, exist_ok=True)
     lines = [line.format(root=f"{shown(root)}/") for line in HEADER] + _table_iii(evals) + _fig4(plt, root, figs, Path(long_runs) if long_runs else None)
     for figure in NOISE_FIGURES:
         lines += _noise_figure(plt, evals, figs, *figure)
-    lines += _targets(evals) + _ablation([Path(a) for a in ablation])
+    lines += _targets(evals) + tables
     notes = docs / "results_notes.md"
     if notes.exists():  # hand-written discussion lives in its own file and is appended verbatim
         lines += ["", notes.read_text()]
