@@ -173,7 +173,8 @@ def test_a_finished_run_answers_only_for_the_run_it_is(tmp_path):
 
     best = load_scenario("paper_2v2", SMALL, recipe="best")
     done = train_run(best, "mappo", 0, tmp_path / "best", episodes=2, progress=False)
-    assert train_run(best, "mappo", 0, tmp_path / "best", episodes=2, progress=False) == done
+    again = train_run(best, "mappo", 0, tmp_path / "best", episodes=2, progress=False)
+    assert again == done | {"already_finished": True} and done["already_finished"] is False
     # the caller is told where the policy is; done.json names it from its own directory
     assert done["policy"] == str(tmp_path / "best" / "policy.safetensors")
     assert json.loads((tmp_path / "best" / "done.json").read_text())["policy"] == "policy.safetensors"
