@@ -136,7 +136,8 @@ def build_parser(commands) -> argparse.ArgumentParser:
                    help="default: the policy (--policy, else the scenario's shipped default) as its file records: "
                         "its strategy and acting mode, exactly as a live agent acts with it")
     p.add_argument("--policy", help="checkpoint file, run dir or root of seed*/ runs (default: the sweep's, "
-                                    "results/runs/<scenario>[_pm<noise>]/<strategy>[_<recipe>])")
+                                    "results/runs/<scenario>[_pm<noise>]/<strategy>[_<recipe>]); a --recipe "
+                                    "other than the one that trained it is refused")
     p.add_argument("--live", action="store_true",
                    help="run the episodes through the ROS nodes in lockstep (evaluation seed set 0)")
     _add_ray_args(p, in_process_default=True)

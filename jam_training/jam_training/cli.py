@@ -225,7 +225,8 @@ def cmd_eval(args) -> int:
                               f"machine's ROS nodes: give --policy or nothing, not {', '.join(given)}")
     with tempfile.TemporaryDirectory(prefix="jam_eval_") as scratch:  # the untrained actor's file, if needed
         plan = eval_plan(cfg, args.strategy, args.policy, args.noise, load_scenario(args.scenario).sensing
-                         .bearing_noise_std, 1 if args.live else args.seeds or 4, Path(scratch))
+                         .bearing_noise_std, 1 if args.live else args.seeds or 4, Path(scratch),
+                         args.recipe or parse_overrides(args.set).get("training.recipe"))  # a policy's own, or refused
         err(*plan.warnings)
         if plan.untrained and args.address:  # the actor's file is in this machine's scratch directory
             raise ConfigError(f"no shipped default policy for '{cfg.name}' to evaluate on the cluster at "
@@ -241,7 +242,7 @@ def cmd_eval(args) -> int:
     # what it ran under, as a sweep's evaluation records it: a saved result says so itself
     result["overrides"] = {k: v for k, v in parse_overrides(args.set).items() if k != "training.recipe"}
     emit(result if args.json else summary_table(result, cfg), args.json,
-         "evaluation (mean +- 95 % interval over seeds)")
+         f"evaluation (mean +- 95 % interval over {result['interval_over']})")
     return 0
 
 

@@ -21,7 +21,8 @@ from jam_sim.config import ConfigError, ScenarioConfig
 from jam_sim.metrics import JamMetrics
 
 from ..strategies import get_strategy
-from .policies import eval_policy, first_policy_file, make_controller, policy_files, training_warnings
+from .policies import (check_recipe, eval_policy, first_policy_file, make_controller, policy_files, training_record,
+                       training_warnings)
 
 METRICS = ("leader_jammed_pct", "follower_jammed_pct", "all_jammed_pct", "mean_episode_reward")
 # Student t quantiles t_{0.975, n-1} for small n (the paper uses 4 seeds)
@@ -164,15 +165,70 @@ def evaluate(cfg: ScenarioConfig, strategy: str, episodes: int, seeds: Union[int
 
 
 def summary_table(result: dict, cfg: ScenarioConfig) -> dict:
-    """`jam eval`'s table of an evaluation: each metric as mean +- 95 % interval."""
+    """`jam eval`'s table of an evaluation: its training budget and scale (evaluation_scale), then
+    each metric as mean +- 95 % interval."""
     table = {"strategy": result["label"], "scenario": cfg.name, "p_m": cfg.sensing.bearing_noise_std,
-             "episodes x seeds": f"{result['episodes']} x {result['seeds']}"}
+             "budget": evaluation_scale(result)}
     if result.get("overrides"):
         table["overrides (--set)"] = ", ".join(f"{k}={v}" for k, v in sorted(result["overrides"].items()))
     for k in METRICS:
         m = result[k]
         table[k] = f"{m['mean']:.2f} +- {m['ci95']:.2f}" if m["n"] > 1 else f"{m['mean']:.2f}"
     return table
+
+
+def training_budget(result: dict) -> dict:
+    """What trained the policies of an evaluation record (summarize's), as `jam eval` records it:
+    ``interval_over`` - "evaluation sets" when one policy acted on every seed (a file, one run, a
+    baseline: its seeds are evaluation seed sets), else "training seeds" (each seed's run on its own
+    set) - and, where their files or runs' done.json say it, ``training_episodes`` (one budget; 0 for
+    a baseline), ``training_episodes_per_seed`` (budgets that differ), ``training_seed`` (one policy)
+    or ``training_seeds``."""
+    files = result.get("policies")
+    if files is None:  # a baseline: not trained
+        return {"training_episodes": 0, "interval_over": "evaluation sets"}
+    one = len({tuple(fs) for fs in files}) == 1
+    records = [training_record(Path(fs[0])) for fs in (files[:1] if one else files)]  # a run's first file: its own
+    out = {"interval_over": "evaluation sets" if one else "training seeds"}
+    budgets = [r["episodes"] for r in records]
+    if None not in budgets:
+        if len(set(budgets)) == 1:
+            out["training_episodes"] = budgets[0]
+        else:
+            out["training_episodes_per_seed"] = budgets
+    seeds = [r["seed"] for r in records]
+    if one and seeds[0] is not None:
+        out["training_seed"] = seeds[0]
+    elif not one and None not in seeds:
+        out["training_seeds"] = seeds
+    return out
+
+
+def evaluation_scale(result: dict) -> str:
+    """One line of what was evaluated, in report's words: the training budget ("training budget
+    unknown" where nothing records it), the evaluation episodes per set, and what the interval is over."""
+    n, sets = result["seeds"], f"{result['seeds']} evaluation set{'' if result['seeds'] == 1 else 's'}"
+    over = result.get("interval_over", "training seeds")
+    if "policies" not in result:
+        trained = "not trained (baseline)"
+    elif result.get("untrained"):
+        trained = "not trained (untrained actor)"
+    elif over == "evaluation sets":
+        episodes, seed = result.get("training_episodes"), result.get("training_seed")
+        trained = "training budget unknown" if episodes is None else \
+            f"policy trained {episodes} episodes" + ("" if seed is None else f" (seed {seed})")
+    else:
+        seeds = result.get("training_seeds") or result.get("seed_ids")
+        which = f" (seeds {', '.join(map(str, seeds))})" if seeds else ""
+        if "training_episodes" in result:
+            trained = f"{n} policies trained {result['training_episodes']} episodes each{which}"
+        elif "training_episodes_per_seed" in result:
+            trained = f"{n} policies trained {', '.join(map(str, result['training_episodes_per_seed']))} episodes{which}"
+        else:
+            trained = f"{n} policies{which}, training budget unknown"
+        sets = f"{n} training seeds, each on its own evaluation set"
+    interval = "no interval" if n == 1 else f"interval over {over}"
+    return f"{trained}; {result['episodes']} eval episode{'' if result['episodes'] == 1 else 's'} x {sets}; {interval}"
 
 
 def run_in_process(cfg: ScenarioConfig, episodes: int, envs: int, seed: int, deterministic: Optional[bool],
@@ -220,16 +276,19 @@ class EvalPlan:
         return "" if self.untrained or not self.policy else str(first_policy_file(self.policy))
 
     def labelled(self, result: dict) -> dict:
+        """``result`` with what trained its policies (training_budget), and the untrained actor named."""
         if self.untrained:
-            result |= {"label": "untrained actor (policy seed 0)", "policies": [["untrained-seed0"]] * result["seeds"]}
-        return result
+            return result | {"label": "untrained actor (policy seed 0)", "policies": [["untrained-seed0"]] * result["seeds"],
+                             "untrained": True, "training_episodes": 0, "interval_over": "evaluation sets"}
+        return result | training_budget(result)
 
 
 def eval_plan(cfg: ScenarioConfig, strategy: Optional[str], policy: Optional[str], noise: Optional[float],
-              own_noise: float, seeds: int, scratch: Path) -> EvalPlan:
+              own_noise: float, seeds: int, scratch: Path, recipe: Optional[str] = None) -> EvalPlan:
     """`jam eval`'s plan (evaluation.policies.eval_policy), its policy files resolved up front (a
-    missing run, a baseline given a policy or a policy another strategy made: ConfigError), with a
-    warning for each policy used outside its training scenario, or for the untrained actor."""
+    missing run, a baseline given a policy, a policy another strategy made or another ``recipe`` -
+    the one asked for, --recipe - trained: ConfigError), with a warning for each policy used outside
+    its training scenario, or for the untrained actor (made under ``recipe``: no file of its own)."""
     from jam_agent.checkpoint import CheckpointError, load_acting_policy
     from jam_agent.policies import no_default_warning
 
@@ -240,5 +299,7 @@ def eval_plan(cfg: ScenarioConfig, strategy: Optional[str], policy: Optional[str
             load_acting_policy(str(f), cfg, get_strategy(strategy).observation)
     except (FileNotFoundError, CheckpointError) as e:
         raise ConfigError(str(e)) from None
+    if not untrained:
+        check_recipe(files, recipe)
     warnings = [no_default_warning(cfg)] if untrained else training_warnings(cfg, files)
     return EvalPlan(strategy, policy, untrained, [f"jam eval: warning: {w}" for w in warnings])

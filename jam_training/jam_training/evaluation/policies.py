@@ -5,6 +5,7 @@ results/runs (or given); a baseline is a controller of jam_agent.baselines.
 """
 from __future__ import annotations
 
+import json
 from pathlib import Path
 from typing import Optional, Sequence, Union
 
@@ -190,6 +191,78 @@ def eval_policy(cfg: ScenarioConfig, strategy: Optional[str], policy: Optional[s
         if at_noise.exists() or noise != own_noise:
             policy = str(at_noise)
     return strategy, policy, False
+
+
+def recorded_recipe(meta: dict[str, str]) -> str:
+    """The recipe a policy file was trained with: its ``recipe``; a file that records none is read as
+    checkpoint.training_scenario reads it, the paper recipe's (files from before it was recorded)."""
+    return meta.get("recipe") or "paper"
+
+
+def check_recipe(files: Sequence[Path], recipe: Optional[str]) -> None:
+    """Refuse an explicit --recipe ``recipe`` that contradicts a policy file's own (ConfigError naming
+    both): the file's belief encoding, filter process noise and architecture act whatever the recipe,
+    or - in a file that records no filter process noise - the recipe's would, which the policy was not
+    trained with; either way the result would be labelled with a recipe that did not train it."""
+    if not recipe:
+        return
+    for f in files:
+        try:
+            meta = read_metadata(f)
+        except CheckpointError:
+            continue  # not a jam policy: loading it says why
+        own = recorded_recipe(meta)
+        if own != recipe:
+            how = "" if meta.get("recipe") else " (it records none: the paper recipe's, from before recipes were recorded)"
+            raise ConfigError(f"--recipe {recipe} contradicts {f}, a policy trained with the '{own}' recipe{how}: "
+                              f"jam eval evaluates a policy under the recipe that trained it; drop --recipe "
+                              f"(or give --recipe {own}), or evaluate a '{recipe}' policy (--policy, or --strategy "
+                              f"<strategy> --recipe {recipe} without --policy: the sweep's runs)")
+
+
+def training_record(f: Path) -> dict:
+    """What trained the policy file ``f``, as far as it is recorded: {"episodes": n, "seed": k}, None
+    for what is not known. From the done.json of the run that exported it (beside ``f``, or beside the
+    run's file it was shipped from), when that run's policy has ``f``'s weights or ``f`` is one of its
+    per-jammer actors; else from ``f``'s metadata: training_episodes (0 there is what save_policy
+    records when given none: unknown) and seed (a training checkpoint's)."""
+    try:
+        meta = read_metadata(f)
+    except CheckpointError:
+        return {"episodes": None, "seed": None}
+    done = _run_record(Path(f), meta)
+    source = done if done is not None else {"episodes": meta.get("training_episodes"), "seed": meta.get("seed")}
+    episodes, seed = _int_or_none(source.get("episodes")), _int_or_none(source.get("seed"))
+    return {"episodes": episodes if episodes or done is not None else None, "seed": seed}
+
+
+def _run_record(f: Path, meta: dict[str, str]) -> Optional[dict]:
+    """The done.json of the `jam train` run ``f`` (metadata ``meta``) is the policy of; None if none is found."""
+    places = [f.parent] + ([project_path(meta["shipped_from"]).parent] if meta.get("shipped_from") else [])
+    for run in places:
+        try:
+            done = json.loads((run / "done.json").read_text())
+        except (OSError, ValueError):
+            continue
+        if not isinstance(done, dict) or not done.get("policy_version"):
+            continue
+        if done["policy_version"] == meta.get("version"):
+            return done
+        try:  # one of the run's per-jammer actors (IPPO), saved with its policy.safetensors
+            same_run = run == f.parent and read_metadata(run / str(done.get("policy", "policy.safetensors"))).get(
+                "version") == done["policy_version"] and meta.get("training_episodes") == str(done.get("episodes"))
+        except CheckpointError:
+            same_run = False
+        if same_run:
+            return done
+    return None
+
+
+def _int_or_none(value) -> Optional[int]:
+    try:
+        return int(value)
+    except (TypeError, ValueError):
+        return None
 
 
 def training_warnings(cfg: ScenarioConfig, files: Sequence[Path]) -> list[str]:
