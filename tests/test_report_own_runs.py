@@ -95,3 +95,11 @@ def test_legends_say_1_seed_and_1_set():
     assert report._budget(_eval("heuristic", None, 90.0, seeds=1)) == "50 eval ep. x 1 set"
     assert report._budget(_eval("heuristic", None, 90.0, seeds=4)) == "50 eval ep. x 4 sets"
     assert report._budget(_eval("mappo", None, 90.0, seeds=1)) == "40 ep. x 1 seed"
+
+
+def test_a_saved_jam_eval_of_one_policy_is_scaled_as_one_run_on_evaluation_sets():
+    """The advice above saves `jam eval --json` of one policy: its 4 seeds are 4 evaluation sets of
+    one trained run, not 4 training seeds (the page read '? training episodes x 4 seeds')."""
+    one = _eval("mappo", "best", 80.0, seeds=4) | {"interval_over": "evaluation sets", "training_seed": 0}
+    assert report._scale(one) == "one policy (seed 0), 40 training episodes; 50 eval episodes x 4 sets"
+    assert report._scale(_eval("mappo", "best", 80.0, seeds=4)) == "40 training episodes x 4 seeds; 50 eval episodes each"

@@ -123,6 +123,10 @@ def _scale(r: dict) -> str:
     if r["strategy"] in BASELINES:  # its seeds are evaluation sets (of r['episodes'] episodes each)
         return (f"not trained; {r['episodes']} eval episodes x {r['seeds']} set{'' if r['seeds'] == 1 else 's'}{one}"
                 + _overridden(r))
+    if r.get("interval_over") == "evaluation sets":  # a `jam eval` of one policy, saved here: one training run
+        seed = f" (seed {r['training_seed']})" if "training_seed" in r else ""
+        return (f"one policy{seed}, {r.get('training_episodes', '?')} training episodes; {r['episodes']} eval episodes "
+                f"x {r['seeds']} set{'' if r['seeds'] == 1 else 's'}{one}" + _overridden(r))
     seeds = f"{r['seeds']} seed{'' if r['seeds'] == 1 else 's'}{one}"
     return f"{r.get('training_episodes', '?')} training episodes x {seeds}; {r['episodes']} eval episodes each" \
         + _overridden(r)
