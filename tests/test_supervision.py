@@ -49,6 +49,7 @@ def _episodes_done(log: Path) -> int:
 
 @pytest.mark.ros
 @pytest.mark.slow
+@pytest.mark.alone  # how far the run goes on before the recorder's death holds it depends on the load
 def test_jam_up_survives_kill_9_of_an_agent_and_of_the_recorder(tmp_path):
     from jam_bag import bag_info, recover
     from jam_contract import topics
@@ -317,6 +318,31 @@ def test_supervisor_restarts_with_back_off_then_gives_up_naming_the_error(tmp_pa
         assert system.started[-1][2] == {"output": str(tmp_path / "bag.1")}
         assert sup.bags == [str(tmp_path / "bag"), str(tmp_path / "bag.1")]
         assert any("root.recorder was killed by SIGKILL" in s for s in said)
+    finally:
+        for key in list(system.procs):
+            system.stop(key)
+
+
+def test_a_simulator_that_does_not_answer_its_pause_is_said_not_to_be_held(tmp_path):
+    """A CI run under load lost two episodes from the bags after a kill -9 of the recorder: the hold
+    failed (2 s to find /simulator/pause, 2 s for its answer) and nobody said so. A failed hold is
+    said; a failed resume is tried once more."""
+    from jam_training.live.launcher import NodeSpec
+    from jam_training.live.supervisor import RestartPolicy, Supervisor
+
+    plan = [NodeSpec("jam_bag", "recorder", "recorder", "/", {"output": str(tmp_path / "bag")}),
+            NodeSpec("jam_sim", "simulator", "simulator")]
+    system = _FakeSystem(tmp_path, plan, {"recorder": "sleep 30", "simulator": "sleep 30"})
+    for spec in plan:
+        system.start(spec)
+    said, holds = [], []
+    sup = Supervisor(system, RestartPolicy(backoff_s=(0.1,)), said.append, hold=lambda paused: holds.append(paused) and False)
+    try:
+        os.kill(system.procs["root.recorder"].pid, signal.SIGKILL)
+        wait_for(lambda: sup.check() is None and sup.restarts["root.recorder"] == 1, 5, what="recorder restart")
+        assert holds == [True, False, False]  # the resume asked twice
+        assert any("the simulator did not answer its ~/pause: the run goes on unrecorded" in s for s in said), said
+        assert any("did not answer its ~/pause to resume" in s for s in said), said
     finally:
         for key in list(system.procs):
             system.stop(key)

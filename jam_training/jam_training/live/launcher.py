@@ -351,12 +351,16 @@ class SimulatorHold(_PrivateClient):
 
         self._client = self._node.create_client(SetBool, "/simulator/pause")
 
-    def __call__(self, paused: bool) -> None:
+    def __call__(self, paused: bool) -> bool:
+        """Whether the simulator answered (a busy machine may take seconds: 5 s each to find the
+        service and for the answer)."""
         from std_srvs.srv import SetBool
 
         self.connect()
-        if self._client.wait_for_service(timeout_sec=2.0):
-            self._result(self._client.call_async(SetBool.Request(data=paused)))
+        if not self._client.wait_for_service(timeout_sec=5.0):
+            return False
+        answer = self._result(self._client.call_async(SetBool.Request(data=paused)), timeout=5.0)
+        return answer is not None and answer.success
 
 
 class TeamPolicy(_PrivateClient):

@@ -94,13 +94,13 @@ class Supervisor:
     SUPERVISED = ("agent", "recorder")
 
     def __init__(self, system, policy: RestartPolicy = RestartPolicy(), progress: Optional[Callable] = None,
-                 hold: Optional[Callable[[bool], None]] = None, recorder_ready: Optional[Callable[[], bool]] = None,
+                 hold: Optional[Callable[[bool], bool]] = None, recorder_ready: Optional[Callable[[], bool]] = None,
                  team_policy: Optional[Callable[[list[str]], Optional[str]]] = None):
         """``hold(True/False)`` pauses and resumes the simulator while the recorder is away (so that
-        nothing runs unrecorded), ``recorder_ready()`` waits until a restarted recorder hears everyone,
+        nothing runs unrecorded; False: the simulator did not answer), ``recorder_ready()`` waits until a restarted recorder hears everyone,
         ``team_policy(agent node names)`` is the policy file those agents act with now (None: unknown):
         a restarted agent takes it, not the one the run started with (a `jam swap` may have replaced it)."""
-        self.hold = hold or (lambda paused: None)
+        self.hold = hold or (lambda paused: True)
         self.team_policy = team_policy or (lambda agents: None)
         self.known_team_policy: Optional[str] = None  # the last answer of team_policy
         self.recorder_ready = recorder_ready or (lambda: True)
@@ -130,8 +130,9 @@ class Supervisor:
                 self.given_up.add(key)
                 error = error or f"{why}; gave up after {n} restart(s)"
                 continue
-            if self.specs[key].executable == "recorder":
-                self.hold(True)  # until the restarted recorder is ready
+            if self.specs[key].executable == "recorder" and not self.hold(True):  # until the new one is ready
+                self.progress("the simulator did not answer its ~/pause: the run goes on unrecorded until the "
+                              "restarted recorder is ready")
             delay = self.policy.delay(n)
             self.due[key] = now + delay
             self.progress(f"{why}; restarting it in {delay:g} s ({n + 1} of at most {self.policy.max_restarts})")
@@ -171,4 +172,5 @@ class Supervisor:
         if spec.executable == "recorder":
             if not self.recorder_ready():
                 self.progress(f"{key} is not ready; the run goes on without a full recording")
-            self.hold(False)
+            if not (self.hold(False) or self.hold(False)):  # once more: a held run left paused would never end
+                self.progress("the simulator did not answer its ~/pause to resume: it may stay held")
