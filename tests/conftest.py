@@ -76,9 +76,9 @@ def _turn(directory, alone: bool):
 
 
 def pytest_configure(config):
-    from rosutil import _test_domains
+    from rosutil import _worker_domains
 
-    _test_domains()  # a malformed JAM_TEST_DOMAINS stops the run before any test
+    _worker_domains()  # a malformed JAM_TEST_DOMAINS, or too few for the workers, stops the run at once
     if not hasattr(config, "workerinput"):  # the controller, or a run without xdist
         config.jam_lock_dir = tempfile.mkdtemp(prefix="jam-test-locks-")
 

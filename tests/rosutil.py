@@ -35,7 +35,8 @@ def _test_domains() -> range:
 
 def _worker_domains() -> list[int]:
     """The test domains; under pytest-xdist each worker takes its own share, so that two tests
-    running at once never meet on one domain."""
+    running at once never meet on one domain (a worker that replaces a crashed one, gw2 for gw1,
+    shares gw0's: the run has failed by then anyway)."""
     worker, workers = os.environ.get("PYTEST_XDIST_WORKER", "gw0"), int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "1"))
     mine = [d for d in _test_domains() if d % workers == int(worker.removeprefix("gw")) % workers]
     if not mine:
@@ -46,7 +47,8 @@ def _worker_domains() -> list[int]:
 def ros_env(**extra) -> dict:
     """The current environment with a fresh ROS_DOMAIN_ID and localhost-only discovery."""
     if not _UNUSED_DOMAINS:
-        _UNUSED_DOMAINS.extend(random.SystemRandom().sample(_worker_domains(), len(_worker_domains())))
+        mine = _worker_domains()
+        _UNUSED_DOMAINS.extend(random.SystemRandom().sample(mine, len(mine)))
     env = dict(os.environ)
     env["ROS_DOMAIN_ID"] = str(_UNUSED_DOMAINS.pop())
     env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"

@@ -11,6 +11,7 @@ from pathlib import Path
 import pytest
 
 from jam_training.live.hosts import HostRun, HostsUnavailable, host_env, hosts, one_host_each
+from rosutil import ros_env
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow, pytest.mark.alone]  # leases, cuts: timing
 
@@ -59,7 +60,8 @@ class Run(HostRun):
 @pytest.fixture(scope="module")
 def single_host(tmp_path_factory) -> tuple[dict, list]:
     tmp = tmp_path_factory.mktemp("single_host")
-    run = Run(tmp, host_env({"ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}))
+    # in this namespace, beside any other system on the machine: a domain of the suite's
+    run = Run(tmp, host_env({"ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST", "ROS_DOMAIN_ID": ros_env()["ROS_DOMAIN_ID"]}))
     try:
         run.start()
         summary = run.finish()

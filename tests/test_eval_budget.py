@@ -108,3 +108,13 @@ def test_a_paper_run_that_records_no_recipe_is_refused_another(capsys):
     policy = ROOT / "results/runs/paper_2v2/mappo/seed1/policy.safetensors"
     assert main(["eval", "--strategy", "mappo", "--recipe", "best", "--policy", str(policy), "--seeds", "1", *SHORT]) == 2
     assert "a policy trained with the 'paper' recipe (it records none" in capsys.readouterr().err
+
+
+def test_a_file_copied_into_a_run_of_the_same_budget_is_not_taken_for_that_run(tmp_path):
+    """The review's case: seed2's policy copied into seed0/ (both 200 episodes) was given seed 0's
+    done.json through the IPPO per-jammer rule; only policy_jammer_<w> files are a run's own."""
+    from jam_training.evaluation.policies import training_record
+
+    _policy(tmp_path / "seed0" / "policy.safetensors", 200, seed=0)
+    copied = _policy(tmp_path / "seed0" / "copied.safetensors", 200, actor_seed=5)
+    assert training_record(copied) == {"episodes": 200, "seed": None}  # its own metadata: the seed unknown

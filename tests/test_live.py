@@ -112,6 +112,7 @@ def test_hot_swap_mid_episode(tmp_path):
 
 
 @pytest.mark.slow
+@pytest.mark.alone  # what is in flight settles in 0.3 s, then nothing may come
 def test_simulator_pause_holds_the_run_before_the_next_step_and_resume_goes_on(tmp_path):
     """~/pause true (what jam up does while it restarts a dead recorder): no step is published
     until ~/pause false; then the run goes on from the step it held, none skipped, no miss counted."""

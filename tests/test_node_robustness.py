@@ -231,6 +231,7 @@ def test_simulator_realtime_with_agents_keeps_rate(tmp_path):
 
 # -- 4. lockstep with an agent missing -----------------------------------------------------------
 @pytest.mark.slow
+@pytest.mark.alone  # a 0.05 s command timeout: the other agent's answers must not be late
 def test_simulator_lockstep_with_one_agent_missing(tmp_path):
     pytest.importorskip("rclpy")
     from jam_interfaces.msg import BeamCommand, BeamState

@@ -103,3 +103,4 @@ def test_a_saved_jam_eval_of_one_policy_is_scaled_as_one_run_on_evaluation_sets(
     one = _eval("mappo", "best", 80.0, seeds=4) | {"interval_over": "evaluation sets", "training_seed": 0}
     assert report._scale(one) == "one policy (seed 0), 40 training episodes; 50 eval episodes x 4 sets"
     assert report._scale(_eval("mappo", "best", 80.0, seeds=4)) == "40 training episodes x 4 seeds; 50 eval episodes each"
+    assert report._budget(one) == "40 ep., 1 policy x 4 sets"  # the figures' legends

@@ -82,7 +82,7 @@ class WorldConfig(_Strict):
             if not (0 <= x <= self.region_size and 0 <= y <= self.region_size):
                 raise ValueError(f"{name} {getattr(self, name)} lies outside the region [0, {self.region_size}]^2")
         # further followers start follower_spacing apart below the first; one below the region was
-        # silently clipped onto its edge, and two could start in one place (jammers may stand off outside)
+        # silently clipped onto its edge, on top of another (jammers may stand off outside)
         last_y = self.follower_start[1] - max(0, self.num_adversaries - 2) * self.follower_spacing
         if last_y < 0:
             raise ValueError(f"follower {self.num_adversaries - 1} would start at y = {last_y:g}, below the region: "

@@ -207,7 +207,7 @@ class BatchedWorld:
         p[0] = w.leader_start
         for i in range(1, self.M):
             p[i] = (w.follower_start[0], w.follower_start[1] - (i - 1) * w.follower_spacing)
-        return np.clip(p, 0.0, w.region_size)
+        return np.clip(p, 0.0, w.region_size)  # a no-op for a checked configuration (every start inside)
 
     def reset(self, seeds) -> np.ndarray:
         """Start every environment anew (``seeds``: one per environment, or one for all); returns the

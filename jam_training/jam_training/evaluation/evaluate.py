@@ -21,8 +21,8 @@ from jam_sim.config import ConfigError, ScenarioConfig
 from jam_sim.metrics import JamMetrics
 
 from ..strategies import get_strategy
-from .policies import (check_recipe, eval_policy, first_policy_file, make_controller, policy_files, training_record,
-                       training_warnings)
+from .policies import (check_recipe, eval_policy, first_policy_file, make_controller, policy_files, recorded_recipe,
+                       training_record, training_warnings)
 
 METRICS = ("leader_jammed_pct", "follower_jammed_pct", "all_jammed_pct", "mean_episode_reward")
 # Student t quantiles t_{0.975, n-1} for small n (the paper uses 4 seeds)
@@ -110,14 +110,15 @@ def summarize(cfg: ScenarioConfig, strategy: str, episodes: int, per_seed: list[
 
 
 def policies_recipe(files: list, default: str) -> str:
-    """The recipe that trained ``files``, as their metadata records it (``default``, the scenario's,
-    for files that record none); several: their names joined by '+'."""
+    """The recipe that trained ``files``, as their metadata records it (policies.recorded_recipe: paper
+    for files that record none; ``default``, the scenario's, for no file or an unreadable one);
+    several: their names joined by '+'."""
     from jam_agent.checkpoint import CheckpointError, read_metadata
 
     recipes = []
     for f in (f for fs in files for f in fs):
         try:
-            recipe = read_metadata(f).get("recipe") or default
+            recipe = recorded_recipe(read_metadata(f))  # as check_recipe reads it: none recorded is paper
         except CheckpointError:
             recipe = default
         if recipe not in recipes:
@@ -208,7 +209,8 @@ def evaluation_scale(result: dict) -> str:
     """One line of what was evaluated, in report's words: the training budget ("training budget
     unknown" where nothing records it), the evaluation episodes per set, and what the interval is over."""
     n, sets = result["seeds"], f"{result['seeds']} evaluation set{'' if result['seeds'] == 1 else 's'}"
-    over = result.get("interval_over", "training seeds")
+    # a record labelled() did not see: a baseline's seeds are evaluation sets, trained runs' their seeds
+    over = result.get("interval_over", "training seeds" if "policies" in result else "evaluation sets")
     if "policies" not in result:
         trained = "not trained (baseline)"
     elif result.get("untrained"):

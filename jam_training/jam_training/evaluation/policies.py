@@ -248,8 +248,10 @@ def _run_record(f: Path, meta: dict[str, str]) -> Optional[dict]:
             continue
         if done["policy_version"] == meta.get("version"):
             return done
+        if run != f.parent or not f.name.startswith("policy_jammer_"):  # another file copied in is not its
+            continue
         try:  # one of the run's per-jammer actors (IPPO), saved with its policy.safetensors
-            same_run = run == f.parent and read_metadata(run / str(done.get("policy", "policy.safetensors"))).get(
+            same_run = read_metadata(run / str(done.get("policy", "policy.safetensors"))).get(
                 "version") == done["policy_version"] and meta.get("training_episodes") == str(done.get("episodes"))
         except CheckpointError:
             same_run = False

@@ -358,6 +358,8 @@ def _style(colors, sid: str) -> dict:
 def _budget(r: dict) -> str:
     if r["strategy"] in BASELINES:
         return f"{r['episodes']} eval ep. x {r['seeds']} set{'' if r['seeds'] == 1 else 's'}"
+    if r.get("interval_over") == "evaluation sets":  # one policy (a saved jam eval), as _scale says
+        return f"{r.get('training_episodes', '?')} ep., 1 policy x {r['seeds']} set{'' if r['seeds'] == 1 else 's'}"
     return f"{r.get('training_episodes', '?')} ep. x {r['seeds']} seed{'' if r['seeds'] == 1 else 's'}"
 
 

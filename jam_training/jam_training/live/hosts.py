@@ -83,11 +83,12 @@ def hosts(names: list[str], net: int = 203):
 
 def host_env(discovery: dict) -> dict:
     """This process's environment on a fresh domain, UDP only (machines share no memory), with the
-    discovery settings given (e.g. ROS_AUTOMATIC_DISCOVERY_RANGE=SUBNET)."""
+    discovery settings given (e.g. ROS_AUTOMATIC_DISCOVERY_RANGE=SUBNET, or a ROS_DOMAIN_ID)."""
     env = dict(os.environ)
     env.pop("ROS_STATIC_PEERS", None)
     env.update(ROS_DOMAIN_ID=str(random.SystemRandom().randint(1, 100)), PYTHONUNBUFFERED="1",
-               FASTDDS_BUILTIN_TRANSPORTS="UDPv4", **discovery)
+               FASTDDS_BUILTIN_TRANSPORTS="UDPv4")
+    env.update(discovery)  # ROS_DOMAIN_ID too, where given
     return env
 
 
