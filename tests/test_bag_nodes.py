@@ -371,3 +371,41 @@ def test_recorder_parameters_are_read_only_and_stamps_follow_sim_time(tmp_path):
         listener.close()
     stamps = [t for _, _, t, _ in iter_messages(out, ["/chatter"])]
     assert len(stamps) == 30 and all(sim_start <= t <= sim_start + 400_000_000 for t in stamps), stamps
+
+
+@pytest.mark.ros
+def test_the_recorder_s_ready_answer_names_the_topics_no_publisher_is_matched_on(tmp_path, monkeypatch):
+    """A CI run under load lost two episodes after a kill -9 of the recorder: the restarted one had
+    not discovered the simulator yet, so nothing was unmatched and ~/ready said 'all matched', and
+    jam up resumed the held run. Now the answer names the topics without a matched publisher, and
+    jam up waits until the ones it wants are heard."""
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.parameter import Parameter
+    from std_srvs.srv import Trigger
+
+    from jam_bag.recorder import Recorder
+    from jam_training.live.launcher import recorder_hears
+
+    env = ros_env()
+    monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    context = Context()
+    rclpy.init(context=context, domain_id=int(env["ROS_DOMAIN_ID"]))
+    try:
+        recorder = Recorder(context=context, parameter_overrides=[
+            Parameter("output", value=str(tmp_path / "bag")), Parameter("topics", value=["/a:std_msgs/msg/String",
+                                                                                         "/b:std_msgs/msg/String"])])
+        before = recorder._on_ready(Trigger.Request(), Trigger.Response())
+        assert before.success and before.message == "all matched; no publisher matched yet: /a, /b", before.message
+        assert not recorder_hears(before.message, ["/a"])
+        node = rclpy.create_node("a_pub", context=context)
+        pub = node.create_publisher(String, "/a", 10)
+        wait_for(lambda: pub.get_subscription_count() and recorder._recording["/a"].get_publisher_count(), 20,
+                 what="the match")
+        after = recorder._on_ready(Trigger.Request(), Trigger.Response())
+        assert after.message == "all matched; no publisher matched yet: /b", after.message
+        assert recorder_hears(after.message, ["/a"]) and not recorder_hears(after.message, ["/a", "/b"])
+        assert recorder_hears("all matched", ["/a", "/b"])
+    finally:
+        context.try_shutdown()
+    recorder.close_bag()

@@ -44,6 +44,7 @@ from jam_contract.params import declare, refuse_unknown_parameters
 EXCLUDED_TOPICS = ("/rosout", "/parameter_events")
 DISCOVERY_PERIOD_S = 0.5
 RECEIVE_DEPTH = 10000  # a recorder briefly starved of CPU must not lose samples
+NO_PUBLISHER_YET = "no publisher matched yet: "  # in ~/ready's answer, before the topics (comma-separated)
 LINGER_QUIET_S, LINGER_MAX_S = 0.3, 3.0  # at the stop: drain until nothing came for 0.3 s (at most 3 s)
 
 
@@ -182,10 +183,14 @@ class Recorder(Node):
 
     def _on_ready(self, request, response):
         """Success once every publisher the graph shows on a recorded topic is matched with our
-        subscription: from then on nothing those publishers send is lost."""
+        subscription: from then on nothing those publishers send is lost. The message then names the
+        topics with no publisher matched yet (NO_PUBLISHER_YET): a recorder that has not discovered a
+        publisher at all would otherwise call it matched (wait_for_recorder_ready checks the list)."""
         pending = sorted(t for t, s in self._recording.items() if s.get_publisher_count() < self.count_publishers(t))
+        unheard = sorted(t for t, s in self._recording.items() if s.get_publisher_count() == 0)
         response.success = not pending
-        response.message = "waiting for " + ", ".join(pending) if pending else "all matched"
+        response.message = ("waiting for " + ", ".join(pending) if pending else
+                            "all matched" + (f"; {NO_PUBLISHER_YET}" + ", ".join(unheard) if unheard else ""))
         return response
 
     def drain(self) -> int:

@@ -253,10 +253,19 @@ def wait_for_subscriptions(node_name: str, wanted: list[str], timeout: float, de
         return False
 
 
+def recorder_hears(ready_message: str, topics_wanted: list[str]) -> bool:
+    """Whether the recorder's ~/ready answer has a publisher matched on every topic wanted."""
+    from jam_bag.recorder import NO_PUBLISHER_YET
+
+    unheard = ready_message.partition(NO_PUBLISHER_YET)[2].split(", ")
+    return not set(topics_wanted) & set(unheard)
+
+
 def wait_for_recorder_ready(wanted_publishers: list[str], timeout: float, dead=lambda: []) -> bool:
     """Until every topic in ``wanted_publishers`` has a publisher and the recorder (its ~/ready
-    service) reports each discovered publisher matched with its subscription (False as
-    wait_for_subscriptions)."""
+    service) reports each discovered publisher matched with its subscription, and a publisher
+    matched on each wanted topic: a restarted recorder that has not discovered the simulator yet
+    has nothing unmatched either (False as wait_for_subscriptions)."""
     from std_srvs.srv import Trigger
 
     from jam_contract.executors import private_node
@@ -268,7 +277,8 @@ def wait_for_recorder_ready(wanted_publishers: list[str], timeout: float, dead=l
             if all(node.count_publishers(t) > 0 for t in wanted_publishers) and client.service_is_ready():
                 fut = client.call_async(Trigger.Request())
                 executor.spin_until_future_complete(fut, timeout_sec=2.0)
-                if fut.done() and fut.result() is not None and fut.result().success:
+                answer = fut.result() if fut.done() else None
+                if answer is not None and answer.success and recorder_hears(answer.message, wanted_publishers):
                     return True
             time.sleep(0.1)
         return False
