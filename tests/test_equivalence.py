@@ -158,6 +158,7 @@ def test_live_evaluation_of_the_default_policy_equals_the_in_process_one(tmp_pat
                 os.environ[k] = v
     here = evaluate(cfg, "mappo_det", 2, 1, str(default_policy_path()), progress=False)["per_seed"][0]
     assert live["missed_commands"] == [0, 0]
+    assert (live["training_episodes"], live["training_seed"]) == (5000, 1)  # the shipped default's run, as jam eval says
     assert [p.name for p in tmp_path.iterdir() if p.name.startswith("jam_")] == []  # a good run's logs go
     assert any("logs in" in line and "kept only if the run fails" in line for line in said), said  # as it said
     for k in ("leader_jammed_pct", "follower_jammed_pct", "all_jammed_pct", "mean_episode_reward"):

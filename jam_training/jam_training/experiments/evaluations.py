@@ -46,9 +46,15 @@ def evaluate_live(cfg: ScenarioConfig, scenario: str, overrides: list, policy: s
     """``episodes`` lockstep episodes through the ROS nodes (agents in action_mode auto), seeded as
     evaluation seed set 0: the same episodes as ``evaluate``'s first seed set.  The nodes' logs are
     kept only when the run fails (UpError names them)."""
+    from pathlib import Path
+
+    from ..evaluation.policies import training_record
+
     with ScratchRunDir("jam_eval_live_") as run_dir:
         result = run_up(cfg, scenario, overrides, evaluation_seed(0, 0), episodes, policy, "", "lockstep", 10.0,
                         "auto", str(run_dir.path), progress=progress, scratch=True)
-    return {"policy": policy, "episodes": result.get("episodes"), "seed_set": 0,
+    trained = training_record(Path(policy)) if policy else {"episodes": 0, "seed": None}  # "": the untrained actor
+    budget = {f"training_{k}": v for k, v in trained.items() if v is not None}  # as jam eval's: what is known
+    return {"policy": policy, "episodes": result.get("episodes"), "seed_set": 0, **budget,
             **{k: result.get(k) for k in METRICS}, "missed_commands": result.get("missed_commands"),
             "agents": [{k: a.get(k) for k in ("agent", "policy_version", "decisions")} for a in result.get("agents", [])]}
