@@ -358,3 +358,25 @@ def test_the_sweep_s_result_lines_say_each_cell_s_budget():
                              "50 eval episodes each)"), lines
     assert lines[1].endswith("(200 training episodes x 1 seed(s), 50 eval episodes each)"), lines
     assert lines[2].endswith("(1 seed(s), 50 eval episodes each)"), lines
+
+
+def test_the_sweep_benchmark_leaves_no_directory_behind(tmp_path, monkeypatch):
+    """jam bench sweep made its runs under mkdtemp and never removed them (one was left in /tmp
+    today); its workload is faked here, the clean-up is not."""
+    import contextlib
+    import tempfile
+    from types import SimpleNamespace
+
+    from jam_training.experiments import bench, cluster, sweep
+
+    def fake_sweep(seeds, root, **kw):
+        for s in seeds:
+            (root / f"seed{s}").mkdir(parents=True)
+            (root / f"seed{s}" / "done.json").write_text(json.dumps({"policy_version": f"v{s}"}))
+        return SimpleNamespace(runs=[{"job": f"seed{s}"} for s in seeds], trained=len(seeds))
+
+    monkeypatch.setattr(sweep, "run_sweep", fake_sweep)
+    monkeypatch.setattr(cluster, "Cluster", lambda **kw: contextlib.nullcontext())
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))
+    assert bench.bench_sweep()["identical_results"] is True
+    assert list(tmp_path.iterdir()) == []

@@ -295,10 +295,14 @@ def _bench_train_in(cfg: ScenarioConfig, scenario: str, overrides: Sequence[str]
 def bench_sweep(scenario: str = "paper_2v2", episodes: int = 200) -> dict:
     """Wall time of one 4-cell sweep (best recipe, 4 seeds) with 1 worker and with 2, on one local
     Ray started once (its start-up is not in either time); speedup = t1 / t2."""
+    with tempfile.TemporaryDirectory(prefix="jam_bench_sweep_") as tmp:  # its runs are removed after, as train's
+        return _bench_sweep_in(Path(tmp), scenario, episodes)
+
+
+def _bench_sweep_in(tmp: Path, scenario: str, episodes: int) -> dict:
     from .cluster import Cluster
     from .sweep import run_sweep
 
-    tmp = Path(tempfile.mkdtemp(prefix="jam_bench_sweep_"))
     kw = dict(scenarios=[scenario], noises=[None], strategies=["mappo"], seeds=[0, 1, 2, 3], episodes=episodes,
               eval_episodes=2, recipe="best", log=lambda s: None, progress=False)
     with Cluster(num_cpus=2):
@@ -308,6 +312,7 @@ def bench_sweep(scenario: str = "paper_2v2", episodes: int = 200) -> dict:
         t1 = time.perf_counter()
         two = run_sweep(**kw, workers=2, root=tmp / "two")
         t2 = time.perf_counter()
+
     def version(root: Path, job: str) -> str:
         return json.loads((root / job / "done.json").read_text())["policy_version"]
 
