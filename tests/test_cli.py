@@ -448,4 +448,5 @@ def test_jam_up_says_on_its_console_when_the_agents_will_act_untrained(tmp_path,
         with pytest.raises(_Planned):
             main(argv + ["--episodes", "1"])
         said = capsys.readouterr().err
-        assert ("no policy is shipped for scenario 'my3v2': the agents act with an untrained actor" in said) == warned, said
+        assert ("jam up: warning: no shipped default policy for scenario 'my3v2'" in said  # as agents and jam eval say it
+                and "using an untrained seeded actor" in said) == warned, said

@@ -8,6 +8,7 @@ Packages: jam_contract < jam_sim < jam_agent < jam_training, and jam_bag on jam_
 from __future__ import annotations
 
 import ast
+import re
 import shutil
 import subprocess
 import sys
@@ -185,3 +186,13 @@ def test_the_numba_cache_key_covers_every_module_that_defines_kernels():
     with_kernels = {(pkg, p.name) for pkg in ("jam_sim", "jam_agent") for p in (ROOT / pkg / pkg).glob("*.py")
                     if "@nb.njit" in p.read_text() or "@numba.njit" in p.read_text()}
     assert with_kernels and with_kernels <= listed, sorted(with_kernels - listed)
+
+
+def test_the_modules_kept_on_one_xdist_worker_are_those_with_a_module_fixture():
+    """tests/conftest.py's SHARED_MODULE_FIXTURES is written by hand: a module that gains a module-scoped
+    fixture must join it, or its tests set the fixture up on both workers."""
+    import conftest
+
+    with_one = {p.stem for p in (ROOT / "tests").glob("test_*.py")
+                if re.search(r"@pytest\.fixture\(scope=\"module\"", p.read_text())}
+    assert conftest.SHARED_MODULE_FIXTURES == with_one

@@ -308,6 +308,12 @@ def scenario_differences(trained: ScenarioConfig, cfg: ScenarioConfig) -> list[M
 _CELL = re.compile(r"_pm(\d+(?:\.\d*)?(?:e-?\d+)?)$")
 
 
+def recorded_recipe(meta: dict[str, str]) -> str:
+    """The recipe a policy file was trained with: its ``recipe``; the paper recipe's for a file that
+    records none (files from before the recipe was recorded)."""
+    return meta.get("recipe") or "paper"
+
+
 def training_scenario(meta: dict[str, str], path=None) -> Optional[ScenarioConfig]:
     """The scenario a policy was trained in: its ``scenario_config`` (or a resume state's
     ``config``); for a file that records neither, its preset ``scenario`` with its ``recipe``, at
@@ -330,7 +336,7 @@ def training_scenario(meta: dict[str, str], path=None) -> Optional[ScenarioConfi
             overrides["sensing.bearing_noise_std"] = float(m.group(1))
             break
     try:
-        return load_scenario(name, overrides, recipe=meta.get("recipe") or "paper")
+        return load_scenario(name, overrides, recipe=recorded_recipe(meta))
     except (ConfigError, OSError, ValueError):
         return None
 

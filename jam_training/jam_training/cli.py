@@ -112,7 +112,7 @@ def cmd_bench(args) -> int:
 
 
 def cmd_up(args) -> int:
-    from jam_agent.policies import default_policy_path
+    from jam_agent.policies import default_policy_path, no_default_warning
 
     from .live.launcher import check_up_arguments, run_up, up_summary, up_table
     from .live.supervisor import RestartPolicy, UpError
@@ -126,9 +126,8 @@ def cmd_up(args) -> int:
         err(f"jam up: '{cfg.name}' {args.mode}, {cfg.num_jammers} agents in their own processes, "
             f"{'until stopped (Ctrl-C)' if episodes == 0 else f'{episodes} episode(s)'}"
             f"{', recording to ' + args.record if args.record else ''}")
-    if not args.policy and default_policy_path(cfg.name) is None:  # the agents warn too, but only in their logs
-        err(f"jam up: warning: no policy is shipped for scenario '{cfg.name}': the agents act with an untrained "
-            "actor (give --policy, e.g. a jam train run's policy.safetensors)")
+    if not args.policy and default_policy_path(cfg.name) is None:  # the agents say it too, but only in their logs
+        err(f"jam up: warning: {no_default_warning(cfg)}")
     try:
         result = run_up(cfg, args.scenario, node_overrides(args), args.seed, episodes, args.policy or "",
                         args.record or "", args.mode, args.rate, args.action_mode, args.log_dir,

@@ -21,8 +21,8 @@ from jam_sim.config import ConfigError, ScenarioConfig
 from jam_sim.metrics import JamMetrics
 
 from ..strategies import get_strategy
-from .policies import (check_recipe, eval_policy, first_policy_file, make_controller, policy_files, recorded_recipe,
-                       training_record, training_warnings)
+from .policies import (check_recipe, eval_policy, first_policy_file, make_controller, policy_files, training_record,
+                       training_warnings)
 
 METRICS = ("leader_jammed_pct", "follower_jammed_pct", "all_jammed_pct", "mean_episode_reward")
 # Student t quantiles t_{0.975, n-1} for small n (the paper uses 4 seeds)
@@ -110,10 +110,10 @@ def summarize(cfg: ScenarioConfig, strategy: str, episodes: int, per_seed: list[
 
 
 def policies_recipe(files: list, default: str) -> str:
-    """The recipe that trained ``files``, as their metadata records it (policies.recorded_recipe: paper
+    """The recipe that trained ``files``, as their metadata records it (checkpoint.recorded_recipe: paper
     for files that record none; ``default``, the scenario's, for no file or an unreadable one);
     several: their names joined by '+'."""
-    from jam_agent.checkpoint import CheckpointError, read_metadata
+    from jam_agent.checkpoint import CheckpointError, read_metadata, recorded_recipe
 
     recipes = []
     for f in (f for fs in files for f in fs):

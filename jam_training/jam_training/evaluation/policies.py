@@ -10,7 +10,7 @@ from pathlib import Path
 from typing import Optional, Sequence, Union
 
 from jam_agent.baselines import make_baseline
-from jam_agent.checkpoint import CheckpointError, load_policy, read_metadata, save_policy
+from jam_agent.checkpoint import CheckpointError, load_policy, read_metadata, recorded_recipe, save_policy
 from jam_agent.policies import default_policy_path
 from jam_agent.team import JammerTeam, make_actor
 from jam_sim.config import ConfigError, ScenarioConfig, project_path
@@ -191,12 +191,6 @@ def eval_policy(cfg: ScenarioConfig, strategy: Optional[str], policy: Optional[s
         if at_noise.exists() or noise != own_noise:
             policy = str(at_noise)
     return strategy, policy, False
-
-
-def recorded_recipe(meta: dict[str, str]) -> str:
-    """The recipe a policy file was trained with: its ``recipe``; a file that records none is read as
-    checkpoint.training_scenario reads it, the paper recipe's (files from before it was recorded)."""
-    return meta.get("recipe") or "paper"
 
 
 def check_recipe(files: Sequence[Path], recipe: Optional[str]) -> None:

@@ -90,9 +90,9 @@ def _half_width(m: dict) -> Optional[float]:
     return ci if m.get("n", 1) > 1 and ci is not None and ci == ci else None
 
 
-def _ordering(evals: dict, key: str, strategies: list[str]) -> str:
-    """'A > B ≈ C' by mean all-jammed %: '>' where the 95 % intervals are apart, '≈' where they overlap
-    (that order is not established by the seeds)."""
+def _ordering(evals: dict, key: str, strategies: list[str], overlap: str = " ≈ ") -> str:
+    """'A > B ≈ C' by mean all-jammed %: '>' where the 95 % intervals are apart, ``overlap`` where they
+    overlap (that order is not established by the seeds); a row without an interval is its mean."""
     def interval(s):
         m = evals[(key, s)]["all_jammed_pct"]
         half = _half_width(m) or 0.0
@@ -100,7 +100,7 @@ def _ordering(evals: dict, key: str, strategies: list[str]) -> str:
 
     out = label(strategies[0], evals[(key, strategies[0])])
     for above, below in zip(strategies, strategies[1:]):
-        out += (" > " if interval(above)[0] > interval(below)[1] else " ≈ ") + label(below, evals[(key, below)])
+        out += (" > " if interval(above)[0] > interval(below)[1] else overlap) + label(below, evals[(key, below)])
     return out
 
 
@@ -110,12 +110,9 @@ def _ordering_line(evals: dict, key: str, strategies: list[str]) -> str:
     if any(_half_width(evals[(key, s)]["all_jammed_pct"]) is not None for s in strategies):
         return ("Ordering by all-jammed % (decentralized strategies; ≈ where the 95 % intervals overlap): "
                 + _ordering(evals, key, strategies) + ".")
-    means = [evals[(key, s)]["all_jammed_pct"]["mean"] for s in strategies]
-    out = label(strategies[0], evals[(key, strategies[0])])
-    for (above, below), s in zip(zip(means, means[1:]), strategies[1:]):
-        out += (" > " if above > below else " = ") + label(s, evals[(key, s)])
     return ("Order of the mean all-jammed % (decentralized strategies; every row has one seed or evaluation "
-            "set, so no interval: an order of means that the runs do not establish): " + out + ".")
+            "set, so no interval: an order of means that the runs do not establish): "
+            + _ordering(evals, key, strategies, overlap=" = ") + ".")  # no intervals: equal means only overlap
 
 
 def _scale(r: dict) -> str:
