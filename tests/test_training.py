@@ -263,3 +263,64 @@ def test_a_sweep_task_takes_sigint_for_its_checkpoint_and_leaves_sigterm_to_ray(
     with _Stopper(True) as stop:  # jam train: both
         assert signal.getsignal(signal.SIGTERM) == stop._handle == signal.getsignal(signal.SIGINT)
     assert (signal.getsignal(signal.SIGTERM), signal.getsignal(signal.SIGINT)) == before
+
+
+
+# a best-recipe batch of the real size (20 episodes: 16,000 samples, activations of 4-8 MB), with
+# the collector cheap (64 particles); argv: out_dir, "kept" | "default"
+_WITH_THE_ALLOCATOR = """
+import csv, json, resource, sys
+import numpy as np, torch
+from safetensors.torch import load_file
+import jam_training.learning.train as train
+from jam_agent.team import JammerTeam
+from jam_sim.config import load_scenario
+if sys.argv[2] == "default":  # glibc as it comes: large blocks by mmap, the heap's top given back
+    train.keep_freed_memory = lambda: False
+cfg = load_scenario("paper_2v2", {"filter.num_particles": 64}, recipe="best")
+if sys.argv[3] == "faults":  # page faults of each update on one batch (the first one warms up)
+    if sys.argv[2] == "kept":
+        train.keep_freed_memory()
+    torch.set_num_threads(1)
+    learner = train.new_learner(cfg, "mappo", 0)
+    n = cfg.training.episodes_per_update
+    batch = train.collect(cfg, JammerTeam(cfg, learner.acting(), n), [train.training_seed(0, k) for k in range(n)])
+    faults = []
+    for k in range(4):
+        before = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
+        learner.update(batch, cfg.training, torch.Generator().manual_seed(k))
+        faults.append(resource.getrusage(resource.RUSAGE_SELF).ru_minflt - before)
+    print(json.dumps(faults))
+else:
+    train.train_run(cfg, "mappo", 1, sys.argv[1], episodes=40, progress=False, num_threads=2)
+    rows = [{k: v for k, v in r.items() if k != "seconds"} for r in csv.DictReader(open(sys.argv[1] + "/curve.csv"))]
+    weights = {k: v.tolist() for k, v in load_file(sys.argv[1] + "/checkpoint.safetensors").items()}
+    print(json.dumps({"rows": rows, "weights": weights}))
+"""
+
+
+def _with_the_allocator(out_dir, allocator: str, what: str):
+    import subprocess
+    import sys
+
+    out = subprocess.run([sys.executable, "-c", _WITH_THE_ALLOCATOR, str(out_dir), allocator, what],
+                         capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr[-2000:]
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def test_keeping_freed_memory_leaves_training_bit_identical(tmp_path):
+    """The trainer keeps freed tensor memory mapped (learning/allocator.py); glibc's default serves
+    the same blocks another way. Two best-recipe updates: the curves and every tensor of the resume
+    state (critic, optimizer, statistics) are the same."""
+    kept, default = (_with_the_allocator(tmp_path / a, a, "train") for a in ("kept", "default"))
+    assert len(kept["rows"]) == 2
+    assert kept == default
+
+
+def test_keeping_freed_memory_stops_refaulting_the_same_pages(tmp_path):
+    """What the setting is for: an update, redone on the same batch, faults its activations' pages
+    in again and again under glibc's default; with the memory kept, a few times fewer faults."""
+    kept, default = (sum(_with_the_allocator(tmp_path, a, "faults")) for a in ("kept", "default"))
+    assert default > 20_000  # four updates: 59,000-102,000 here, against 14,000-22,000 kept
+    assert kept < default / 2

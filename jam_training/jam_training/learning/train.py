@@ -35,6 +35,7 @@ from jam_sim.config import ConfigError, ScenarioConfig, from_dict
 from jam_sim.world import global_state_dim
 
 from ..strategies import training_strategy
+from .allocator import keep_freed_memory
 from .imitation import imitation_warm_start
 from .mappo import Learner
 from .rollouts import RolloutBatch, collect, training_seed
@@ -423,6 +424,7 @@ def _train_run(cfg: ScenarioConfig, strategy: str, seed: int, out_dir, episodes:
     # machine) runs the collector's filters in parallel instead: bit-identical, every owner has its own
     # stream, and the filters are most of the collection time; and an update's critic beside its actor.
     torch.set_num_threads(1)
+    keep_freed_memory()  # the same numbers, fewer page faults (allocator.py)
     parallel_filters = num_threads > 1
     if parallel_filters:
         import numba
@@ -554,6 +556,7 @@ def train_on_batch(learner: Learner, batch: RolloutBatch, cfg: ScenarioConfig, s
     """One PPO update on a given batch (e.g. read from a bag). Its schedules (LR annealing, entropy)
     count from ``started_at``, the episodes of the policy this training goes on from: a finished
     best-recipe policy would otherwise be at the end of its annealing, learning rate 0."""
+    keep_freed_memory()
     gen = torch.Generator().manual_seed(int(seed) * 100_003 + learner.updates)
     progress = min(max(learner.episodes - started_at, 0) / cfg.training.episodes, 1.0)
     return learner.update(batch, cfg.training, gen, progress=progress)
