@@ -131,15 +131,20 @@ def test_any_recipe_resumes_bit_identically(tmp_path, overrides, interrupt_colle
 
 @pytest.mark.parametrize("recipe", ["best", "paper"])
 def test_threads_speed_up_collection_and_update_without_changing_the_result(tmp_path, recipe):
-    """Two threads run the collector's filters in parallel and each minibatch's critic beside its
-    actor: actor and critic (weights and Adam state) end bit-identical, over several updates (the
-    critic's values feed the next update's advantages), with separate or joint clipping."""
+    """Two threads run the collector's filters in parallel, each minibatch's critic beside its
+    actor, and the forwards over the whole batch (the values, the surrogate after the update) in
+    halves: actor and critic (weights and Adam state) end bit-identical, over several updates (the
+    critic's values feed the next update's advantages), with separate or joint clipping, and every
+    logged number of the curve is the same."""
     from jam_training.learning.train import load_learner
 
     cfg = load_scenario("paper_2v2", SMALL, recipe=recipe)
     one = train_run(cfg, "mappo", 1, tmp_path / "one", episodes=6, progress=False, num_threads=1)
     two = train_run(cfg, "mappo", 1, tmp_path / "two", episodes=6, progress=False, num_threads=2)
     assert one["policy_version"] == two["policy_version"] and one["updates"] == 3
+    curves = [[{k: v for k, v in r.items() if k != "seconds"} for r in _rows(tmp_path / run / "curve.csv")]
+              for run in ("one", "two")]
+    assert curves[0] == curves[1] and len(curves[0]) == 3
     a, b = (load_learner(tmp_path / run / "checkpoint.safetensors", cfg, "mappo", 1) for run in ("one", "two"))
     for x, y in zip(a.critics[0].state_dict().values(), b.critics[0].state_dict().values()):
         assert torch.equal(x, y)

@@ -18,6 +18,7 @@ import json
 import math
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
+from functools import partial
 from typing import Optional
 
 import numpy as np
@@ -134,9 +135,22 @@ def _actor_loss(actor, x, a, old_log_prob, adv, clip: float, entropy_coef: float
     """PPO's clipped surrogate with the entropy bonus: (log_prob, entropy, ratio, loss)."""
     logp, ent = actor.log_prob(x, a)
     ratio = torch.exp(logp - old_log_prob)
-    s1 = ratio * adv
-    s2 = torch.clamp(ratio, 1 - clip, 1 + clip) * adv
-    return logp, ent, ratio, -torch.min(s1, s2).mean() - entropy_coef * ent.mean()
+    return logp, ent, ratio, -_surrogate(ratio, adv, clip).mean() - entropy_coef * ent.mean()
+
+
+def _surrogate(ratio, adv, clip: float) -> torch.Tensor:
+    """PPO's clipped surrogate of each sample."""
+    return torch.min(ratio * adv, torch.clamp(ratio, 1 - clip, 1 + clip) * adv)
+
+
+def _clipped_surrogate(actor, x, a, old_log_prob, adv, clip: float) -> torch.Tensor:
+    """The clipped surrogate of each sample under the actor as it is now."""
+    return _surrogate(torch.exp(actor.log_prob(x, a)[0] - old_log_prob), adv, clip)
+
+
+def _without_gradients(forward, *args):
+    with torch.no_grad():  # no_grad is per thread: the pool's thread needs its own
+        return forward(*args)
 
 
 def _value_loss(critic, cx, ret, tcfg: TrainingConfig) -> torch.Tensor:
@@ -176,6 +190,17 @@ class Learner:
         if self._threads is None:
             self._threads = ThreadPoolExecutor(1, thread_name_prefix="critic")
         return self._threads
+
+    def _by_halves(self, forward, *rows: torch.Tensor) -> torch.Tensor:
+        """``forward(*rows)`` without gradients; with parallel_update, the first half of the rows on
+        the second thread: the same numbers, row by row (a row's forward does not depend on the
+        others'; test_training checks the runs are bit-identical either way)."""
+        if not self.parallel_update or rows[0].shape[0] < 2:
+            return forward(*rows)
+        cut = rows[0].shape[0] // 2
+        first = self._pool().submit(_without_gradients, forward, *(r[:cut] for r in rows))
+        second = forward(*(r[cut:] for r in rows))
+        return torch.cat([first.result(), second])
 
     @classmethod
     def create(cls, mode: str, actor_input_dim: int, num_jammers: int, pcfg: PolicyConfig, tcfg: TrainingConfig,
@@ -222,7 +247,8 @@ class Learner:
         """(N, T) joint values (MAPPO) or (N, T, W) per-jammer values (IPPO), in return units."""
         with torch.no_grad():
             if self.mode == "mappo":
-                v = self.critics[0](torch.from_numpy(np.ascontiguousarray(self._critic_x(batch)))).double().numpy()
+                cx = torch.from_numpy(np.ascontiguousarray(self._critic_x(batch)))
+                v = self._by_halves(self.critics[0], cx).double().numpy()
             else:
                 x = torch.from_numpy(batch.inputs)
                 v = torch.stack([c(x[:, :, w]) for w, c in enumerate(self.critics)], dim=-1).double().numpy()
@@ -358,11 +384,8 @@ class Learner:
         stats = dict(zip(("actor_loss", "value_loss", "entropy", "approx_kl", "clip_frac", "actor_grad_norm",
                           "critic_grad_norm"), (sums / max(steps, 1)).tolist()))
         with torch.no_grad():  # the clipped surrogate on this batch after the update (0 before it)
-            gains = []
-            for actor, _, x, _, a, old_lp, adv_t, _ in groups:
-                ratio = torch.exp(actor.log_prob(x, a)[0] - old_lp)
-                gains.append(torch.min(ratio * adv_t, torch.clamp(ratio, 1 - tcfg.clip, 1 + tcfg.clip) * adv_t)
-                             .mean().item())
+            gains = [self._by_halves(partial(_clipped_surrogate, actor, clip=tcfg.clip), x, a, old_lp, adv_t).mean().item()
+                     for actor, _, x, _, a, old_lp, adv_t, _ in groups]
             stats["surrogate_gain"] = float(np.mean(gains))
         self.update_input_stats(batch)
         self.updates += 1
