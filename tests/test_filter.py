@@ -149,14 +149,50 @@ def test_batch_equals_single_owners():
 
 
 def test_parallel_kernel_equals_serial():
+    """Mean and variance to the last bit (the variance, 1 - R of sums near N, shows any other order
+    of the sums: with fastmath's reassociation the two kernels differed in 3,990 of 4,000)."""
     cfg = FilterConfig(num_particles=200)
     obs = np.random.default_rng(1).uniform(-3, 3, (10, 8, 2))
     a, b = BatchedParticleFilter(8, 2, cfg, 0.1), BatchedParticleFilter(8, 2, cfg, 0.1, parallel=True)
     a.reset(np.arange(8, dtype=np.uint64))
     b.reset(np.arange(8, dtype=np.uint64))
     for t in range(10):
-        assert np.array_equal(a.step(obs[t])[0], b.step(obs[t])[0])
+        (ma, va), (mb, vb) = a.step(obs[t]), b.step(obs[t])
+        assert np.array_equal(ma, mb) and np.array_equal(va, vb)
     assert np.array_equal(a.particles, b.particles)
+
+
+_FILTER_OUTPUTS = """
+import hashlib, sys
+import numpy as np
+from jam_agent.particle_filter import BatchedParticleFilter
+from jam_sim.config import FilterConfig
+outputs = []
+for parallel in (False, True):
+    f = BatchedParticleFilter(8, 2, FilterConfig(num_particles=200), 0.1, parallel=parallel)
+    f.reset(np.arange(8, dtype=np.uint64))
+    for bearings in np.random.default_rng(1).uniform(-3, 3, (10, 8, 2)):
+        outputs += f.step(bearings)
+print(hashlib.sha256(np.array(outputs).tobytes()).hexdigest())
+"""
+
+
+def test_a_kernel_numba_loads_from_its_cache_computes_what_a_fresh_compile_does(tmp_path):
+    """numba compiles the kernels once and later processes load them from its cache (cache=True): a
+    live agent, a training run and an evaluation each may hold either. With fastmath's
+    reassociation the two orders of the sums differed in the last bits, and the belief inputs and
+    then the actions of a best-recipe collection differed: the same seed, another trajectory."""
+    import os
+    import subprocess
+    import sys
+
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path / "numba"))  # empty: the first run compiles
+    runs = [subprocess.run([sys.executable, "-c", _FILTER_OUTPUTS], env=env, capture_output=True, text=True,
+                           timeout=300) for _ in range(2)]
+    assert all(r.returncode == 0 for r in runs), runs[0].stderr[-2000:] + runs[1].stderr[-2000:]
+    assert any((tmp_path / "numba").rglob("*.nbi"))  # the second run did load what the first cached
+    fresh, cached = (r.stdout.split()[-1] for r in runs)
+    assert fresh == cached
 
 
 def test_normal_generator_statistics():

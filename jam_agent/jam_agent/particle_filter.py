@@ -66,7 +66,14 @@ def _resample_one(src, dst, w, inv_total, cdf, guide, rng, b, method):
             dst[k] = src[j]
 
 
-@nb.njit(cache=True, fastmath=True)
+# fastmath without reassociation and contraction: the sums keep their order, so a kernel gives the
+# same numbers wherever LLVM put it (inlined in the serial or the parallel kernel, compiled now or
+# loaded from numba's cache); with them, the last bits differed and so did the trajectories. No
+# slower here: without SVML the loop is scalar cos / sin / exp calls either way (jam bench core).
+_NO_REORDERING = {"nnan", "ninf", "nsz", "arcp", "afn"}
+
+
+@nb.njit(cache=True, fastmath=_NO_REORDERING)
 def _filter_one(parts, tmp, cdf, guide, rng, b, psi, missing, pp, inv2r):
     """Predict + update one filter in place; returns (circular mean, circular variance, 1 / sum of
     weights); the unnormalised weights are left in tmp.
