@@ -3,6 +3,8 @@ heuristic is heuristic_best), one seed a row."""
 import json
 import math
 
+import pytest
+
 from jam_training.experiments import report
 
 
@@ -104,3 +106,55 @@ def test_a_saved_jam_eval_of_one_policy_is_scaled_as_one_run_on_evaluation_sets(
     assert report._scale(one) == "one policy (seed 0), 40 training episodes; 50 eval episodes x 4 sets"
     assert report._scale(_eval("mappo", "best", 80.0, seeds=4)) == "40 training episodes x 4 seeds; 50 eval episodes each"
     assert report._budget(one) == "40 ep., 1 policy x 4 sets"  # the figures' legends
+
+
+def _report_json(runs, docs, capsys) -> dict:
+    from jam_training import cli
+
+    assert cli.main(["report", "--results", str(runs), "--docs", str(docs), "--json"]) == 0
+    # strict JSON: no NaN where a row of one seed has no interval
+    return json.loads(capsys.readouterr().out, parse_constant=lambda c: pytest.fail(f"{c} in the JSON"))
+
+
+def _page_targets(page: str) -> list[list[str]]:
+    """The cells of the rows of the page's targets table."""
+    lines = page.split("## Targets of the best recipe", 1)[1].split("\n\n")[1].splitlines()
+    assert lines[:2] == ["| target | measured | met |", "|---|---|---|"], lines
+    return [line.removeprefix("| ").removesuffix(" |").split(" | ") for line in lines[2:]]
+
+
+def test_report_json_gives_the_pages_targets_table_as_data(tmp_path, capsys):
+    """`jam report --json` for a CI check: one object a row of the page's targets table, met as the
+    page's yes / **no** / n/a, with the numbers the row compares."""
+    runs, docs = tmp_path / "runs", tmp_path / "docs"
+    _save(runs, "paper_2v2", "mappo_det_best", "eval.json", _eval("mappo_det", "best", 97.0, seeds=2))
+    _save(runs, "paper_2v2", "heuristic", "eval.json", _eval("heuristic", None, 94.0, seeds=2))
+    _save(runs, "paper_2v2_pm0.2", "mappo_det_best", "eval.json", _eval("mappo_det", "best", 85.0, seeds=2, noise=0.2))
+    _save(runs, "paper_2v2_pm0.2", "heuristic", "eval.json", _eval("heuristic", None, 90.0, seeds=1, noise=0.2))
+    _save(runs, "paper_2v3", "heuristic", "eval.json", _eval("heuristic", None, 40.0, seeds=2))
+    out = _report_json(runs, docs, capsys)
+    assert out["page"] == str(docs / "results.md") and out["evaluations"] == 5
+    rows = _page_targets((docs / "results.md").read_text())
+    assert len(out["targets"]) == len(rows) == 8
+    met = {"yes": True, "**no**": False, "n/a": None}
+    assert [[t["target"], t["measured"], t["met"]] for t in out["targets"]] == [[a, b, met[c]] for a, b, c in rows]
+    assert [t["met"] for t in out["targets"]] == [True, True, None, True, False, None, None, None]
+    mean, seeds, _, at01, at02, _, at2v3, _ = out["targets"]
+    assert mean == {"target": "2v2, p_m 0.1: all jammed >= 95 % on average", "measured": mean["measured"], "met": True,
+                    "cell": "paper_2v2", "strategy": "mappo_det@best", "mean": 97.0, "ci95": 2.0}
+    assert seeds["per_seed"] == [97.0, 97.0]
+    assert {k: v for k, v in at01.items() if k not in ("target", "measured")} == {
+        "met": True, "cell": "paper_2v2", "strategy": "mappo_det@best", "mean": 97.0, "ci95": 2.0,
+        "heuristic": "heuristic", "heuristic_mean": 94.0, "heuristic_ci95": 2.0, "difference_points": 3.0}
+    assert at02["difference_points"] == -5.0 and at02["heuristic_ci95"] is None  # one seed: no interval
+    assert at2v3 == {"target": "beats the heuristic at 2v3, p_m 0.1", "measured": "not run (the best recipe not evaluated)",
+                     "met": None, "cell": "paper_2v3"}
+
+
+def test_report_json_without_a_best_recipe_evaluation_of_paper_2v2_has_no_targets(tmp_path, capsys):
+    runs, docs = tmp_path / "runs", tmp_path / "docs"
+    _save(runs, "paper_2v2", "heuristic", "eval.json", _eval("heuristic", None, 90.0, seeds=2))
+    _save(runs, "paper_2v3", "mappo_det_best", "eval.json", _eval("mappo_det", "best", 50.0, seeds=2))  # not 2v2
+    out = _report_json(runs, docs, capsys)
+    assert out == {"page": str(docs / "results.md"), "targets": [], "evaluations": 2}
+    assert "Targets of the best recipe" not in (docs / "results.md").read_text()

@@ -367,7 +367,7 @@ def cmd_marl(args) -> int:
 def cmd_report(args) -> int:
     if args.what == "reliability":
         return _report_reliability(args)
-    from .experiments.report import ABLATION_TABLES, LONG_RUNS, write_report
+    from .experiments.report import ABLATION_TABLES, LONG_RUNS, report_json, write_report
 
     if not Path(args.results).is_dir():
         raise ConfigError(f"--results {args.results}: no such directory of runs (jam sweep --results writes one)")
@@ -380,7 +380,9 @@ def cmd_report(args) -> int:
         project_path(LONG_RUNS) if checkout and args.long_runs is None else None
     page = write_report(Path(args.results), Path(args.docs), tables, long_runs)
     if args.json:
-        print_json({"page": str(page)})
+        # the page's path, its targets table as data (a CI check: are the targets met?) and how many saved
+        # evaluations it was built from
+        print_json(report_json(page, Path(args.results)))
     else:
         print(page)
     return 0

@@ -4,6 +4,7 @@ from __future__ import annotations
 import csv
 import json
 import math
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Optional, Sequence
 
@@ -147,43 +148,89 @@ def _best_of(evals: dict, key: str):
     return max(rows, key=lambda r: r["all_jammed_pct"]["mean"]) if rows else None
 
 
-def _targets(evals: dict) -> list[str]:
-    """The learning targets (issue 7) checked against the saved evaluations: met, or missed by how much."""
-    out = ["## Targets of the best recipe (checked by `jam report` from the saved evaluations)", "",
-           "| target | measured | met |", "|---|---|---|"]
+@dataclass(frozen=True)
+class Target:
+    """One row of the targets table: what it checks, what was measured (the page's text), met (None:
+    a cell nobody ran) and ``numbers``: the row's cell, the best recipe's strategy id and, where it
+    compares numbers, them as floats (a missing interval as None)."""
+    target: str
+    measured: str
+    met: Optional[bool]
+    numbers: dict = field(default_factory=dict)
 
-    def row(target, measured, ok):  # ok None: not measured (a cell nobody ran)
-        out.append(f"| {target} | {measured} | {'n/a' if ok is None else 'yes' if ok else '**no**'} |")
+    def as_json(self) -> dict:
+        return {"target": self.target, "measured": self.measured, "met": self.met, **self.numbers}
 
+    def markdown(self) -> str:
+        met = "n/a" if self.met is None else "yes" if self.met else "**no**"
+        return f"| {self.target} | {self.measured} | {met} |"
+
+
+def _number(x) -> Optional[float]:
+    """A saved value as a float, None where there is none (no interval of one seed: NaN or None)."""
+    return None if x is None or (isinstance(x, float) and math.isnan(x)) else float(x)
+
+
+def _compared(m: dict, prefix: str = "") -> dict:
+    return {f"{prefix}mean": _number(m["mean"]), f"{prefix}ci95": _number(m.get("ci95"))}
+
+
+def _beats_heuristic(evals: dict, key: str, what: str) -> Target:
+    # the plain heuristic where it was run, else the heuristic under the best recipe (a sweep with
+    # --recipe best runs only that one: <key>/heuristic_best)
+    b, hb = _best_of(evals, key), evals.get((key, "heuristic@best"))
+    h = evals.get((key, "heuristic")) or hb
+    if b is None or h is None:
+        missing = [n for n, r in (("the best recipe", b), ("the heuristic", h)) if r is None]
+        return Target(f"beats the heuristic at {what}", "not run" if len(missing) == 2 else f"not run ({missing[0]} "
+                      "not evaluated)", None, {"cell": key})
+    d = b["all_jammed_pct"]["mean"] - h["all_jammed_pct"]["mean"]
+    hu = evals.get((key, "heuristic_unowned"))
+    # the row names the heuristic it compares with where it is not the plain one
+    which, note = (" with the recipe's filter", "; the plain heuristic not run") if h is hb else ("", "")
+    extra = f"; heuristic with the recipe's filter {_fmt(hb['all_jammed_pct'])}" if hb and h is not hb else ""
+    if hu and key.startswith(("paper_2v3", "paper_2v4")):  # where it differs from the heuristic
+        extra += f"; heuristic + the unowned that fit {_fmt(hu['all_jammed_pct'])}"
+    numbers = {"cell": key, "strategy": strategy_id(b["strategy"], "best"), **_compared(b["all_jammed_pct"]),
+               "heuristic": "heuristic@best" if h is hb else "heuristic",
+               **_compared(h["all_jammed_pct"], "heuristic_"), "difference_points": float(d)}
+    return Target(f"beats the heuristic{which} at {what} (all jammed %{note})",
+                  f"{_fmt(b['all_jammed_pct'])} vs {_fmt(h['all_jammed_pct'])} ({d:+.1f} points{extra}; {_scale(b)})",
+                  bool(d > 0), numbers)
+
+
+def target_rows(evals: dict) -> list[Target]:
+    """The learning targets (issue 7) checked against the saved evaluations: met, or missed by how much;
+    none without a best-recipe evaluation of paper_2v2. The page's table and `jam report --json`."""
     best = _best_of(evals, "paper_2v2")
     if best is None:
         return []
     m = best["all_jammed_pct"]
-    seeds = [s["all_jammed_pct"] for s in best["per_seed"]]
-    mode = label(strategy_id(best["strategy"], "best"))
-    row("2v2, p_m 0.1: all jammed >= 95 % on average", f"{_fmt(m)} ({mode}; {_scale(best)})", m["mean"] >= 95)
-    row("... and every seed >= 90 %", ", ".join(f"{v:.1f}" for v in seeds), min(seeds) >= 90)
+    seeds = [float(s["all_jammed_pct"]) for s in best["per_seed"]]
+    sid = strategy_id(best["strategy"], "best")
+    rows = [Target("2v2, p_m 0.1: all jammed >= 95 % on average", f"{_fmt(m)} ({label(sid)}; {_scale(best)})",
+                   bool(m["mean"] >= 95), {"cell": "paper_2v2", "strategy": sid, **_compared(m)}),
+            Target("... and every seed >= 90 %", ", ".join(f"{v:.1f}" for v in seeds), bool(min(seeds) >= 90),
+                   {"cell": "paper_2v2", "strategy": sid, "per_seed": seeds})]
     for key, what in (("paper_2v2_pm0.05", "p_m 0.05"), ("paper_2v2", "p_m 0.1"), ("paper_2v2_pm0.2", "p_m 0.2"),
                       ("paper_2v2_pm0.3", "p_m 0.3"), ("paper_2v3", "2v3, p_m 0.1"), ("paper_2v4", "2v4, p_m 0.1")):
-        # the plain heuristic where it was run, else the heuristic under the best recipe (a sweep with
-        # --recipe best runs only that one: <key>/heuristic_best)
-        b, hb = _best_of(evals, key), evals.get((key, "heuristic@best"))
-        h = evals.get((key, "heuristic")) or hb
-        if b is None or h is None:
-            missing = [n for n, r in (("the best recipe", b), ("the heuristic", h)) if r is None]
-            row(f"beats the heuristic at {what}", "not run" if len(missing) == 2 else f"not run ({missing[0]} not "
-                "evaluated)", None)
-            continue
-        d = b["all_jammed_pct"]["mean"] - h["all_jammed_pct"]["mean"]
-        hu = evals.get((key, "heuristic_unowned"))
-        # the row names the heuristic it compares with where it is not the plain one
-        which, note = (" with the recipe's filter", "; the plain heuristic not run") if h is hb else ("", "")
-        extra = f"; heuristic with the recipe's filter {_fmt(hb['all_jammed_pct'])}" if hb and h is not hb else ""
-        if hu and key.startswith(("paper_2v3", "paper_2v4")):  # where it differs from the heuristic
-            extra += f"; heuristic + the unowned that fit {_fmt(hu['all_jammed_pct'])}"
-        row(f"beats the heuristic{which} at {what} (all jammed %{note})",
-            f"{_fmt(b['all_jammed_pct'])} vs {_fmt(h['all_jammed_pct'])} ({d:+.1f} points{extra}; {_scale(b)})", d > 0)
-    return out + [""]
+        rows.append(_beats_heuristic(evals, key, what))
+    return rows
+
+
+def _targets(evals: dict) -> list[str]:
+    """The targets table of the page, rendered from target_rows (none: no section)."""
+    rows = target_rows(evals)
+    if not rows:
+        return []
+    return ["## Targets of the best recipe (checked by `jam report` from the saved evaluations)", "",
+            "| target | measured | met |", "|---|---|---|", *(r.markdown() for r in rows), ""]
+
+
+def report_json(page: Path, root: Path) -> dict:
+    """`jam report --json`: the page, its targets table as data and how many saved evaluations it is built from."""
+    evals = load_evals(root)
+    return {"page": str(page), "targets": [t.as_json() for t in target_rows(evals)], "evaluations": len(evals)}
 
 
 HEADER = ["# Results", "",
