@@ -225,7 +225,11 @@ def test_ctrl_c_stops_the_sweep_and_keeps_finished_cells(tmp_path):
         while not first.exists() and time.monotonic() < deadline:
             time.sleep(0.2)
         assert first.exists()
-        time.sleep(2.0)  # the second cell is running now
+        # the second cell is running now: stop it after its first update, not after a fixed sleep (a
+        # tiny cell can finish within one on a fast machine)
+        curve = tmp_path / "paper_2v2" / "mappo" / "seed1" / "curve.csv"
+        while time.monotonic() < deadline and (not curve.exists() or len(curve.read_text().splitlines()) < 2):
+            time.sleep(0.05)
         family = psutil.Process(p.pid).children(recursive=True)  # its local Ray: raylet, workers
         p.send_signal(signal.SIGINT)
         out, err = p.communicate(timeout=120)
