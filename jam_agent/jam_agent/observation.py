@@ -11,7 +11,7 @@ from typing import Literal, NamedTuple, Optional, Sequence
 
 import numpy as np
 
-from jam_sim.angles import BEAM_LIMIT, wrap
+from jam_sim.angles import BEAM_LIMIT, TWO_PI, wrap
 from jam_sim.config import ScenarioConfig
 
 from .encoding import encode, input_dim
@@ -80,7 +80,7 @@ def observation_bounds(fmt: InputFormat, num_adversaries: int, observation: Obse
         lo += [-bearing_limit] * M
         hi += [bearing_limit] * M
     else:
-        per = {"paper": ([0.0, 0.0], [2 * math.pi, 1.0]), "wrapped": ([-math.pi, 0.0], [math.pi, 1.0]),
+        per = {"paper": ([0.0, 0.0], [TWO_PI, 1.0]), "wrapped": ([-math.pi, 0.0], [math.pi, 1.0]),
                "relative": ([-math.pi, 0.0], [math.pi, 1.0]), "cossin": ([-1.0, -1.0, 0.0], [1.0, 1.0, 1.0])}
         plo, phi = per[fmt.encoding]
         lo += plo * M

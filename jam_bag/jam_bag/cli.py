@@ -13,6 +13,7 @@ from pathlib import Path
 from typing import Optional
 
 from jam_bag import BagError, bag_info, recover
+from jam_contract.records import sec_nanosec
 
 
 def _error(err) -> int:
@@ -31,7 +32,7 @@ def _size(n: float) -> str:
 def _time(ns: Optional[int]) -> str:
     if ns is None:
         return "-"
-    sec, nsec = divmod(ns, 1_000_000_000)
+    sec, nsec = sec_nanosec(ns)
     return f"{time.strftime('%b %d %Y %H:%M:%S', time.localtime(sec))}.{nsec:09d} ({sec}.{nsec:09d})"
 
 

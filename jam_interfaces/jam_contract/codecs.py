@@ -17,6 +17,7 @@ from geometry_msgs.msg import Point
 from jam_interfaces import msg as jm
 
 from . import records as r
+from .angles import ANGLE_TOLERANCE, BEAM_LIMIT, BEARING_LIMIT
 from .topics import body_frame
 
 
@@ -29,12 +30,13 @@ def stamp_to_ns(stamp: Time) -> int:
 
 
 def ns_to_stamp(ns: int) -> Time:
-    return Time(sec=int(ns // 1_000_000_000), nanosec=int(ns % 1_000_000_000))
+    sec, nanosec = r.sec_nanosec(ns)
+    return Time(sec=sec, nanosec=nanosec)
 
 
 def _header(msg, stamp_ns: int, frame: str):
     # the fresh message's own stamp, set in place: one rosidl object fewer per message sent
-    msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(int(stamp_ns), 1_000_000_000)
+    msg.header.stamp.sec, msg.header.stamp.nanosec = r.sec_nanosec(stamp_ns)
     msg.header.frame_id = frame
     return msg
 
@@ -63,10 +65,10 @@ def observation_to_msg(obs: r.Observation, jammer: int, out: jm.Bearings | None 
 def msg_to_observation(m: jm.Bearings, num_adversaries: int | None = None) -> r.Observation:
     """Non-finite bearings become NaN (missing: the filter predicts only); a bad size raises."""
     bearings = _array(m.bearings, num_adversaries, "bearings")
-    if not math.isfinite(m.beam_angle) or abs(m.beam_angle) > math.pi / 2 + 1e-9:
+    if not math.isfinite(m.beam_angle) or abs(m.beam_angle) > BEAM_LIMIT + ANGLE_TOLERANCE:
         raise CodecError(f"beam_angle {m.beam_angle!r} is not a finite angle in [-pi/2, pi/2]")
     bearings = np.where(np.isfinite(bearings), bearings, np.nan)
-    if (np.abs(bearings) > math.pi + 1e-9).any():  # NaN compares False: missing stays missing
+    if (np.abs(bearings) > BEARING_LIMIT).any():  # NaN compares False: missing stays missing
         raise CodecError(f"bearings {[float(b) for b in bearings]} are not all angles in (-pi, pi] (or missing)")
     return r.Observation(int(m.episode), int(m.step), stamp_to_ns(m.header.stamp), float(m.beam_angle),
                          bearings, float(m.noise_std), int(m.run_id))

@@ -13,6 +13,11 @@ import numpy as np
 EPISODE_START, EPISODE_END, EPISODE_ABORT = 0, 1, 2
 
 
+def sec_nanosec(ns: int) -> tuple[int, int]:
+    """The one split of a time in nanoseconds into (sec, nanosec), as builtin_interfaces/Time holds it."""
+    return divmod(int(ns), 1_000_000_000)
+
+
 def json_safe(obj):
     """``obj`` with every non-finite float as None (JSON has no NaN or infinity: the summaries and
     --json outputs stay readable by any JSON reader)."""

@@ -1,15 +1,11 @@
 """Angle helpers. Convention: radians, CCW from +x (REP 103); wrap() maps to (-pi, pi]."""
 from __future__ import annotations
 
-import math
-
 import numba as nb
 import numpy as np
 
-PI = math.pi
-TWO_PI = 2.0 * math.pi
-BEAM_LIMIT = PI / 2.0  # |beam angle| <= this: the beam stays in the front half-plane (SPEC.md section 2)
-BEARING_LIMIT = PI + 1e-9  # |bearing| above this is no wrapped angle (round-off allowed): the filter refuses it
+# the contract's constants (jam_contract.angles), here for the core's modules
+from jam_contract.angles import BEAM_LIMIT, BEARING_LIMIT, PI, TWO_PI  # noqa: F401
 
 
 def wrap(a):

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import numba as nb
 import numpy as np
 
-from .angles import BEAM_LIMIT, wrap_scalar
+from .angles import BEAM_LIMIT, TWO_PI, wrap_scalar
 from .config import ScenarioConfig
 from .rng import STREAM_SENSING, STREAM_WORLD, normal, stream_seeds, uniform
 
@@ -269,7 +269,7 @@ def _initial_headings(world_rng, M):
     out = np.empty((E, M))
     for e in range(E):
         for i in range(M):
-            out[e, i] = wrap_scalar(2.0 * math.pi * uniform(world_rng[e], 0))
+            out[e, i] = wrap_scalar(TWO_PI * uniform(world_rng[e], 0))
     return out
 
 
