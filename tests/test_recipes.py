@@ -291,3 +291,24 @@ def test_malformed_input_format_metadata_is_refused_with_a_reason(tmp_path):
         save_file(tensors, str(bad), metadata={**meta, key: value})
         with pytest.raises(CheckpointError):
             load_policy(bad, load_scenario("paper_2v2"))
+
+
+def test_tensorboard_gets_every_curve_column_at_each_update(tmp_path):
+    """`jam train --tensorboard`: each curve.csv column (jamming, losses, explained variance, the
+    gradient norms before clipping, the policy's std, ...) as a scalar per update, at its episode
+    count, with the same values as the curve."""
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    from jam_training.learning.train import CURVE_FIELDS
+
+    cfg = load_scenario("paper_2v2", SMALL, recipe="best")
+    train_run(cfg, "mappo", 0, tmp_path / "run", episodes=6, progress=False, tensorboard=True)
+    events = EventAccumulator(str(tmp_path / "run" / "tensorboard"))
+    events.Reload()
+    rows = _rows(tmp_path / "run" / "curve.csv")
+    expected = [k for k in CURVE_FIELDS if k not in ("update", "episodes")]
+    assert set(events.Tags()["scalars"]) == set(expected)
+    for k in expected:
+        logged = events.Scalars(k)
+        assert [e.step for e in logged] == [int(r["episodes"]) for r in rows] == [2, 4, 6]
+        assert [e.value for e in logged] == pytest.approx([float(r[k]) for r in rows], rel=1e-6), k
