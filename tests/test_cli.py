@@ -284,7 +284,9 @@ def test_report_json_is_one_object_naming_the_page(tmp_path, capsys):
     shutil.copy(Path(__file__).resolve().parents[1] / "results/runs/paper_2v2/heuristic/eval.json", saved)
     assert main(["report", "--results", str(tmp_path / "runs"), "--docs", str(tmp_path / "docs"), "--long-runs",
                  str(tmp_path / "long"), "--ablation", str(tmp_path / "abl"), "--json"]) == 0
-    assert json.loads(capsys.readouterr().out) == {"page": str(tmp_path / "docs" / "results.md")}
+    # no best-recipe evaluation: no targets (tests/test_report_own_runs.py checks the rows)
+    assert json.loads(capsys.readouterr().out) == {"page": str(tmp_path / "docs" / "results.md"), "targets": [],
+                                                   "evaluations": 1}
 
 
 @pytest.mark.parametrize("command", [["eval", "--episodes", "1", "--policy"], ["ship", "--episodes", "1", "--policy"],
