@@ -40,7 +40,8 @@ from rosgraph_msgs.msg import Clock as ClockMessage
 from std_srvs.srv import SetBool, Trigger
 
 from jam_bag import BagError, bag_info, iter_messages
-from jam_bag.recorder import message_class
+from jam_bag.recorder import absolute, message_class
+from jam_contract.codecs import ns_to_stamp
 from jam_contract.executors import init_node_process, raise_as_shutdown, spin
 from jam_contract.params import declare, refuse_unknown_parameters
 
@@ -65,6 +66,48 @@ def publisher_qos(offered: list) -> QoSProfile:
 def ros_infrastructure_topic(topic: str) -> bool:
     """A topic every ROS 2 node or lifecycle node offers by itself, which no subscriber of a replay waits on."""
     return topic in ("/rosout", "/parameter_events") or topic.endswith("/transition_event")
+
+
+def select_topics(requested: list, recorded, clock: bool) -> tuple[list, list, bool]:
+    """(topics to play, in order; requested topics not in the bag; whether the recorded /clock is left
+    out because clock:=true publishes its own). Nothing requested = every recorded topic."""
+    names = [absolute(t) for t in requested] or list(recorded)
+    missing = [t for t in names if t not in recorded]
+    drop_clock = clock and CLOCK_TOPIC in recorded and CLOCK_TOPIC in names
+    return [t for t in names if t in recorded and not (drop_clock and t == CLOCK_TOPIC)], missing, drop_clock
+
+
+def clock_message(log_time: int) -> ClockMessage:
+    message = ClockMessage()
+    message.clock = ns_to_stamp(log_time)
+    return message
+
+
+class Timeline:
+    """A pass's timing: the recorded log time t0 plays at steady time w0, later ones their recorded
+    spacing divided by rate after it; time spent paused is not played (``resume``)."""
+
+    def __init__(self, rate: float, t0: int, w0: int):
+        self.rate, self.t0, self.w0 = rate, t0, w0
+
+    def due(self, log_time: int) -> int:
+        """Steady time at which a message is due."""
+        return self.w0 + int((log_time - self.t0) / self.rate)
+
+    def clock_time(self, now: int, next_log_time: int) -> int:
+        """The log time played by steady time now, never past the next message's."""
+        return min(next_log_time, self.t0 + int((now - self.w0) * self.rate))
+
+    def resume(self, paused_ns: int) -> None:
+        self.w0 += paused_ns
+
+
+def interrupted_line(published: int, pass_count: int, passes: int, to_play: int) -> str:
+    """How far playback got when a signal stopped it (published: in the passes before this one)."""
+    played = published + pass_count
+    if passes <= 1:
+        return f"interrupted: {played} of {to_play} message(s) played"
+    return f"interrupted in pass {passes}: {played} message(s) played ({pass_count} of {to_play} in this pass)"
 
 
 class Player(Node):
@@ -119,14 +162,13 @@ class Player(Node):
                                             low=0, high=1000)
 
     def _create_publishers(self, recorded: dict) -> None:
-        names = [t if t.startswith("/") else "/" + t for t in self.topics] or list(recorded)
-        for topic in [t for t in names if t not in recorded]:
+        names, missing, drop_clock = select_topics(self.topics, recorded, self.clock)
+        for topic in missing:
             self.get_logger().warning(f"topic {topic} is not in the bag")
-        if self.clock and CLOCK_TOPIC in recorded and CLOCK_TOPIC in names:
+        if drop_clock:
             self.get_logger().warning("clock:=true - the recorded /clock is not republished")
-            names.remove(CLOCK_TOPIC)
         self.publishers_ = {}
-        for topic in (t for t in names if t in recorded):
+        for topic in names:
             try:
                 cls = message_class(recorded[topic]["type"])
             except (ImportError, AttributeError, ValueError) as err:
@@ -179,28 +221,24 @@ class Player(Node):
             self.get_logger().warning(f"bag is not finalized: {self._messages.dropped_bytes} bytes of an "
                                       "incomplete last record skipped")
         self._next = next(self._messages, None) if self.publishers_ else None  # no topics would mean all
-        self._t0 = self._next[2] if self._next else 0
-        self._w0 = self._paused_at if self._paused_at is not None else self._now()
+        self._timeline = Timeline(self.rate, self._next[2] if self._next else 0,
+                                  self._paused_at if self._paused_at is not None else self._now())
         self._last_clock = None
         self._schedule()
         if self._clock_timer is not None:
             self._clock_timer.reset()
 
-    def _due(self, log_time: int) -> int:
-        """Steady time at which a message is due."""
-        return self._w0 + int((log_time - self._t0) / self.rate)
-
     def _schedule(self) -> None:
         if self._next is None:
             self._end_of_pass()
         elif self._paused_at is None:
-            self._play_timer.timer_period_ns = max(1, self._due(self._next[2]) - self._now())
+            self._play_timer.timer_period_ns = max(1, self._timeline.due(self._next[2]) - self._now())
             self._play_timer.reset()
 
     def _play(self) -> None:
         self._play_timer.cancel()
         now = self._now()
-        while self._next is not None and self._paused_at is None and self._due(self._next[2]) <= now:
+        while self._next is not None and self._paused_at is None and self._timeline.due(self._next[2]) <= now:
             topic, _, log_time, data = self._next
             if self.clock_publisher is not None and log_time != self._last_clock:
                 self._publish_clock(log_time)
@@ -225,10 +263,8 @@ class Player(Node):
         if log_time is None:
             if self._next is None or self._paused_at is not None:
                 return
-            log_time = min(self._next[2], self._t0 + int((self._now() - self._w0) * self.rate))
-        message = ClockMessage()
-        message.clock.sec, message.clock.nanosec = divmod(log_time, 1_000_000_000)
-        self.clock_publisher.publish(message)
+            log_time = self._timeline.clock_time(self._now(), self._next[2])
+        self.clock_publisher.publish(clock_message(log_time))
         self._last_clock = log_time
 
     def _set_paused(self, paused: bool) -> str:
@@ -236,9 +272,9 @@ class Player(Node):
             self._paused_at = self._now()
             self._play_timer.cancel()
         elif not paused and self._paused_at is not None:
-            self._w0 += self._now() - self._paused_at  # the time spent paused is not played
-            self._paused_at = None
-            if self._messages is not None:
+            paused_ns, self._paused_at = self._now() - self._paused_at, None
+            if self._messages is not None:  # a pass under way: the time spent paused is not played
+                self._timeline.resume(paused_ns)
                 self._schedule()
         return "paused" if paused else "playing"
 
@@ -249,11 +285,7 @@ class Player(Node):
 
     def interrupted_line(self) -> str:
         """How far playback got when a signal stopped it."""
-        played = self.published + self._pass_count
-        if self._passes <= 1:
-            return f"interrupted: {played} of {self.to_play} message(s) played"
-        return (f"interrupted in pass {self._passes}: {played} message(s) played "
-                f"({self._pass_count} of {self.to_play} in this pass)")
+        return interrupted_line(self.published, self._pass_count, self._passes, self.to_play)
 
     def wait_for_acks(self) -> None:
         """Until reliable subscribers have received everything published (at most 1 s per topic)."""

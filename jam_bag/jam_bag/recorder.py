@@ -40,6 +40,7 @@ from std_srvs.srv import Trigger
 from jam_bag import DEFAULT_CHUNK_SIZE, GAP_TOPIC, GAPS_KEY, BagError, BagWriter, normalize_type, type_hash
 from jam_contract.executors import freeze_startup_heap, init_node_process, make_executor, spin
 from jam_contract.params import declare, refuse_unknown_parameters
+from jam_contract.records import sec_nanosec
 
 EXCLUDED_TOPICS = ("/rosout", "/parameter_events")
 DISCOVERY_PERIOD_S = 0.5
@@ -57,11 +58,83 @@ def message_class(type_name: str):
 def offered_qos(profile) -> Qos:
     """An rclpy QoSProfile as rosbags' Qos (the enums share rmw's values)."""
     def time(duration) -> QosTime:
-        return QosTime(*divmod(duration.nanoseconds, 1_000_000_000))
+        return QosTime(*sec_nanosec(duration.nanoseconds))
     return Qos(QosHistory(int(profile.history)), profile.depth, QosReliability(int(profile.reliability)),
                QosDurability(int(profile.durability)), time(profile.deadline), time(profile.lifespan),
                QosLiveliness(int(profile.liveliness)), time(profile.liveliness_lease_duration),
                profile.avoid_ros_namespace_conventions)
+
+
+def absolute(topic: str) -> str:
+    return topic if topic.startswith("/") else "/" + topic
+
+
+def parse_topics(entries) -> dict | None:
+    """The topics parameter as {absolute name: 'pkg/msg/Type' or ''}; None (every topic) when empty."""
+    return {absolute(t.partition(":")[0]): t.partition(":")[2] for t in entries} or None
+
+
+def wanted_topic(topic: str, wanted: dict | None) -> bool:
+    """Whether a discovered topic is recorded: the listed ones, or all but EXCLUDED_TOPICS."""
+    if wanted is None:
+        return topic not in EXCLUDED_TOPICS
+    return topic in wanted
+
+
+def subscription_qos(profiles) -> QoSProfile:
+    """The QoS to record with, given the publishers' offered profiles: reliable unless one is best
+    effort, transient local only if every one (at least one) is; deep enough for a starved recorder."""
+    reliable = all(p.reliability == ReliabilityPolicy.RELIABLE for p in profiles)
+    transient = bool(profiles) and all(p.durability == DurabilityPolicy.TRANSIENT_LOCAL for p in profiles)
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=RECEIVE_DEPTH,
+                      reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
+                      durability=DurabilityPolicy.TRANSIENT_LOCAL if transient else DurabilityPolicy.VOLATILE)
+
+
+def ready_answer(matched: dict) -> tuple[bool, str]:
+    """~/ready's (success, message) from {topic: (publishers our subscription matched, publishers on
+    the graph)}: success once none is pending; then the topics with none matched (NO_PUBLISHER_YET)."""
+    pending = sorted(t for t, (ours, graph) in matched.items() if ours < graph)
+    if pending:
+        return False, "waiting for " + ", ".join(pending)
+    unheard = sorted(t for t, (ours, _) in matched.items() if ours == 0)
+    return True, "all matched" + (f"; {NO_PUBLISHER_YET}" + ", ".join(unheard) if unheard else "")
+
+
+def bag_summary(path: str, counts: dict, files: int) -> str:
+    """The line the recorder ends with: what the finalized bag holds."""
+    detail = ", ".join(f"{t}: {n}" for t, n in counts.items()) or "no topics"
+    return f"bag finalized: {path} - {sum(counts.values())} messages in {files} file(s) ({detail})"
+
+
+class GapTracker:
+    """Publishers lost and found again, per topic (see Recorder._watch_publishers): ``look`` at the
+    graph's publishers now, ``received`` for every message written; ``gaps`` lists the closed ones."""
+
+    def __init__(self):
+        self._graph: dict = {}  # topic -> {endpoint gid: node} on the graph at the last look
+        self._last_ns: dict = {}  # topic -> log time of the newest message written
+        self._open: dict = {}  # topic -> (node lost, log time of the topic's newest message then)
+        self.gaps: list = []  # [{topic, node, from_ns, to_ns}]
+
+    def look(self, topic: str, publishers: dict) -> list:
+        """publishers: {endpoint gid: node} on the graph now; returns the nodes that left it since the last look."""
+        before = self._graph.get(topic, {})
+        lost = [before[gid] for gid in set(before) - set(publishers)]
+        for node in lost:
+            self._open.setdefault(topic, (node, self._last_ns.get(topic, 0)))
+        self._graph[topic] = publishers
+        return lost
+
+    def received(self, topic: str, now_ns: int) -> dict | None:
+        """A message written at now_ns; the gap it closes (a lost publisher matched again), if any."""
+        self._last_ns[topic] = now_ns
+        if not self._open or topic not in self._open:
+            return None
+        node, from_ns = self._open.pop(topic)
+        gap = {"topic": topic, "node": node, "from_ns": int(from_ns), "to_ns": int(now_ns)}
+        self.gaps.append(gap)
+        return gap
 
 
 class Recorder(Node):
@@ -80,14 +153,12 @@ class Recorder(Node):
         self.output = output or os.path.join("bags", time.strftime("jam_%Y_%m_%d-%H_%M_%S"))
         self.writer = BagWriter(self.output, max_bag_size_bytes=max_bag_size, chunk_size=chunk_size)
         entries = self.get_parameter_or("topics", Parameter("topics", value=[])).value
-        self.wanted = {self._absolute(t.partition(":")[0]): t.partition(":")[2] for t in entries} or None
+        self.wanted = parse_topics(entries)
         self.get_logger().info(f"recording {', '.join(self.wanted or ['all topics'])} to {os.path.abspath(self.output)}")
         self._recording: dict = {}
         self._warned: set = set()
-        self._graph_publishers: dict = {}  # topic -> {endpoint gid: node} on the graph at the last look
-        self._last_ns: dict = {}  # topic -> log time of the newest message written
-        self._open_gaps: dict = {}  # topic -> (node lost, log time of the topic's newest message then)
-        self.gaps: list = []  # [{topic, node, from_ns, to_ns}]: a publisher lost and found again
+        self._gaps = GapTracker()
+        self.gaps: list = self._gaps.gaps  # [{topic, node, from_ns, to_ns}]: a publisher lost and found again
         for topic, type_name in (self.wanted or {}).items():
             if type_name:  # reliable and volatile, which matches either durability of a later publisher
                 self._subscribe(topic, type_name, [])
@@ -97,23 +168,15 @@ class Recorder(Node):
             self.create_timer(flush_interval, self.writer.flush)
         self._discover()
 
-    def _absolute(self, topic: str) -> str:
-        return topic if topic.startswith("/") else "/" + topic
-
     def _warn_once(self, topic: str, text: str) -> None:
         if topic not in self._warned:
             self._warned.add(topic)
             self.get_logger().warning(text)
 
-    def _wants(self, topic: str) -> bool:
-        if self.wanted is None:
-            return topic not in EXCLUDED_TOPICS
-        return topic in self.wanted
-
     def _discover(self) -> None:
         self._watch_publishers()
         for topic, types in self.get_topic_names_and_types():
-            if topic in self._recording or not self._wants(topic):
+            if topic in self._recording or not wanted_topic(topic, self.wanted):
                 continue
             if len(types) != 1:
                 self._warn_once(topic, f"{topic} has several types {types}; not recorded")
@@ -128,9 +191,6 @@ class Recorder(Node):
         except (ImportError, AttributeError, ValueError) as err:
             self._warn_once(topic, f"{topic}: message type {type_name} is not installed ({err}); not recorded")
             return
-        reliable = all(p.qos_profile.reliability == ReliabilityPolicy.RELIABLE for p in publishers)
-        transient = bool(publishers) and all(
-            p.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL for p in publishers)
         offered = [offered_qos(p.qos_profile) for p in publishers] or None
         try:
             self.writer.add_topic(topic, type_name, offered)
@@ -142,18 +202,16 @@ class Recorder(Node):
         if installed and announced - {installed}:  # the bag keeps the installed definition and its hash
             self.get_logger().warning(f"{topic}: publishers announce type hash(es) {sorted(announced)}, the "
                                       f"installed {normalize_type(type_name)} has {installed}")
-        qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=RECEIVE_DEPTH,
-                         reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
-                         durability=DurabilityPolicy.TRANSIENT_LOCAL if transient else DurabilityPolicy.VOLATILE)
+        qos = subscription_qos([p.qos_profile for p in publishers])
         self._recording[topic] = self.create_subscription(
             cls, topic, lambda data, t=topic: self._write(t, data), qos, raw=True)
         self.get_logger().info(f"subscribed to {topic} [{normalize_type(type_name)}] "
                                f"({qos.reliability.name.lower()}, {qos.durability.name.lower()})")
 
     def _write(self, topic: str, data: bytes) -> None:
-        self._last_ns[topic] = now = self.get_clock().now().nanoseconds
-        if self._open_gaps and topic in self._open_gaps:  # a lost publisher is back: matched again
-            self._gap(topic, *self._open_gaps.pop(topic), now)
+        now = self.get_clock().now().nanoseconds
+        if (gap := self._gaps.received(topic, now)) is not None:  # a lost publisher is back: matched again
+            self._gap(gap)
         self.writer.write(topic, data, now)
 
     def _watch_publishers(self) -> None:
@@ -165,15 +223,11 @@ class Recorder(Node):
         for topic in self._recording:
             now = {bytes(i.endpoint_gid): f"{i.node_namespace.rstrip('/')}/{i.node_name}"
                    for i in self.get_publishers_info_by_topic(topic)}
-            for gid in set(self._graph_publishers.get(topic, {})) - set(now):
-                node = self._graph_publishers[topic][gid]
-                self._open_gaps.setdefault(topic, (node, self._last_ns.get(topic, 0)))
+            for node in self._gaps.look(topic, now):
                 self.get_logger().info(f"publisher {node} of {topic} left the graph")
-            self._graph_publishers[topic] = now
 
-    def _gap(self, topic: str, node: str, from_ns: int, to_ns: int) -> None:
-        gap = {"topic": topic, "node": node, "from_ns": int(from_ns), "to_ns": int(to_ns)}
-        self.gaps.append(gap)
+    def _gap(self, gap: dict) -> None:
+        node, topic, from_ns, to_ns = gap["node"], gap["topic"], gap["from_ns"], gap["to_ns"]
         self.writer.custom_data[GAPS_KEY] = json.dumps(self.gaps)
         if GAP_TOPIC not in self.writer.counts():
             self.writer.add_topic(GAP_TOPIC, "std_msgs/msg/String", None)
@@ -186,11 +240,8 @@ class Recorder(Node):
         subscription: from then on nothing those publishers send is lost. The message then names the
         topics with no publisher matched yet (NO_PUBLISHER_YET): a recorder that has not discovered a
         publisher at all would otherwise call it matched (wait_for_recorder_ready checks the list)."""
-        pending = sorted(t for t, s in self._recording.items() if s.get_publisher_count() < self.count_publishers(t))
-        unheard = sorted(t for t, s in self._recording.items() if s.get_publisher_count() == 0)
-        response.success = not pending
-        response.message = ("waiting for " + ", ".join(pending) if pending else
-                            "all matched" + (f"; {NO_PUBLISHER_YET}" + ", ".join(unheard) if unheard else ""))
+        response.success, response.message = ready_answer(
+            {t: (s.get_publisher_count(), self.count_publishers(t)) for t, s in self._recording.items()})
         return response
 
     def drain(self) -> int:
@@ -220,9 +271,7 @@ class Recorder(Node):
             self.get_logger().info(f"wrote {drained} message(s) still queued at the stop")
         counts = self.writer.counts()
         self.writer.close()
-        detail = ", ".join(f"{t}: {n}" for t, n in counts.items()) or "no topics"
-        return (f"bag finalized: {os.path.abspath(self.output)} - {sum(counts.values())} messages in "
-                f"{len(self.writer.file_paths)} file(s) ({detail})")
+        return bag_summary(os.path.abspath(self.output), counts, len(self.writer.file_paths))
 
 
 def main(args=None) -> int:
