@@ -292,3 +292,39 @@ def test_agents_that_stop_answering_after_the_commit_are_no_swap_and_say_why():
     assert all(not r["success"] for r in results.values())
     assert all(r["reason"] == "committed at episode 6 step 24, but /jammer_1/agent stopped answering before taking "
                "over (has the system stopped? a stopped agent keeps no swap)" for r in results.values()), results
+
+
+def test_a_swap_whose_policy_path_parameter_does_not_say_the_new_file_is_no_success(policies):
+    """After the policy took over, jam swap reads every agent's policy_path back (AsyncParameterClient,
+    what `ros2 param get` shows): jam up restarts a dead agent with that file, so an agent whose
+    parameter still names the old one is reported, and the swap fails. The agent here is a node in
+    the test process that takes every request and never updates its parameter."""
+    import rclpy
+    from rclpy.parameter import Parameter
+
+    from jam_interfaces.srv import Reload
+    from jam_training.live.swap import swap_policy
+
+    def take_everything(request, response):
+        response.success, response.policy_version = True, "v2"
+        response.message = "ok" if request.action != Reload.Request.COMMIT else "takes over at episode 0 step 30"
+        response.run_id, response.episode, response.step = 7, 0, 5
+        return response
+
+    _, b = policies
+    probe = Probe(ros_env())
+    fake = rclpy.create_node("agent", namespace="/jammer_1", context=probe.ctx)
+    fake.declare_parameter("policy_path", "old.safetensors")
+    fake.create_service(Reload, "/jammer_1/reload", take_everything)
+    probe.executor.add_node(fake)
+    try:
+        results = swap_policy(str(b), agents=["jammer_1"], timeout=10.0)
+        assert results == {"/jammer_1/agent": {"success": False, "reason": "took over at episode 0 step 30 with every "
+                           "agent, but its policy_path parameter reads 'old.safetensors', not the new file (an agent "
+                           "jam up restarts would load that)"}}, results
+        fake.set_parameters([Parameter("policy_path", value=str(b.resolve()))])
+        assert swap_policy(str(b), agents=["jammer_1"], timeout=10.0)["/jammer_1/agent"]["success"]
+    finally:
+        probe.executor.remove_node(fake)
+        fake.destroy_node()
+        probe.close()

@@ -7,7 +7,9 @@ step); COMMIT names one step ahead of the furthest agent (SWAP_LEAD_S at their s
 policy over (or at the first step of the next run, when none is running). When an agent refuses in
 either phase, the staged policy is cancelled on all of them. (Setting the policy_path parameter,
 as `ros2 param set` does, swaps one agent at its own next step; the parameter interface cannot name
-a step shared by several nodes. A committed swap updates policy_path too.)"""
+a step shared by several nodes. A committed swap updates policy_path too: jam swap reads it back
+on every agent with rclpy's AsyncParameterClient, as `ros2 param get` shows it and as an agent that
+jam up restarts loads it, and a swap whose parameter does not say the new file is no success.)"""
 from __future__ import annotations
 
 import os
@@ -173,7 +175,29 @@ def _swap_all_or_none(node, executor, targets: list[str], path: str, timeout: fl
                            f"{at['step']}", committed)
     # as the agents count it, within their own episode length (the common step is set ahead without knowing it)
     where = codecs.takes_over_at(committed[targets[0]]["reason"]) or f"episode {episode} step {at['step']}"
-    return _until_taken_over(call, targets, answers[targets[0]].policy_version, where, timeout)
+    results = _until_taken_over(call, targets, answers[targets[0]].policy_version, where, timeout)
+    if all_swapped(results) and (wrong := _policy_path_mismatches(node, executor, targets, path, timeout)):
+        return {t: {"success": False, "reason": f"{r['reason']}, but its policy_path parameter reads {wrong[t]}, not "
+                    "the new file (an agent jam up restarts would load that)"} if t in wrong else r
+                for t, r in results.items()}
+    return results
+
+
+def _policy_path_mismatches(node, executor, targets: list[str], path: str, timeout: float) -> dict[str, str]:
+    """The agents whose policy_path parameter is not ``path``, with what it reads (or 'no answer')."""
+    from rclpy.parameter_client import AsyncParameterClient
+
+    wrong = {}
+    for t in targets:
+        client, value = AsyncParameterClient(node, t), None
+        if client.wait_for_services(timeout_sec=timeout):
+            future = client.get_parameters(["policy_path"])
+            executor.spin_until_future_complete(future, timeout_sec=timeout)
+            answer = future.result() if future.done() else None
+            value = answer.values[0].string_value if answer is not None and answer.values else None
+        if value != path:
+            wrong[t] = "no answer" if value is None else repr(value)
+    return wrong
 
 
 def _until_taken_over(call, targets: list[str], version: str, where: str, timeout: float) -> dict[str, dict]:
