@@ -380,3 +380,17 @@ def test_the_sweep_benchmark_leaves_no_directory_behind(tmp_path, monkeypatch):
     monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))
     assert bench.bench_sweep()["identical_results"] is True
     assert list(tmp_path.iterdir()) == []
+
+
+def test_the_ablation_changes_cover_every_field_the_best_recipe_sets():
+    """Each field of presets/recipes/best.yaml belongs to a row of the ablation ('paper + change',
+    'best - change'): a field added to the recipe and to no row would be in no table."""
+    from jam_sim.config import load_recipe
+    from jam_training.experiments.ablation import CHANGES, ablation_rows
+
+    recipe = {f"{section}.{name}" for section, fields in load_recipe("best").items() for name in fields}
+    covered = {f for fields in CHANGES.values() for f in fields}
+    assert recipe - covered == set()
+    assert covered - recipe <= {"training.minibatch_size"}  # the paper's size, which num_minibatches replaces
+    rows = ablation_rows()
+    assert len(rows) == 2 + 2 * len(CHANGES) and len({r["name"] for r in rows}) == len(rows)

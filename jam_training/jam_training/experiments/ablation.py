@@ -41,6 +41,8 @@ CHANGES: dict[str, tuple[str, ...]] = {
     "PPO schedule (clip 0.2, 4 epochs x 2 minibatches, 20 episodes/update, LR annealing, critic 128x128)": (
         "training.clip", "training.epochs", "training.num_minibatches", "training.minibatch_size",
         "training.episodes_per_update", "training.lr_annealing", "policy.critic_hidden"),
+    # one part of the schedule on its own: more environments collected per update (issue 7 lists it apart)
+    "20 episodes per update": ("training.episodes_per_update",),
 }
 
 
