@@ -194,7 +194,7 @@ class Learner:
     def _by_halves(self, forward, *rows: torch.Tensor) -> torch.Tensor:
         """``forward(*rows)`` without gradients; with parallel_update, the first half of the rows on
         the second thread: the same numbers, row by row (a row's forward does not depend on the
-        others'; test_training checks the runs are bit-identical either way)."""
+        others'; test_recipes's threads test checks the runs are bit-identical either way)."""
         if not self.parallel_update or rows[0].shape[0] < 2:
             return forward(*rows)
         cut = rows[0].shape[0] // 2
