@@ -389,15 +389,15 @@ class TeamPolicy(_PrivateClient):
         self._clients = {name: AsyncParameterClient(self._node, name) for name in self.agents}
 
     def __call__(self, agents: list[str]) -> Optional[str]:
+        from .swap import read_policy_path
+
         self.connect()
         paths = set()
         for name in agents:
-            client = self._clients[name]
-            answer = self._result(client.get_parameters(["policy_path"]), 5.0) if client.wait_for_services(5.0) \
-                else None
-            if answer is None or not answer.values:
+            path = read_policy_path(self._clients[name], self._executor, 5.0)
+            if path is None:
                 return None
-            paths.add(answer.values[0].string_value)
+            paths.add(path)
         return paths.pop() if len(paths) == 1 else None
 
 

@@ -183,21 +183,23 @@ def _swap_all_or_none(node, executor, targets: list[str], path: str, timeout: fl
     return results
 
 
+def read_policy_path(client, executor, timeout: float) -> Optional[str]:
+    """An agent's policy_path parameter through its rclpy AsyncParameterClient (what `ros2 param get`
+    shows), spinning ``executor``; None without an answer within ``timeout`` (per call)."""
+    if not client.wait_for_services(timeout_sec=timeout):
+        return None
+    future = client.get_parameters(["policy_path"])
+    executor.spin_until_future_complete(future, timeout_sec=timeout)
+    answer = future.result() if future.done() else None
+    return answer.values[0].string_value if answer is not None and answer.values else None
+
+
 def _policy_path_mismatches(node, executor, targets: list[str], path: str, timeout: float) -> dict[str, str]:
     """The agents whose policy_path parameter is not ``path``, with what it reads (or 'no answer')."""
     from rclpy.parameter_client import AsyncParameterClient
 
-    wrong = {}
-    for t in targets:
-        client, value = AsyncParameterClient(node, t), None
-        if client.wait_for_services(timeout_sec=timeout):
-            future = client.get_parameters(["policy_path"])
-            executor.spin_until_future_complete(future, timeout_sec=timeout)
-            answer = future.result() if future.done() else None
-            value = answer.values[0].string_value if answer is not None and answer.values else None
-        if value != path:
-            wrong[t] = "no answer" if value is None else repr(value)
-    return wrong
+    values = {t: read_policy_path(AsyncParameterClient(node, t), executor, timeout) for t in targets}
+    return {t: "no answer" if v is None else repr(v) for t, v in values.items() if v != path}
 
 
 def _until_taken_over(call, targets: list[str], version: str, where: str, timeout: float) -> dict[str, dict]:
